@@ -1,0 +1,28 @@
+# The README's two commands: `make demo` (set up, run the main job) and `make test` (set up, run the tests).
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+OUT ?= runs/demo
+
+.PHONY: setup demo test lint
+
+$(BIN)/tcmdp: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	# The CPU build of torch first: with it installed, the project's pin installs nothing more.
+	$(BIN)/pip install --quiet torch==2.13.0
+	$(BIN)/pip install --quiet -e ".[dev]"
+	touch $(BIN)/tcmdp
+
+setup: $(BIN)/tcmdp
+
+demo: setup
+	$(BIN)/tcmdp --help
+	$(BIN)/tcmdp schedules --out $(OUT)/schedules
+
+test: setup
+	$(BIN)/ruff check .
+	$(BIN)/python -m pytest -q
+
+lint: setup
+	$(BIN)/ruff check .

@@ -1,0 +1,3 @@
+from tcmdp.cli import main
+
+raise SystemExit(main())

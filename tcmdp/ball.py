@@ -1,0 +1,116 @@
+"""Nature's action set ``B(0, L)`` and the time-constrained step rule (DESIGN section 3).
+
+A TC-RMDP constrains the parameter path by ``||psi_{t+1} - psi_t|| <= L``. Nature plays
+``b in B(0, L)`` and the parameter moves by the step rule
+
+    psi_{t+1} = proj_Psi(psi_t + b_t).
+
+Projection onto a box is non-expansive, so the constraint survives the clipping.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from tcmdp.space import ParamSpace, as_points
+
+NORMS = ("inf", "2")
+UNITS = ("normalized", "raw")
+_TOL = 1e-9
+
+
+@dataclass(frozen=True)
+class Ball:
+    """The ball ``B(0, radius)`` in the L-inf or L2 norm.
+
+    ``units="normalized"`` measures displacements in ``u = normalize(psi)`` (Psi is the unit
+    cube, so L is comparable across dimensions); ``units="raw"`` measures them in physical
+    units, which is what the paper's released code does with an L-inf box.
+    """
+
+    radius: float
+    norm: str = "inf"
+    units: str = "normalized"
+
+    def __post_init__(self) -> None:
+        try:
+            radius = float(self.radius)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"radius must be a number, got {self.radius!r}") from exc
+        if math.isnan(radius) or radius < 0 or math.isinf(radius):
+            raise ValueError(f"radius must be finite and >= 0, got {self.radius!r}")
+        object.__setattr__(self, "radius", radius)
+        norm = str(self.norm).lower().removeprefix("l")
+        if norm not in NORMS:
+            raise ValueError(f"norm must be one of {list(NORMS)}, got {self.norm!r}")
+        object.__setattr__(self, "norm", norm)
+        if self.units not in UNITS:
+            raise ValueError(f"units must be one of {list(UNITS)}, got {self.units!r}")
+
+    def scale(self, space: ParamSpace) -> np.ndarray:
+        """Physical size of one ball unit per dimension (``high - low`` or 1)."""
+        return space.width if self.units == "normalized" else np.ones(space.d)
+
+    def length(self, space: ParamSpace, delta: object) -> np.ndarray | float:
+        """``||delta / scale||`` of a physical displacement (or a batch of them), in ball units."""
+        scaled = as_points(delta, space.d, "delta") / self.scale(space)
+        order = np.inf if self.norm == "inf" else 2
+        out = np.linalg.norm(scaled, ord=order, axis=-1)
+        return float(out) if np.ndim(out) == 0 else out
+
+    def diameter(self, space: ParamSpace) -> float:
+        """``diam(Psi)`` in this ball's norm and units: the L at which nature reaches all of Psi in one step."""
+        return float(self.length(space, space.width))
+
+    def action_to_b(self, x: object, d: int) -> np.ndarray:
+        """Map an adversary action ``x in [-1, 1]^d`` to ``b in B(0, L)``.
+
+        ``b = L x`` for L-inf and ``b = L x / max(1, ||x||_2)`` for L2. ``x`` is clipped into
+        ``[-1, 1]^d`` first (exploration noise may push it out), so every ``x`` lands in the ball.
+        """
+        xs = np.clip(as_points(x, d, "adversary action"), -1.0, 1.0)
+        if self.norm == "inf":
+            return self.radius * xs
+        scale = np.maximum(1.0, np.linalg.norm(xs, axis=-1, keepdims=True))
+        return self.radius * xs / scale
+
+    def step(self, space: ParamSpace, psi: object, b: object) -> np.ndarray:
+        """The step rule ``psi' = proj_Psi(psi + b)``, ``b`` in ball units.
+
+        Raises ``ValueError`` when psi is outside Psi or ``||b|| > L``.
+        """
+        p = space.check(psi)
+        if not space.contains(p, atol=_TOL * float(np.max(space.width))):
+            raise ValueError(f"psi must lie in Psi {space!r}, got {p.tolist()}")
+        bb = as_points(b, space.d, "b")
+        lengths = np.atleast_1d(self.length(space, bb * self.scale(space)))
+        if np.any(lengths > self.radius * (1 + _TOL) + _TOL):
+            raise ValueError(
+                f"b must lie in the ball of radius {self.radius} ({self.norm} norm), got ||b||={lengths.max()}"
+            )
+        return space.project(p + bb * self.scale(space))
+
+
+def neighbours(points: np.ndarray, space: ParamSpace, ball: Ball) -> list[np.ndarray]:
+    """For each grid point g, the indices g' with ``||psi_g' - psi_g|| <= L`` (itself included).
+
+    These are the points nature reaches in one step from g on a grid; the TC adversary's
+    min runs over them. Distances use the ball's norm and units with a relative tolerance of
+    1e-9 so that grid points exactly L apart are neighbours despite rounding.
+    """
+    pts = space.check(points, "points")
+    if pts.ndim != 2:
+        raise ValueError(f"points must have shape (G, {space.d}), got {pts.shape}")
+    scaled = pts / ball.scale(space)
+    order = np.inf if ball.norm == "inf" else 2
+    limit = ball.radius * (1 + _TOL) + _TOL
+    out = []
+    chunk = max(1, 2_000_000 // max(1, len(pts) * space.d))
+    for start in range(0, len(pts), chunk):
+        block = scaled[start : start + chunk, None, :] - scaled[None, :, :]
+        dist = np.linalg.norm(block, ord=order, axis=-1)
+        out.extend(np.flatnonzero(row <= limit) for row in dist)
+    return out

@@ -1,0 +1,57 @@
+"""The ``tcmdp`` command line.
+
+Subcommands are imported only when invoked, so ``tcmdp --help`` (and ``import tcmdp``) never
+pull in torch, jax or MuJoCo. Each subcommand module defines ``add_arguments(parser)`` and
+``main(args) -> int``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from tcmdp import __version__
+
+# name -> (module, one-line help). The module is imported only when its subcommand runs.
+SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "schedules": ("tcmdp.schedules_cli", "sample the parameter schedules and write their psi trajectories (CSV, PNG)"),
+}
+
+
+def _top_parser() -> argparse.ArgumentParser:
+    lines = "\n".join(f"  {name:<12} {help_}" for name, (_, help_) in SUBCOMMANDS.items())
+    parser = argparse.ArgumentParser(
+        prog="tcmdp",
+        description="Time-constrained robust MDPs: exact theory and deep TC agents.",
+        epilog=f"subcommands:\n{lines}\n\nRun 'tcmdp SUBCOMMAND --help' for a subcommand's options.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--version", action="version", version=f"tcmdp {__version__}")
+    parser.add_argument(
+        "subcommand", choices=sorted(SUBCOMMANDS), metavar="SUBCOMMAND", help="one of: " + ", ".join(SUBCOMMANDS)
+    )
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    top = _top_parser()
+    if not argv or argv[0].startswith("-"):
+        top.parse_args(argv or ["--help"])
+        return 0
+    top.parse_args(argv[:1])
+    name = argv[0]
+    module = importlib.import_module(SUBCOMMANDS[name][0])
+    parser = argparse.ArgumentParser(prog=f"tcmdp {name}", description=SUBCOMMANDS[name][1])
+    module.add_arguments(parser)
+    args = parser.parse_args(argv[1:])
+    try:
+        return int(module.main(args) or 0)
+    except ValueError as exc:
+        parser.exit(2, f"tcmdp {name}: error: {exc}\n")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

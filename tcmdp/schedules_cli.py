@@ -1,0 +1,70 @@
+"""``tcmdp schedules``: draw each parameter schedule and write its psi trajectory.
+
+Writes ``schedules.csv`` (one row per schedule and step, physical psi) and
+``schedules.png`` / ``schedules.pdf`` (normalised psi against t, one panel per schedule),
+and prints each schedule's largest observed per-step change beside its documented bound.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from tcmdp.ball import Ball
+from tcmdp.io import atomic_savefig, atomic_write_csv
+from tcmdp.schedules import SCHEDULES, make_schedule
+from tcmdp.spaces import PARAM_SPACES, param_space
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--env", default="Pendulum-v1", help=f"whose Psi to use: {', '.join(PARAM_SPACES)}")
+    parser.add_argument("--schedules", nargs="+", default=list(SCHEDULES), metavar="NAME", help="default: all")
+    parser.add_argument("--radius", type=float, default=0.1, help="L of random and cosine (default 0.1)")
+    parser.add_argument("--horizon", type=int, default=1000, help="episode length T (default 1000)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=Path("runs/schedules"), help="output directory")
+
+
+def main(args: argparse.Namespace) -> int:
+    space = param_space(args.env)
+    ball = Ball(args.radius)
+    rows, paths = [], {}
+    print(f"{'schedule':<12} {'max |du| per step':>18} {'documented bound':>17}")
+    for name in args.schedules:
+        schedule = make_schedule(name, space, ball=ball, horizon=args.horizon)
+        schedule.reset(np.random.default_rng([args.seed, list(SCHEDULES).index(name)]))
+        path = schedule.trajectory(args.horizon)
+        paths[name] = path
+        observed = np.abs(np.diff(space.normalize(path), axis=0)).max()
+        print(f"{name:<12} {observed:>18.6f} {schedule.max_step_change().max():>17.6f}")
+        for t, psi in enumerate(path):
+            rows.append({"schedule": name, "t": t, **dict(zip(space.names, psi.tolist()))})
+    out: Path = args.out
+    atomic_write_csv(out / "schedules.csv", rows, ["schedule", "t", *space.names])
+    _plot(paths, space, out, args)
+    print(f"wrote {out / 'schedules.csv'}, {out / 'schedules.png'} and {out / 'schedules.pdf'}")
+    return 0
+
+
+def _plot(paths: dict[str, np.ndarray], space, out: Path, args: argparse.Namespace) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(paths), 1, figsize=(7, 1.8 * len(paths)), sharex=True, squeeze=False)
+    for ax, (name, path) in zip(axes[:, 0], paths.items()):
+        u = space.normalize(path)
+        for k, label in enumerate(space.names):
+            ax.plot(u[:, k], label=label, lw=1)
+        ax.set_ylabel(name)
+        ax.set_ylim(-0.05, 1.05)
+    axes[0, 0].legend(loc="upper right", fontsize="small", ncol=space.d)
+    axes[-1, 0].set_xlabel("step t")
+    fig.suptitle(f"psi schedules on {args.env} (normalised units, L={args.radius}, T={args.horizon}, seed {args.seed})")
+    fig.tight_layout()
+    for suffix in ("png", "pdf"):
+        atomic_savefig(fig, out / f"schedules.{suffix}", dpi=120)
+    plt.close(fig)

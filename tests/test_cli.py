@@ -1,0 +1,48 @@
+import csv
+import subprocess
+import sys
+
+import pytest
+
+from tcmdp.cli import main
+
+
+def test_import_tcmdp_pulls_no_heavy_library():
+    heavy = "('torch', 'jax', 'mujoco', 'gymnasium', 'matplotlib')"
+    code = f"import sys, tcmdp; print(sorted(m for m in {heavy} if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
+
+
+def test_help_and_version(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0
+    assert "tcmdp 0.1.0" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as exc:
+        main([])
+    assert exc.value.code == 0
+    assert "schedules" in capsys.readouterr().out
+
+
+def test_unknown_subcommand(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["nope"])
+    assert exc.value.code == 2
+    assert "invalid choice: 'nope'" in capsys.readouterr().err
+
+
+def test_schedules_writes_csv_and_figures(tmp_path, capsys):
+    assert main(["schedules", "--schedules", "linear", "cosine", "--horizon", "20", "--out", str(tmp_path)]) == 0
+    rows = list(csv.DictReader(open(tmp_path / "schedules.csv")))
+    assert len(rows) == 40 and set(rows[0]) == {"schedule", "t", "mass", "length"}
+    assert (tmp_path / "schedules.png").stat().st_size > 1000
+    assert (tmp_path / "schedules.pdf").stat().st_size > 1000
+    assert "linear" in capsys.readouterr().out
+
+
+def test_bad_subcommand_input_is_a_clean_error(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["schedules", "--env", "Hoper-v5", "--out", str(tmp_path)])
+    assert exc.value.code == 2
+    assert "env must be one of" in capsys.readouterr().err

@@ -1,0 +1,1 @@
+"""Exact operators and solvers on finite parametric MDPs (depends on ``tcmdp`` only)."""
