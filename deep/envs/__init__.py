@@ -1,0 +1,38 @@
+"""Parametric MuJoCo -v5 environments and Pendulum-v1, and the time-constrained game (issue 4).
+
+The contract with the agents and the trainer::
+
+    from deep.envs import ENV_NAMES, make_env
+    env = make_env("Hopper-v5", nature="tc", variant="oracle", psi0="uniform", ball=Ball(0.1))
+    env.get_wrapper_attr("param_space")     # tcmdp.PARAM_SPACES["Hopper-v5"]
+    env.get_wrapper_attr("set_psi")(psi)    # physical units; get_psi() reads it back
+    env.get_wrapper_attr("state_dim")       # the first state_dim entries of any observation are s_t
+    obs, info = env.reset(seed=0, options={"psi": psi0})   # options optional
+    obs, r, terminated, truncated, info = env.step((a_t, x_t))   # nature "tc"/"rarl"; plain a_t otherwise
+    info["psi_prev"], info["psi"], info["u"]   # psi_t, psi_{t+1} (under which obs was generated), normalize(psi)
+
+Layers, innermost first: ``gym.make(name)`` -> :class:`ParametricEnv` (psi, psi_0 rule, info) -> a nature
+(:class:`ScheduleNature`, :class:`TCNature`, :class:`RARLNature`; none for nature "none") -> an observation
+variant (:class:`VanillaObs`, :class:`StackedObs`, :class:`OracleObs`). How psi maps to bodies and geoms,
+and how world friction is made to govern the contacts: :mod:`deep.envs.physics`.
+"""
+
+from deep.envs.factory import ENV_NAMES, NATURES, make_env
+from deep.envs.natures import RARLNature, ScheduleNature, TCNature
+from deep.envs.observations import VARIANTS, OracleObs, StackedObs, VanillaObs
+from deep.envs.parametric import PSI0_RULES, ParametricEnv
+
+__all__ = [
+    "ENV_NAMES",
+    "NATURES",
+    "PSI0_RULES",
+    "VARIANTS",
+    "OracleObs",
+    "ParametricEnv",
+    "RARLNature",
+    "ScheduleNature",
+    "StackedObs",
+    "TCNature",
+    "VanillaObs",
+    "make_env",
+]

@@ -1,0 +1,74 @@
+"""``make_env``: one factory for every parametric env, nature and observation variant."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+
+from deep.envs.natures import RARLNature, ScheduleNature, TCNature
+from deep.envs.observations import OBS_WRAPPERS, VARIANTS
+from deep.envs.parametric import PSI0_RULES, ParametricEnv
+from tcmdp import PARAM_SPACES, Ball
+from tcmdp.schedules import Schedule, make_schedule
+
+ENV_NAMES = ("Ant-v5", "HalfCheetah-v5", "Hopper-v5", "HumanoidStandup-v5", "Walker2d-v5", "Pendulum-v1")
+NATURES = ("none", "schedule", "tc", "rarl")
+DEFAULT_BALL = Ball(0.1)
+
+
+def _choice(field: str, value: object, allowed: tuple[str, ...]) -> None:
+    if value not in allowed:
+        raise ValueError(f"{field} must be one of {list(allowed)}, got {value!r}")
+
+
+def make_env(
+    name: str,
+    nature: str = "none",
+    variant: str = "vanilla",
+    psi0: str = "uniform",
+    ball: Ball | None = None,
+    schedule: str | Schedule | None = None,
+    max_episode_steps: int | None = None,
+) -> gym.Env:
+    """Build ``name`` with psi (``ParametricEnv``), then the nature, then the observation variant (outermost).
+
+    - ``nature="none"``: psi fixed for the episode by the psi_0 rule ``psi0`` ("uniform": domain
+      randomisation; "nominal"), or by ``reset(options={"psi": psi})``.
+    - ``nature="schedule"``: ``schedule`` (a name of ``tcmdp.SCHEDULES`` or a ``Schedule`` on this env's
+      Psi) moves psi every step; a named schedule gets ``ball`` (default ``Ball(0.1)``) for its radius and
+      the episode length for its horizon. psi_0 is the schedule's.
+    - ``nature="tc"``: ``action = (a_t, x_t)``, ``psi_{t+1} = proj(psi_t + ball.action_to_b(x_t))``,
+      ``ball`` defaulting to ``Ball(0.1)``. ``nature="rarl"``: same action, psi_{t+1} anywhere in Psi.
+    - ``variant``: "vanilla" ``s_t``, "stacked" ``[s_t, s_{t-1}, a_{t-1}]``, "oracle" ``[s_t, u_t]``.
+    - ``max_episode_steps``: default gymnasium's (1000 for MuJoCo, 200 for Pendulum).
+
+    ``ball`` is ignored by natures "none" and "rarl" (a trainer may pass its configured ball to any method).
+    """
+    _choice("name", name, ENV_NAMES)
+    _choice("nature", nature, NATURES)
+    _choice("variant", variant, VARIANTS)
+    _choice("psi0", psi0, PSI0_RULES)
+    if ball is not None and not isinstance(ball, Ball):
+        raise ValueError(f"ball must be a tcmdp.Ball or None, got {ball!r}")
+    if (schedule is None) != (nature != "schedule"):
+        raise ValueError(
+            f"schedule must be given exactly when nature='schedule', got schedule={schedule!r} with nature={nature!r}"
+        )
+    if max_episode_steps is not None and (int(max_episode_steps) != max_episode_steps or max_episode_steps < 1):
+        raise ValueError(f"max_episode_steps must be a positive integer or None, got {max_episode_steps!r}")
+    ball = DEFAULT_BALL if ball is None else ball
+    space = PARAM_SPACES[name]
+
+    base = gym.make(name, max_episode_steps=max_episode_steps)
+    env: gym.Env = ParametricEnv(base, psi0)
+    if nature == "schedule":
+        if isinstance(schedule, Schedule):
+            if schedule.space is not space:
+                raise ValueError(f"schedule must be built on PARAM_SPACES[{name!r}], got one on {schedule.space!r}")
+        else:
+            schedule = make_schedule(str(schedule), space, ball=ball, horizon=base.spec.max_episode_steps)
+        env = ScheduleNature(env, schedule)
+    elif nature == "tc":
+        env = TCNature(env, ball)
+    elif nature == "rarl":
+        env = RARLNature(env)
+    return OBS_WRAPPERS[variant](env)
