@@ -56,8 +56,8 @@ class ParametricEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._writer = make_writer(name, env)
         self._rng = np.random.default_rng()
         self._fixed_psi: np.ndarray | None = None
-        self._psi = space.nominal.copy()
-        self._writer.write(self._psi)
+        self._low, self._high = space.low.tolist(), space.high.tolist()
+        self.set_psi(space.nominal)
         self._psi_obs = self._psi
 
     @property
@@ -71,16 +71,18 @@ class ParametricEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def _checked(self, psi: object) -> np.ndarray:
         space = self.param_space
-        if np.shape(psi) != (space.d,):
+        try:
+            p = np.array(psi, dtype=float)  # a copy: the caller may mutate its array afterwards
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"psi must be a numeric vector of length {space.d}, got {psi!r}") from exc
+        if p.shape != (space.d,):
             bounds = ", ".join(f"{n} in [{lo}, {hi}]" for n, lo, hi in zip(space.names, space.low, space.high))
-            raise ValueError(f"psi must have {space.d} dimensions ({bounds}), got shape {np.shape(psi)}: {psi!r}")
-        p = space.check(psi).copy()
-        inside = (p >= space.low) & (p <= space.high)
-        if not inside.all():
-            k = int(np.flatnonzero(~inside)[0])
-            raise ValueError(
-                f"psi[{k}] ({space.names[k]}) = {p[k]} is outside its bounds [{space.low[k]}, {space.high[k]}]"
-            )
+            raise ValueError(f"psi must have {space.d} dimensions ({bounds}), got shape {p.shape}: {psi!r}")
+        # Plain floats: this runs every step under a nature, and numpy calls on 3 numbers cost more than the
+        # comparisons. A NaN fails both comparisons, so non-finite psi is rejected too.
+        for k, (value, lo, hi) in enumerate(zip(p.tolist(), self._low, self._high)):
+            if not lo <= value <= hi:
+                raise ValueError(f"psi[{k}] ({space.names[k]}) = {value} is outside its bounds [{lo}, {hi}]")
         return p
 
     def set_psi(self, psi: object) -> None:
@@ -88,6 +90,8 @@ class ParametricEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         p = self._checked(psi)
         self._writer.write(p)
         self._psi = p
+        # ParamSpace.normalize without its re-validation of a psi just checked: u = (psi - low) / (high - low).
+        self._u = ((p - self.param_space.low) / self.param_space.width).astype(np.float32)
 
     def get_psi(self) -> np.ndarray:
         """The psi in the simulator now (physical units)."""
@@ -95,7 +99,7 @@ class ParametricEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def _info(self, info: dict[str, Any]) -> dict[str, Any]:
         info["psi"] = self._psi.copy()
-        info["u"] = self.param_space.normalize(self._psi).astype(np.float32)
+        info["u"] = self._u
         return info
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:

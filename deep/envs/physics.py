@@ -25,11 +25,15 @@ Choices, and why:
   the nominal world friction (e.g. Hopper's 1.0) is the contact friction, whereas the stock Hopper's foot
   contacts use max(1.0, 2.0) = 2.0.
 - **Masses**: ``body_mass`` of the named body; the body's inertia tensor is *not* scaled (the released
-  code of M2TD3 and of the paper only sets ``body_mass``). After a mass write we call ``mj_setConst`` on a
-  scratch ``MjData`` so the derived constants (subtree masses, hence ``subtree_com`` and the com-frame
-  observations of Ant/HumanoidStandup; the inverse weights that scale soft contacts) are exactly those a
-  model compiled with these masses would have. It runs on a scratch ``MjData`` because it overwrites
-  ``qpos``; it costs a few microseconds (Hopper) to ~30 (HumanoidStandup) and only runs when a mass changed.
+  code of M2TD3 and of the paper only sets ``body_mass``). No ``mj_setConst`` is needed for the dynamics:
+  ``mj_step`` rebuilds the mass matrix from ``body_mass`` every step. We do keep ``body_subtreemass``
+  consistent (one small matrix product), because ``subtree_com`` divides by it and MuJoCo expresses the
+  com-frame quantities in Ant's and HumanoidStandup's observations (``cinert``, ``cvel``, ``cfrc_ext``)
+  relative to it; with a stale value those observations would describe the wrong centre of mass. The other
+  derived constants (``body_invweight0``, ``dof_invweight0``: heuristic scales of the soft constraints,
+  computed once at ``qpos0``) stay at their compiled values, as in the released code, so psi changes the
+  masses and nothing about the contact model. ``mj_setConst`` would change them too, at ~3 us (Hopper) to
+  ~30 us (HumanoidStandup) per write, and on a scratch ``MjData``, as it overwrites ``qpos``.
 """
 
 from __future__ import annotations
@@ -64,14 +68,31 @@ class MujocoWriter:
 
     def __init__(self, env: gym.Env, targets: tuple[Target, ...]) -> None:
         self.model = env.unwrapped.model
-        self._scratch = mujoco.MjData(self.model)
-        self._friction_dims = [k for k, t in enumerate(targets) if t.kind == "friction"]
-        self._mass_dims = [k for k, t in enumerate(targets) if t.kind == "mass"]
-        self._geom_ids = [self._id(mujoco.mjtObj.mjOBJ_GEOM, targets[k].name) for k in self._friction_dims]
-        self._body_ids = [self._id(mujoco.mjtObj.mjOBJ_BODY, targets[k].name) for k in self._mass_dims]
-        if self._geom_ids:
+        # Views into the model's own memory, kept so that a write does not rebuild them every step.
+        self._geom_friction = self.model.geom_friction
+        self._body_mass = self.model.body_mass
+        self._body_subtreemass = self.model.body_subtreemass
+        # subtree[i, j] = 1 when body j is body i or one of its descendants: subtreemass = subtree @ mass.
+        self._subtree = np.zeros((self.model.nbody, self.model.nbody))
+        for j in range(self.model.nbody):
+            i = j
+            while True:
+                self._subtree[i, j] = 1.0
+                if i == 0:
+                    break
+                i = int(self.model.body_parentid[i])
+        self._frictions = [
+            (k, self._id(mujoco.mjtObj.mjOBJ_GEOM, t.name)) for k, t in enumerate(targets) if t.kind == "friction"
+        ]
+        self._masses = [
+            (k, self._id(mujoco.mjtObj.mjOBJ_BODY, t.name)) for k, t in enumerate(targets) if t.kind == "mass"
+        ]
+        if len(self._frictions) + len(self._masses) != len(targets):
+            raise ValueError(f"MuJoCo psi targets must be 'friction' or 'mass', got {targets}")
+        top = int(self.model.geom_priority.max()) + 1
+        for _, geom in self._frictions:
             # The floor outranks every other geom, so its friction is the contact's friction.
-            self.model.geom_priority[self._geom_ids] = int(self.model.geom_priority.max()) + 1
+            self.model.geom_priority[geom] = top
 
     def _id(self, kind: mujoco.mjtObj, name: str) -> int:
         idx = mujoco.mj_name2id(self.model, kind, name)
@@ -80,20 +101,24 @@ class MujocoWriter:
         return idx
 
     def read(self) -> np.ndarray:
-        """psi as it is in the model now."""
-        psi = np.empty(len(self._friction_dims) + len(self._mass_dims))
-        psi[self._friction_dims] = self.model.geom_friction[self._geom_ids, 0]
-        psi[self._mass_dims] = self.model.body_mass[self._body_ids]
+        """psi as it is in the model now (the simulator's truth, for tests and checks)."""
+        psi = np.empty(len(self._frictions) + len(self._masses))
+        for k, geom in self._frictions:
+            psi[k] = self._geom_friction[geom, 0]
+        for k, body in self._masses:
+            psi[k] = self._body_mass[body]
         return psi
 
     def write(self, psi: np.ndarray) -> None:
-        """Write a validated psi: sliding friction of the floor geom, masses of the bodies."""
-        if self._geom_ids:
-            self.model.geom_friction[self._geom_ids, 0] = psi[self._friction_dims]
-        masses = psi[self._mass_dims]
-        if np.any(self.model.body_mass[self._body_ids] != masses):
-            self.model.body_mass[self._body_ids] = masses
-            mujoco.mj_setConst(self.model, self._scratch)
+        """Write a validated psi: sliding friction of the floor geom, masses of the bodies and the subtree
+        masses that depend on them."""
+        values = psi.tolist()
+        for k, geom in self._frictions:
+            self._geom_friction[geom, 0] = values[k]
+        if self._masses:
+            for k, body in self._masses:
+                self._body_mass[body] = values[k]
+            np.dot(self._subtree, self._body_mass, out=self._body_subtreemass)
 
 
 class AttributeWriter:
