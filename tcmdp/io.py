@@ -64,3 +64,14 @@ def _jsonable(obj: Any) -> Any:
     if isinstance(obj, Path):
         return str(obj)
     raise TypeError(f"cannot write {type(obj).__name__} as JSON: {obj!r}")
+
+
+def save_figure(
+    fig: Any, stem: str | os.PathLike, formats: tuple[str, ...] = ("png", "pdf"), dpi: int = 120
+) -> list[Path]:
+    """Write ``fig`` as ``stem.png`` and ``stem.pdf`` (atomically), then close it. Returns the paths."""
+    import matplotlib.pyplot as plt
+
+    paths = [atomic_savefig(fig, Path(f"{stem}.{fmt}"), dpi=dpi) for fmt in formats]
+    plt.close(fig)
+    return paths

@@ -13,8 +13,9 @@ from pathlib import Path
 import numpy as np
 
 from tcmdp.ball import Ball
-from tcmdp.io import atomic_savefig, atomic_write_csv
+from tcmdp.io import atomic_write_csv, save_figure
 from tcmdp.schedules import SCHEDULES, make_schedule
+from tcmdp.space import ParamSpace
 from tcmdp.spaces import PARAM_SPACES, param_space
 
 
@@ -43,12 +44,15 @@ def main(args: argparse.Namespace) -> int:
             rows.append({"schedule": name, "t": t, **dict(zip(space.names, psi.tolist()))})
     out: Path = args.out
     atomic_write_csv(out / "schedules.csv", rows, ["schedule", "t", *space.names])
-    _plot(paths, space, out, args)
+    title = f"psi schedules on {args.env} (normalised units, L={args.radius}, T={args.horizon}, seed {args.seed})"
+    fig = plot_schedules(paths, space, title)
+    save_figure(fig, out / "schedules")
     print(f"wrote {out / 'schedules.csv'}, {out / 'schedules.png'} and {out / 'schedules.pdf'}")
     return 0
 
 
-def _plot(paths: dict[str, np.ndarray], space, out: Path, args: argparse.Namespace) -> None:
+def plot_schedules(paths: dict[str, np.ndarray], space: ParamSpace, title: str):
+    """One panel per schedule: the normalised psi trajectory of each dimension against t. Returns the figure."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -63,8 +67,6 @@ def _plot(paths: dict[str, np.ndarray], space, out: Path, args: argparse.Namespa
         ax.set_ylim(-0.05, 1.05)
     axes[0, 0].legend(loc="upper right", fontsize="small", ncol=space.d)
     axes[-1, 0].set_xlabel("step t")
-    fig.suptitle(f"psi schedules on {args.env} (normalised units, L={args.radius}, T={args.horizon}, seed {args.seed})")
+    fig.suptitle(title)
     fig.tight_layout()
-    for suffix in ("png", "pdf"):
-        atomic_savefig(fig, out / f"schedules.{suffix}", dpi=120)
-    plt.close(fig)
+    return fig
