@@ -14,13 +14,15 @@ The contract with the agents and the trainer::
 Layers, innermost first: ``gym.make(name)`` -> :class:`ParametricEnv` (psi, psi_0 rule, info) -> a nature
 (:class:`ScheduleNature`, :class:`TCNature`, :class:`RARLNature`; none for nature "none") -> an observation
 variant (:class:`VanillaObs`, :class:`StackedObs`, :class:`OracleObs`). How psi maps to bodies and geoms,
-and how world friction is made to govern the contacts: :mod:`deep.envs.physics`.
+and how world friction is made to govern the contacts: :mod:`deep.envs.physics`. Batched evaluation over
+many psi (gymnasium vector envs, one pinned psi per sub-env): :mod:`deep.envs.vector`.
 """
 
 from deep.envs.factory import ENV_NAMES, NATURES, make_env
 from deep.envs.natures import RARLNature, ScheduleNature, TCNature
 from deep.envs.observations import VARIANTS, OracleObs, StackedObs, VanillaObs
 from deep.envs.parametric import PSI0_RULES, ParametricEnv
+from deep.envs.vector import evaluate_psis, make_vector_env, pin_psis
 
 __all__ = [
     "ENV_NAMES",
@@ -34,5 +36,8 @@ __all__ = [
     "StackedObs",
     "TCNature",
     "VanillaObs",
+    "evaluate_psis",
     "make_env",
+    "make_vector_env",
+    "pin_psis",
 ]

@@ -99,7 +99,7 @@ class ParametricEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def _info(self, info: dict[str, Any]) -> dict[str, Any]:
         info["psi"] = self._psi.copy()
-        info["u"] = self._u
+        info["u"] = self._u.copy()
         return info
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
