@@ -142,3 +142,33 @@ def test_writer_rejects_unknown_names():
     with pytest.raises(ValueError, match="no body named 'tail'"):
         MujocoWriter(gym.make("Hopper-v5"), (Target("mass", "tail"),))
     make_writer("Hopper-v5", gym.make("Hopper-v5"))  # the shipped targets all resolve
+
+
+def _nominal_controller(obs):
+    """Energy pumping, then PD near the top, both tuned for the nominal pendulum (m = l = 1): a stand-in for a
+    policy trained at the nominal."""
+    cos, sin, speed = obs
+    angle = np.arctan2(sin, cos)
+    if abs(angle) < 0.5:
+        return np.clip([-(10 * angle + 2 * speed)], -2, 2).astype(np.float32)
+    energy = speed**2 / 6 + 5 * (cos - 1)  # (m l^2 / 3) speed^2 / 2 + m g l / 2 (cos - 1) at m = l = 1
+    return np.array([2.0 if speed * energy <= 0 else -2.0], np.float32)
+
+
+def test_pendulum_range_is_wide_enough_to_hurt_a_nominal_policy():
+    env = make_env("Pendulum-v1")
+
+    def mean_return(psi):
+        totals = []
+        for seed in range(5):
+            obs, _ = env.reset(seed=seed, options={"psi": psi})
+            total, done = 0.0, False
+            while not done:
+                obs, reward, terminated, truncated, _ = env.step(_nominal_controller(obs))
+                total, done = total + reward, terminated or truncated
+            totals.append(total)
+        return np.mean(totals)
+
+    nominal = mean_return([1.0, 1.0])
+    assert nominal > -250  # the controller does swing up and balance the nominal pendulum
+    assert mean_return([2.0, 2.0]) < 3 * nominal  # and is several times worse at the heavy, long corner
