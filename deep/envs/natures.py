@@ -38,6 +38,15 @@ class ScheduleNature(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._rng = np.random.default_rng()
         self._t = 0
 
+    @property
+    def fixed_psi(self) -> None:
+        """Always None: psi_0 is the schedule's (shadows ``ParametricEnv.fixed_psi`` so pinning fails loudly)."""
+        return None
+
+    @fixed_psi.setter
+    def fixed_psi(self, psi: object) -> None:
+        raise ValueError(f"a {self.schedule.name!r} schedule sets psi_0; it cannot be pinned to {psi!r}")
+
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         if options and "psi" in options:
             raise ValueError(f"options['psi'] cannot be given to a {self.schedule.name!r} schedule: it sets psi_0")

@@ -3,21 +3,24 @@
 ::
 
     from deep.envs.vector import make_vector_env, pin_psis, evaluate_psis
-    vec = make_vector_env("Hopper-v5", n_envs=32, variant="vanilla", mode="sync")   # or mode="async"
+    vec = make_vector_env("Hopper-v5", n_envs=32, mode="sync", variant="vanilla")   # or mode="async"
     pin_psis(vec, psis[:32])            # sub-env i resets to psis[i] from now on, autoresets included
     obs, info = vec.reset(seed=0)       # info["psi"]: shape (32, d)
     returns = evaluate_psis(vec, policy, grid, episodes=5, seed=0)   # shape (len(grid), 5)
 
-Each sub-env is ``make_env(name, nature="none", variant=variant)``; pinning sets its ``ParametricEnv.fixed_psi``
-through ``VectorEnv.set_attr`` (one value per sub-env), so psi stays fixed for every episode of that sub-env
-until pinned again. :func:`evaluate_psis` runs a grid of any size in batches of ``n_envs`` points: the static
-evaluation protocol of DESIGN section 5 (psi fixed per episode, deterministic policy) is one call.
+Each sub-env is ``make_env(name, **make_kwargs)`` (nature "none" unless told); pinning sets its
+``ParametricEnv.fixed_psi`` through ``VectorEnv.set_attr`` (one value per sub-env), so every episode of that
+sub-env starts at its psi until pinned again (and, under nature "none", keeps it). A schedule nature draws its
+own psi_0 and refuses to be pinned. :func:`evaluate_psis` runs a grid of any size in batches of ``n_envs``
+points: the static evaluation protocol of DESIGN section 5 (psi fixed per episode, deterministic policy) is
+one call.
 """
 
 from __future__ import annotations
 
 import functools
 from collections.abc import Callable
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -27,15 +30,14 @@ from deep.envs.factory import make_env
 MODES = ("sync", "async")
 
 
-def make_vector_env(
-    name: str, n_envs: int, variant: str = "vanilla", mode: str = "sync", max_episode_steps: int | None = None
-) -> gym.vector.VectorEnv:
-    """``n_envs`` copies of ``make_env(name, nature="none", variant=variant)`` in a Sync/Async vector env."""
+def make_vector_env(name: str, n_envs: int, mode: str = "sync", **make_kwargs: Any) -> gym.vector.VectorEnv:
+    """``n_envs`` copies of ``make_env(name, **make_kwargs)`` (default: nature "none", vanilla observations)
+    in a ``SyncVectorEnv`` (``mode="sync"``) or an ``AsyncVectorEnv`` (``"async"``, one process per sub-env)."""
     if int(n_envs) != n_envs or n_envs < 1:
         raise ValueError(f"n_envs must be a positive integer, got {n_envs!r}")
     if mode not in MODES:
         raise ValueError(f"mode must be one of {list(MODES)}, got {mode!r}")
-    make = functools.partial(make_env, name, variant=variant, max_episode_steps=max_episode_steps)
+    make = functools.partial(make_env, name, **make_kwargs)
     make()  # fail here, with make_env's message, rather than inside a worker process
     fns = [make] * int(n_envs)
     return gym.vector.SyncVectorEnv(fns) if mode == "sync" else gym.vector.AsyncVectorEnv(fns)

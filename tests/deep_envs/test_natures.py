@@ -34,25 +34,47 @@ def test_check_env_passes(name, nature, variant, schedule):
     assert obs.dtype == np.float32 and env.observation_space.contains(obs)
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=30, deadline=None)
 @given(
+    name=st.sampled_from(["Pendulum-v1", "Hopper-v5"]),
     radius=st.sampled_from([0.0, 0.01, 0.2, 1.0, 5.0]),
     norm=st.sampled_from(["inf", "2"]),
     units=st.sampled_from(["normalized", "raw"]),
     seed=st.integers(0, 2**16),
-    xs=st.lists(st.lists(st.floats(-3, 3), min_size=2, max_size=2), min_size=1, max_size=40),
+    xs=st.lists(st.lists(st.floats(-3, 3), min_size=3, max_size=3), min_size=1, max_size=40),
 )
-def test_tc_nature_respects_the_ball_and_the_box(radius, norm, units, seed, xs):
+def test_tc_nature_respects_the_ball_and_the_box(name, radius, norm, units, seed, xs):
     ball = Ball(radius, norm=norm, units=units)
-    env = make_env("Pendulum-v1", nature="tc", ball=ball)
-    space = PARAM_SPACES["Pendulum-v1"]
+    env = make_env(name, nature="tc", ball=ball)
+    space = PARAM_SPACES[name]
+    agent = np.zeros(env.action_space[0].shape, np.float32)
     _, info = env.reset(seed=seed)
     for x in xs:
-        _, _, _, _, new = env.step((np.zeros(1, np.float32), np.array(x)))
+        _, _, terminated, _, new = env.step((agent, np.array(x[: space.d])))
         np.testing.assert_array_equal(new["psi_prev"], info["psi"])
         assert space.contains(new["psi"])
         assert ball.length(space, new["psi"] - new["psi_prev"]) <= radius * (1 + 1e-9) + 1e-12
         info = new
+        if terminated:
+            break
+
+
+def test_tc_physics_steps_under_the_new_psi():
+    """DESIGN section 5 step order: psi_{t+1} is written, THEN the physics steps with a_t."""
+    space = PARAM_SPACES["Pendulum-v1"]
+    p0, x = np.array([1.0, 1.0]), np.array([1.0, -1.0])
+    a = np.array([2.0], np.float32)
+    tc = make_env("Pendulum-v1", nature="tc", ball=Ball(0.5))
+    tc.reset(seed=3, options={"psi": p0})
+    obs_tc, _, _, _, info = tc.step((a, x))
+    p1 = info["psi"]
+    np.testing.assert_allclose(p1, space.project(p0 + 0.5 * x * space.width))
+    for psi, same in ((p1, True), (p0, False)):
+        plain = make_env("Pendulum-v1")
+        plain.reset(seed=3, options={"psi": p0})
+        plain.get_wrapper_attr("set_psi")(psi)
+        obs = plain.step(a)[0]
+        assert np.array_equal(obs, obs_tc) is same
 
 
 def test_tc_nature_moves_psi_by_exactly_l_when_pushed_inward():

@@ -98,6 +98,30 @@ def test_subtree_masses_follow_the_written_masses(name):
         np.testing.assert_allclose(model.body_subtreemass, expected, rtol=1e-12)
 
 
+@pytest.mark.parametrize("name", ["Hopper-v5", "HumanoidStandup-v5"])
+def test_mass_writes_need_no_mj_set_const_for_the_dynamics(name):
+    """From the same state, the mass matrix, bias forces and centres of mass after our write equal those after
+    a full ``mj_setConst``: the smooth dynamics need nothing more. (``mj_setConst`` would also refresh the
+    soft-constraint scales ``*_invweight0``, which we leave at their compiled values, as documented.)"""
+    space = PARAM_SPACES[name]
+    quantities = []
+    for set_const in (False, True):
+        env = make_env(name, psi0="nominal")
+        env.reset(seed=0)
+        for _ in range(5):
+            env.step(np.full(env.action_space.shape, 0.2))
+        env.get_wrapper_attr("set_psi")(space.low + 0.2 * space.width)
+        model, data = env.unwrapped.model, env.unwrapped.data
+        if set_const:
+            mujoco.mj_setConst(model, mujoco.MjData(model))
+        mujoco.mj_forward(model, data)
+        mass_matrix = np.zeros((model.nv, model.nv))
+        mujoco.mj_fullM(model, data, mass_matrix)
+        quantities.append([mass_matrix, data.qfrc_bias.copy(), data.subtree_com.copy(), data.cinert.copy()])
+    for ours, full in zip(*quantities):
+        np.testing.assert_allclose(ours, full, rtol=1e-10, atol=1e-12)
+
+
 @pytest.mark.parametrize("name", FRICTION_ENVS)
 @pytest.mark.parametrize("friction", [0.1, 0.35, 1.7, 3.0])
 def test_world_friction_is_the_friction_of_every_floor_contact(name, friction):

@@ -67,3 +67,15 @@ def test_bad_inputs():
         make_vector_env("Pendulum-v1", 2, mode="threads")
     with pytest.raises(ValueError, match="Ant-v5"):
         make_vector_env("Acrobot-v1", 2)
+
+
+def test_natures_pass_through_and_schedules_refuse_pins():
+    vec = make_vector_env("Pendulum-v1", 2, nature="tc", variant="stacked")
+    pin_psis(vec, [[0.5, 0.5], [2.0, 2.0]])
+    _, info = vec.reset(seed=0)
+    np.testing.assert_array_equal(info["psi"], [[0.5, 0.5], [2.0, 2.0]])
+    _, _, _, _, info = vec.step((np.zeros((2, 1), np.float32), np.ones((2, 2), np.float32)))
+    np.testing.assert_allclose(info["psi"], [[0.65, 0.65], [2.0, 2.0]])  # L = 0.1 of the width 1.5, projected
+    scheduled = make_vector_env("Pendulum-v1", 2, nature="schedule", schedule="cosine")
+    with pytest.raises(ValueError, match="'cosine' schedule sets psi_0"):
+        pin_psis(scheduled, [[1.0, 1.0], [1.0, 1.0]])
