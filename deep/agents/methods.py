@@ -1,0 +1,77 @@
+"""The twelve methods, in one place: what each means and how the trainer drives the game for it.
+
+Every method is the TD3 core (:mod:`deep.agents.td3`) plus, depending on its ``family``:
+
+- ``td3``: nothing more. The env's psi is fixed per episode by the psi_0 rule (``nature="none"``).
+- ``m2td3``: Tanabe et al. 2022. Critic ``Q(o, a, omega)``; ``hatomega_num`` candidate omegas with worst-case
+  selection, selection probabilities and restarts; the agent picks each episode's omega through
+  ``reset(options={"psi": omega})`` (:mod:`deep.agents.m2td3`).
+- ``rarl``: Pinto et al. 2017 on TD3. A second TD3 (the adversary, reward ``-r``) plays nature's action
+  ``x_t`` from ``(s_t, a_t, u_t)``; protagonist and adversary take alternating gradient steps
+  (:mod:`deep.agents.rarl`). Under ``nature="rarl"`` x_t sets psi_{t+1} anywhere in Psi; under ``nature="tc"``
+  it moves psi by at most L (TC-RARL).
+- ``tc-m2td3``: critic ``Q(o, a, psi_{t+1})``; an adversary actor ``pi_bar(s, a, psi) -> b`` trained to minimise
+  ``Q(o, a, project(psi + b))`` through that critic (:mod:`deep.agents.tc_m2td3`).
+
+``variant`` is the agent's observation (DESIGN section 5): vanilla ``s_t``, stacked ``[s_t, s_{t-1}, a_{t-1}]``,
+oracle ``[s_t, u_t]``. The adversary always observes ``(s_t, a_t, u_t)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Method:
+    name: str
+    family: str  # "td3" | "m2td3" | "rarl" | "tc-m2td3"
+    nature: str  # the make_env nature: "none" | "rarl" | "tc"
+    psi0: str  # the make_env psi_0 rule
+    variant: str  # the make_env observation variant
+    batch_size: int  # the default of the method's hyper-parameter table
+    meaning: str
+
+
+def _tc(family: str, base: str) -> dict[str, Method]:
+    adversary = "a TD3 adversary with its own critic" if family == "rarl" else "an adversary trained through Q"
+    out = {}
+    for variant, prefix in (("vanilla", ""), ("stacked", "Stacked-"), ("oracle", "Oracle-")):
+        name = f"{prefix}{base}"
+        out[name] = Method(
+            name, family, "tc", "uniform", variant, 256,
+            f"{variant} agent; nature moves psi by ||b|| <= L per step, played by {adversary}",
+        )  # fmt: skip
+    return out
+
+
+METHODS: dict[str, Method] = {
+    "TD3": Method("TD3", "td3", "none", "nominal", "vanilla", 256, "TD3 trained at the nominal psi only"),
+    "DR": Method("DR", "td3", "none", "uniform", "vanilla", 256, "domain randomisation: psi ~ U(Psi) per episode"),
+    "M2TD3": Method("M2TD3", "m2td3", "none", "uniform", "vanilla", 100, "max-min TD3, omega chosen per episode"),
+    "Oracle-M2TD3": Method(
+        "Oracle-M2TD3", "m2td3", "none", "uniform", "oracle", 100, "M2TD3 whose agent observes u = normalize(psi)"
+    ),
+    "RARL": Method("RARL", "rarl", "rarl", "uniform", "vanilla", 256, "adversary sets any psi in Psi every step"),
+    "Oracle-RARL": Method("Oracle-RARL", "rarl", "rarl", "uniform", "oracle", 256, "RARL whose agent observes u"),
+    **_tc("rarl", "TC-RARL"),
+    **_tc("tc-m2td3", "TC-M2TD3"),
+}
+FAMILIES = ("td3", "m2td3", "rarl", "tc-m2td3")
+VARIANT_NAMES = ("vanilla", "stacked", "oracle")
+_PREFIX = {"vanilla": "", "stacked": "Stacked-", "oracle": "Oracle-"}
+
+
+def resolve_method(method: str, variant: str | None = None) -> Method:
+    """The method named ``method`` (a key of :data:`METHODS`), or a TC base name ("TC-RARL", "TC-M2TD3")
+    combined with ``variant``. A variant that contradicts the method raises ``ValueError``."""
+    if variant is not None and variant not in VARIANT_NAMES:
+        raise ValueError(f"variant must be one of {list(VARIANT_NAMES)}, got {variant!r}")
+    if method in ("TC-RARL", "TC-M2TD3") and variant is not None:
+        method = _PREFIX[variant] + method
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {list(METHODS)}, got {method!r}")
+    spec = METHODS[method]
+    if variant is not None and variant != spec.variant:
+        raise ValueError(f"method {method!r} has variant {spec.variant!r}, got variant={variant!r}")
+    return spec

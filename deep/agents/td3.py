@@ -1,0 +1,147 @@
+"""The one TD3 core (Fujimoto et al. 2018) every method builds on, with the paper's hyper-parameters.
+
+Same algorithm as CleanRL's ``td3_continuous_action.py``; the defaults are the paper's appendix tables
+("Hyperparameters for the TD3 Agent" and "... for the M2TD3 Agent"). Per gradient step:
+
+    a'  = clip(mu_targ(o') + clip(eps, -c, c) * scale, low, high),   eps ~ N(0, sigma^2)     (target smoothing)
+    y   = r + gamma * (1 - terminated) * min_j Q_targ_j(o', a', cond')                           (clipped double Q)
+    L_Q = sum_j mean((Q_j(o, a, cond) - y)^2)
+    every ``policy_frequency`` steps:  L_mu = -mean(Q_1(o, mu(o), cond)),
+                                       then Polyak  theta' <- theta' + tau (theta - theta')
+
+``cond`` is an optional extra critic input (M2TD3's omega, TC-M2TD3's psi); plain TD3 has none.
+Speed (DESIGN section 6) without changing the arithmetic: both critics are one batched network
+(:class:`~deep.agents.nets.TwinCritic`), Adam is the fused kernel, the Polyak update is one ``_foreach_lerp_``,
+the actor's backward pass skips the critic's weight gradients (``backward(inputs=...)``), and no loss is read
+back to the host inside the loop.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+
+from deep.agents.nets import Actor, TwinCritic
+
+
+@dataclass
+class TD3Config:
+    """Hyper-parameters. TD3 table (CleanRL defaults) first, then the M2TD3 table's extra entries."""
+
+    learning_rate: float = 3e-4
+    gamma: float = 0.99
+    tau: float = 0.005
+    policy_noise: float = 0.2  # target smoothing std, in units of the action half-range
+    exploration_noise: float = 0.1  # behaviour noise std, in units of the action half-range
+    learning_starts: int = 25_000  # uniform random actions (and nature actions) before this step
+    policy_frequency: int = 2
+    batch_size: int | None = None  # None: the method's table (256 TD3 table, 100 M2TD3 table)
+    noise_clip: float = 0.5
+    hidden: int = 256
+    buffer_size: int = 1_000_000
+    # M2TD3 table (Tanabe et al. 2022; used by M2TD3 and Oracle-M2TD3).
+    hatomega_num: int = 5
+    hatomega_lr: float = 3e-4
+    omega_std_rate: float = 1.0  # behaviour noise on omega: std = rate * (high - low) / 2, decayed linearly ...
+    min_omega_std_rate: float = 0.1  # ... to this rate over the run
+    omega_noise_rate: float = 0.2  # target smoothing on omega, same units
+    noise_clip_omega_rate: float = 0.5
+    hatomega_distance: float = 0.1  # restart one of two candidates closer than this (L1, normalised units)
+    minimum_prob: float = 0.05  # restart a candidate whose selection probability falls below this
+
+    def __post_init__(self) -> None:
+        positive = ("learning_rate", "tau", "policy_frequency", "hidden", "buffer_size", "hatomega_num", "hatomega_lr")
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        if self.batch_size is not None and not self.batch_size > 0:
+            raise ValueError(f"batch_size must be > 0, got {self.batch_size!r}")
+        if not 0 <= self.gamma < 1:
+            raise ValueError(f"gamma must be in [0, 1), got {self.gamma!r}")
+        if self.learning_starts < 0:
+            raise ValueError(f"learning_starts must be >= 0, got {self.learning_starts!r}")
+
+
+def make_adam(params: list[torch.nn.Parameter], lr: float, maximize: bool = False) -> torch.optim.Adam:
+    """Adam with the fused kernel (one launch for all tensors) on CPU and CUDA."""
+    return torch.optim.Adam(params, lr=lr, fused=True, maximize=maximize)
+
+
+def frozen_copy(module: torch.nn.Module) -> torch.nn.Module:
+    """A target network: a deep copy that autograd never tracks."""
+    target = copy.deepcopy(module)
+    for p in target.parameters():
+        p.requires_grad_(False)
+    return target
+
+
+class TD3:
+    """Actor ``mu(o)`` on ``[low, high]`` and twin critic ``Q_j(o, a, cond)`` with targets and optimisers."""
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        low: torch.Tensor,
+        high: torch.Tensor,
+        cfg: TD3Config,
+        device: torch.device,
+        cond_dim: int = 0,
+    ) -> None:
+        self.cfg = cfg
+        self.low, self.high = low.to(device), high.to(device)
+        self.actor = Actor(obs_dim, act_dim, low, high, cfg.hidden).to(device)
+        self.critic = TwinCritic(obs_dim + act_dim + cond_dim, cfg.hidden).to(device)
+        self.actor_target = frozen_copy(self.actor)
+        self.critic_target = frozen_copy(self.critic)
+        self.actor_params = list(self.actor.parameters())
+        self.actor_opt = make_adam(self.actor_params, cfg.learning_rate)
+        self.critic_opt = make_adam(list(self.critic.parameters()), cfg.learning_rate)
+        self._online = self.actor_params + list(self.critic.parameters())
+        self._target = list(self.actor_target.parameters()) + list(self.critic_target.parameters())
+        self.noise_scale = (cfg.policy_noise * self.actor.scale, cfg.noise_clip * self.actor.scale)
+
+    @torch.no_grad()
+    def target_action(self, next_obs: torch.Tensor) -> torch.Tensor:
+        """``a' = clip(mu_targ(o') + clip(eps, -c, c) scale, low, high)`` (TD3 target policy smoothing)."""
+        std, clip = self.noise_scale
+        noise = torch.randn(next_obs.shape[0], self.low.shape[0], device=next_obs.device).mul_(std)
+        noise = torch.maximum(torch.minimum(noise, clip), -clip)
+        return torch.maximum(torch.minimum(self.actor_target(next_obs).add_(noise), self.high), self.low)
+
+    @torch.no_grad()
+    def td_target(self, rew: torch.Tensor, not_done: torch.Tensor, next_x: torch.Tensor) -> torch.Tensor:
+        """``y = r + gamma (1 - terminated) min_j Q_targ_j(next_x)``, shape ``(B, 1)``."""
+        return torch.addcmul(rew, not_done, self.critic_target(next_x).amin(0), value=self.cfg.gamma)
+
+    def critic_step(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        """One Adam step on ``sum_j mean((Q_j(x) - y)^2)``; returns the loss (detached, on device)."""
+        q = self.critic(x)
+        loss = F.mse_loss(q, y.expand_as(q), reduction="sum") / y.shape[0]
+        self.critic_opt.zero_grad()
+        loss.backward()
+        self.critic_opt.step()
+        return loss.detach()
+
+    def actor_step(self, loss: torch.Tensor, extra: list[torch.nn.Parameter] | None = None) -> None:
+        """Backpropagate ``loss`` into the actor (and ``extra`` parameters) only, then step the actor's Adam."""
+        self.actor_opt.zero_grad()
+        loss.backward(inputs=self.actor_params + (extra or []))
+        self.actor_opt.step()
+
+    def soft_update(self) -> None:
+        """Polyak averaging of both targets: ``theta' <- theta' + tau (theta - theta')``."""
+        torch._foreach_lerp_(self._target, self._online, self.cfg.tau)
+
+    def state_dict(self) -> dict:
+        return {
+            name: getattr(self, name).state_dict()
+            for name in ("actor", "critic", "actor_target", "critic_target", "actor_opt", "critic_opt")
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        for name, value in state.items():
+            getattr(self, name).load_state_dict(value)
