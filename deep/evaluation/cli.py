@@ -1,0 +1,99 @@
+"""``tcmdp evaluate RUN_DIR --protocol static|fixed|tc-worst|all``: the paper's evaluation protocols on a run.
+
+Results go to ``RUN_DIR/eval/{static,fixed,tc_worst}.json`` (with the settings they were computed under);
+each protocol resumes from its partial results, and a protocol already finished with the same settings is
+not redone.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+PROTOCOLS = ("static", "fixed", "tc-worst")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("run_dir", type=Path, help="a 'tcmdp train' run directory")
+    parser.add_argument("--protocol", default="all", help=f"one of {', '.join(PROTOCOLS)}, all (default all)")
+    parser.add_argument("--step", type=int, default=None, help="evaluate agents/agent-STEP.pt (default: the latest)")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--seed", type=int, default=0)
+    g = parser.add_argument_group("static")
+    g.add_argument("--grid-size", type=int, default=10, help="points per psi dimension (default 10)")
+    g.add_argument("--episodes", type=int, default=5, help="episodes per grid point (default 5)")
+    g.add_argument("--n-envs", type=int, default=50, help="sub-envs stepped together (default 50)")
+    g = parser.add_argument_group("fixed adversaries")
+    g.add_argument("--fixed-radius", type=float, default=0.1, help="L of the schedules (default 0.1)")
+    g.add_argument("--horizon", type=int, default=1000, help="episode length (default 1000)")
+    g.add_argument("--fixed-episodes", type=int, default=10, help="episodes per schedule (default 10)")
+    g = parser.add_argument_group("tc worst case")
+    g.add_argument("--adversary-steps", type=int, default=5_000_000, help="adversary training steps (paper: 5M)")
+    g.add_argument("--adversary-radius", type=float, default=0.001, help="L of the adversary's ball (default 0.001)")
+    g.add_argument("--adversary-episodes", type=int, default=10, help="evaluation episodes (default 10)")
+
+
+def protocols_of(name: str) -> tuple[str, ...]:
+    if name == "all":
+        return PROTOCOLS
+    if name not in PROTOCOLS:
+        raise ValueError(f"protocol must be one of {[*PROTOCOLS, 'all']}, got {name!r}")
+    return (name,)
+
+
+def evaluate_run(args: argparse.Namespace, progress: bool = True) -> dict[str, dict]:
+    """Run the requested protocols on ``args.run_dir``; returns ``{protocol: result}``."""
+    protocols = protocols_of(args.protocol)
+    run_dir: Path = args.run_dir
+    if not (run_dir / "config.json").is_file():
+        raise ValueError(f"run_dir {str(run_dir)!r} has no config.json (is it a 'tcmdp train' output?)")
+    agent_file = run_dir / ("checkpoint.pt" if args.step is None else f"agents/agent-{args.step:09d}.pt")
+    if not agent_file.is_file():
+        raise ValueError(f"run_dir {str(run_dir)!r} has no checkpoint {agent_file.name!r} to evaluate")
+
+    from deep.evaluation.fixed import evaluate_fixed
+    from deep.evaluation.policy import batched_policy
+    from deep.evaluation.static import evaluate_static
+    from deep.evaluation.tc_worst import AdversaryConfig, evaluate_tc_worst
+    from deep.train import load_agent
+
+    agent, env = load_agent(run_dir, args.step, args.device)
+    env.close()
+    spec = agent.method
+    env_name = json.loads((run_dir / "config.json").read_text())["env"]
+    policy = batched_policy(agent.core.actor, args.device)
+    out = run_dir / "eval"
+    results: dict[str, dict] = {}
+    for protocol in protocols:
+        if protocol == "static":
+            results[protocol] = evaluate_static(
+                env_name, spec.variant, policy, out / "static.json", args.grid_size, args.episodes, args.n_envs,
+                args.seed, progress=progress,
+            )  # fmt: skip
+            r = results[protocol]
+            print(f"static: worst {r['worst']:.1f} at psi={r['worst_psi']}, average {r['average']:.1f}")
+        elif protocol == "fixed":
+            results[protocol] = evaluate_fixed(
+                env_name, spec.variant, policy, out / "fixed.json", radius=args.fixed_radius, horizon=args.horizon,
+                episodes=args.fixed_episodes, seed=args.seed, progress=progress,
+            )  # fmt: skip
+            means = {k: round(v["mean"], 1) for k, v in results[protocol]["schedules"].items()}
+            print(f"fixed adversaries: {means}")
+        else:
+            adv = AdversaryConfig(
+                steps=args.adversary_steps, radius=args.adversary_radius, eval_episodes=args.adversary_episodes,
+                seed=args.seed,
+            )  # fmt: skip
+            results[protocol] = evaluate_tc_worst(
+                env_name, spec.variant, policy, out / "tc_worst.json", adv, args.device, progress
+            )
+            r = results[protocol]
+            print(f"tc worst case: {r['mean']:.1f} ± {r['std']:.1f} after {adv.steps} adversary steps")
+    return results
+
+
+def main(args: argparse.Namespace) -> int:
+    evaluate_run(args)
+    print(f"results in {args.run_dir / 'eval'}")
+    return 0

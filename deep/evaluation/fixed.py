@@ -1,0 +1,87 @@
+"""Fixed-adversary protocol: the five schedules of DESIGN section 3 move psi during the episode.
+
+For each schedule (random, cosine, linear, exponential, logarithmic) with ``L = radius`` (0.1 in the paper),
+psi_0 ~ U(Psi), ``horizon``-step episodes (1000), ``episodes`` episodes (10) with the deterministic policy.
+The episodes of one schedule run side by side in a vector env; episode ``e`` is seeded ``seed + e``, and the
+env seeds its schedule from that seed, so the psi paths are those of ``tcmdp``'s own schedules.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+from tqdm import tqdm
+
+from deep.envs import make_env
+from deep.evaluation.policy import Partial, finished
+from tcmdp import Ball
+from tcmdp.io import atomic_write_json
+from tcmdp.schedules import FIXED_ADVERSARIES
+
+
+def run_schedule(
+    env_name: str,
+    variant: str,
+    policy: Callable[[np.ndarray], np.ndarray],
+    schedule: str,
+    radius: float,
+    horizon: int,
+    episodes: int,
+    seed: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Returns of ``episodes`` episodes against ``schedule``, and the psi path of each, ``(episodes, horizon + 1, d)``
+    (a terminated episode's path holds its last psi to the end)."""
+    make = functools.partial(
+        make_env, env_name, nature="schedule", schedule=schedule, ball=Ball(radius), variant=variant,
+        max_episode_steps=horizon,
+    )  # fmt: skip
+    vec = gym.vector.SyncVectorEnv([make] * episodes)
+    obs, info = vec.reset(seed=[seed + e for e in range(episodes)])
+    paths = [info["psi"].copy()]
+    total = np.zeros(episodes)
+    running = np.ones(episodes, dtype=bool)
+    while running.any():
+        obs, reward, terminated, truncated, info = vec.step(policy(obs))
+        total += np.where(running, reward, 0.0)
+        paths.append(np.where(running[:, None], info["psi"], paths[-1]))
+        running &= ~(terminated | truncated)
+    vec.close()
+    return total, np.stack(paths, axis=1)
+
+
+def evaluate_fixed(
+    env_name: str,
+    variant: str,
+    policy: Callable[[np.ndarray], np.ndarray],
+    out: Path,
+    schedules: Sequence[str] = FIXED_ADVERSARIES,
+    radius: float = 0.1,
+    horizon: int = 1000,
+    episodes: int = 10,
+    seed: int = 0,
+    progress: bool = True,
+) -> dict:
+    """Run (or resume, schedule by schedule) the fixed-adversary protocol and write ``out``; returns the result."""
+    for name in schedules:
+        if name not in FIXED_ADVERSARIES:
+            raise ValueError(f"schedule must be one of {list(FIXED_ADVERSARIES)}, got {name!r}")
+    settings = {"schedules": list(schedules), "radius": radius, "horizon": horizon, "episodes": episodes, "seed": seed}
+    done = finished(out, settings)
+    if done is not None:
+        return done
+    partial = Partial(out.with_suffix(".partial.json"), settings)
+    for name in tqdm(schedules, desc="fixed adversaries", unit="schedule", disable=not progress):
+        if name not in partial.done:
+            returns, paths = run_schedule(env_name, variant, policy, name, radius, horizon, episodes, seed)
+            partial.save(name, {
+                "returns": returns.tolist(), "mean": float(returns.mean()), "std": float(returns.std()),
+                "psi_path_episode0": paths[0].tolist(),
+            })  # fmt: skip
+    result = {"protocol": "fixed", "settings": settings, "schedules": {n: partial.done[n] for n in schedules}}
+    atomic_write_json(out, result)
+    partial.finish()
+    return result

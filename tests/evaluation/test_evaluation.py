@@ -1,0 +1,122 @@
+import argparse
+import json
+
+import numpy as np
+import pytest
+
+from deep.envs import make_env
+from deep.envs.parametric import stream_rng
+from deep.evaluation.cli import evaluate_run
+from deep.evaluation.fixed import run_schedule
+from deep.evaluation.policy import Partial
+from deep.evaluation.static import evaluate_static
+from deep.evaluation.tc_worst import AdversaryConfig, TCWorstCase, evaluate_tc_worst
+from deep.train import TrainConfig, Trainer
+from tcmdp import Ball, make_schedule, param_space
+from tcmdp.schedules import FIXED_ADVERSARIES
+
+
+def pd_policy(obs: np.ndarray) -> np.ndarray:
+    """A scripted Pendulum controller: torque against the angle and the angular velocity."""
+    cos, sin, thdot = obs[:, 0], obs[:, 1], obs[:, 2]
+    return np.clip(-2.0 * np.arctan2(sin, cos) - 0.5 * thdot, -2.0, 2.0)[:, None].astype(np.float32)
+
+
+def one_episode(psi, seed, steps):
+    env = make_env("Pendulum-v1", max_episode_steps=steps)
+    obs, _ = env.reset(seed=seed, options={"psi": psi})
+    total, done = 0.0, False
+    while not done:
+        obs, r, terminated, truncated, _ = env.step(pd_policy(obs[None])[0])
+        total += r
+        done = terminated or truncated
+    return total
+
+
+def test_static_worst_case_is_the_min_of_per_point_means(tmp_path):
+    result = evaluate_static(
+        "Pendulum-v1", "vanilla", pd_policy, tmp_path / "static.json", grid_size=2, episodes=2, n_envs=3, seed=5,
+        max_episode_steps=40, progress=False,
+    )  # fmt: skip
+    grid = param_space("Pendulum-v1").grid(2)
+    assert np.allclose(result["psi"], grid)
+    brute = np.array([[one_episode(psi, 5 + e * len(grid) + j, 40) for e in range(2)] for j, psi in enumerate(grid)])
+    np.testing.assert_allclose(result["returns"], brute, rtol=1e-6)
+    means = brute.mean(axis=1)
+    assert result["worst"] == pytest.approx(means.min())
+    assert result["average"] == pytest.approx(means.mean())
+    assert result["worst_psi"] == grid[np.argmin(means)].tolist()
+    assert not (tmp_path / "static.partial.json").exists()
+
+
+def test_static_resumes_from_partial_results(tmp_path):
+    out = tmp_path / "static.json"
+    settings = {"grid_size": 2, "episodes": 1, "seed": 0, "max_episode_steps": 10}
+    Partial(out.with_suffix(".partial.json"), settings).save("0", [[-1.0], [-2.0]])  # first chunk "done"
+    result = evaluate_static(
+        "Pendulum-v1", "vanilla", pd_policy, out, grid_size=2, episodes=1, n_envs=2, seed=0, max_episode_steps=10,
+        progress=False,
+    )  # fmt: skip
+    assert result["returns"][:2] == [[-1.0], [-2.0]]
+    assert result["returns"][2][0] == pytest.approx(one_episode(param_space("Pendulum-v1").grid(2)[2], 2, 10))
+
+
+@pytest.mark.parametrize("name", FIXED_ADVERSARIES)
+def test_fixed_adversaries_follow_tcmdp_schedules(name):
+    space = param_space("Pendulum-v1")
+    _, paths = run_schedule("Pendulum-v1", "vanilla", pd_policy, name, 0.1, 30, episodes=2, seed=3)
+    for e in range(2):
+        schedule = make_schedule(name, space, ball=Ball(0.1), horizon=30)
+        schedule.reset(stream_rng(3 + e, 1))
+        np.testing.assert_allclose(paths[e], schedule.trajectory(31))
+
+
+def test_tc_worst_adversary_trains_keeps_its_curve_and_resumes(tmp_path):
+    cfg = AdversaryConfig(steps=420, radius=0.01, eval_episodes=2, checkpoint_every=100, seed=1)
+    cfg.td3.batch_size = 32
+    result = evaluate_tc_worst("Pendulum-v1", "vanilla", pd_policy, tmp_path / "tc_worst.json", cfg, progress=False)
+    # Pendulum episodes last 200 steps: two finished during training, each with the agent's return.
+    assert [c["step"] for c in result["curve"]] == [200, 400]
+    assert all(-200 * 16.3 <= c["return"] <= 0 for c in result["curve"])
+    assert len(result["returns"]) == 2 and result["mean"] == pytest.approx(np.mean(result["returns"]))
+    again = TCWorstCase("Pendulum-v1", "vanilla", pd_policy, cfg, tmp_path / "tc_worst_state.pt")
+    assert again.step == 420  # restored from the checkpoint, nothing left to train
+    assert again.train(progress=False) == result["curve"]
+
+
+def tiny_run(path, method="TD3"):
+    cfg = TrainConfig(env="Pendulum-v1", method=method, steps=60, checkpoint_every=60, log_every=30, seed=0)
+    cfg.td3.learning_starts = 30
+    cfg.td3.batch_size = 16
+    Trainer(cfg, path, progress=False).run()
+    return path
+
+
+def eval_args(run_dir, protocol="all", **kw):
+    base = dict(
+        run_dir=run_dir, protocol=protocol, step=None, device="cpu", seed=0, grid_size=2, episodes=1, n_envs=4,
+        fixed_radius=0.1, horizon=20, fixed_episodes=2, adversary_steps=40, adversary_radius=0.001,
+        adversary_episodes=1,
+    )  # fmt: skip
+    return argparse.Namespace(**(base | kw))
+
+
+def test_evaluate_cli_writes_every_protocol_and_skips_finished_ones(tmp_path, capsys):
+    run = tiny_run(tmp_path / "run")
+    results = evaluate_run(eval_args(run), progress=False)
+    assert set(results) == {"static", "fixed", "tc-worst"}
+    for name in ("static", "fixed", "tc_worst"):
+        assert json.loads((run / "eval" / f"{name}.json").read_text())["protocol"] in ("static", "fixed", "tc-worst")
+    before = (run / "eval" / "static.json").stat().st_mtime_ns
+    evaluate_run(eval_args(run, "static"), progress=False)
+    assert (run / "eval" / "static.json").stat().st_mtime_ns == before  # finished: not redone
+
+
+def test_evaluate_bad_input(tmp_path):
+    with pytest.raises(ValueError, match="has no config.json"):
+        evaluate_run(eval_args(tmp_path))
+    (tmp_path / "config.json").write_text(json.dumps({"env": "Pendulum-v1", "method": "TD3", "seed": 0}))
+    with pytest.raises(ValueError, match="has no checkpoint 'checkpoint.pt'"):
+        evaluate_run(eval_args(tmp_path))
+    with pytest.raises(ValueError, match="protocol must be one of .*got 'worst'"):
+        evaluate_run(eval_args(tmp_path, "worst"))
