@@ -18,12 +18,16 @@ one call.
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import os
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.vector.utils import iterate
 
 from deep.envs.factory import make_env
 
@@ -51,39 +55,106 @@ def pin_psis(vec: gym.vector.VectorEnv, psis: object) -> None:
     vec.set_attr("fixed_psi", list(pts))
 
 
+def _step_slice(envs: list[gym.Env], ids: np.ndarray, actions: list, obs: np.ndarray, total: np.ndarray) -> np.ndarray:
+    """Step ``envs[ids[k]]`` with ``actions[k]``; write its observation into ``obs``, add its reward to
+    ``total``; returns which episodes ended (terminated or truncated)."""
+    done = np.zeros(len(ids), dtype=bool)
+    for k, i in enumerate(ids.tolist()):
+        obs[i], reward, terminated, truncated, _ = envs[i].step(actions[k])
+        total[i] += reward
+        done[k] = terminated or truncated
+    return done
+
+
+def run_episodes(
+    vec: gym.vector.SyncVectorEnv,
+    policy: Callable[[np.ndarray], np.ndarray],
+    seeds: list[int],
+    pool: ThreadPoolExecutor | None = None,
+    threads: int = 1,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One episode in each of the first ``len(seeds)`` sub-envs (``reset(seed=seeds[i])``, psi as pinned):
+    their undiscounted returns and lengths.
+
+    Only the running episodes are stepped, and ``policy`` sees only their observations: each step takes one
+    policy call on the running rows, then each running sub-env's own (fully wrapped) ``step``, so an episode
+    is exactly the one ``make_env`` gives one at a time whenever ``policy``'s rows do not depend on the
+    batch. With ``threads`` = T > 1 the running sub-envs are split into T contiguous slices, the main thread
+    stepping the first and ``pool`` (T - 1 workers) the others, concurrently: MuJoCo releases the GIL inside
+    ``mj_step``, which dominates a step, so the threads overlap.
+    """
+    envs = vec.envs[: len(seeds)]
+    obs = np.stack([env.reset(seed=s)[0] for env, s in zip(envs, seeds)])
+    total, length = np.zeros(len(envs)), np.zeros(len(envs), dtype=int)
+    running = np.arange(len(envs))
+    if threads > 1 and pool is None:
+        raise ValueError(f"threads={threads} needs a pool of {threads - 1} worker threads, got pool=None")
+    while len(running):
+        actions = list(iterate(vec.action_space, policy(obs[running])))
+        slices = np.array_split(np.arange(len(running)), min(threads, len(running)))
+        parts = [(envs, running[s], [actions[k] for k in s], obs, total) for s in slices]
+        futures = [pool.submit(_step_slice, *part) for part in parts[1:]]
+        done = np.concatenate([_step_slice(*parts[0])] + [f.result() for f in futures])
+        length[running] += 1
+        running = running[~done]
+    return total, length
+
+
+def default_threads() -> int:
+    """Threads for :func:`evaluate_psis`: the CPU cores this process may run on."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
 def evaluate_psis(
     vec: gym.vector.VectorEnv,
     policy: Callable[[np.ndarray], np.ndarray],
     psis: object,
     episodes: int = 1,
     seed: int = 0,
+    threads: int | None = None,
 ) -> np.ndarray:
     """Undiscounted return of ``policy`` at each psi, shape ``(len(psis), episodes)``.
 
-    ``policy`` maps a batch of observations ``(n_envs, obs_dim)`` to a batch of actions. Points run in batches
-    of ``vec.num_envs`` (the last batch padded with its last point, whose extra results are dropped); episode
-    ``e`` at point ``j`` is seeded ``seed + e * len(psis) + j``, so results do not depend on ``n_envs`` or on
-    the vector mode. A sub-env whose episode ended keeps being stepped (gymnasium autoresets it) until the
-    batch's last episode ends; those steps are not counted.
+    ``policy`` maps a batch of observations ``(n, obs_dim)`` to a batch of actions. Points run in batches
+    of ``vec.num_envs``; episode ``e`` at point ``j`` is seeded ``seed + e * len(psis) + j``, so results do
+    not depend on ``n_envs``, on the vector mode or on ``threads`` (given a policy whose rows do not depend
+    on the batch). A ``SyncVectorEnv`` runs through :func:`run_episodes` (only running episodes stepped,
+    ``threads`` threads, default :func:`default_threads`); any other vector env through its own ``step``,
+    the last batch padded with its last point and a finished sub-env stepped on (autoreset) until the
+    batch's last episode ends.
     """
     pts = np.asarray(psis, dtype=float)
     if pts.ndim != 2:
         raise ValueError(f"psis must have shape (n_points, d), got shape {pts.shape}")
     if int(episodes) != episodes or episodes < 1:
         raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
+    threads = default_threads() if threads is None else threads
+    if int(threads) != threads or threads < 1:
+        raise ValueError(f"threads must be a positive integer, got {threads!r}")
     n, n_envs = len(pts), vec.num_envs
     out = np.zeros((n, int(episodes)))
-    for start in range(0, n, n_envs):
-        idx = np.minimum(np.arange(start, start + n_envs), n - 1)
-        pin_psis(vec, pts[idx])
-        for e in range(int(episodes)):
-            obs, _ = vec.reset(seed=[int(seed + e * n + j) for j in idx])
-            total = np.zeros(n_envs)
-            running = np.ones(n_envs, dtype=bool)
-            while running.any():
-                obs, reward, terminated, truncated, _ = vec.step(policy(obs))
-                total += np.where(running, reward, 0.0)
-                running &= ~(terminated | truncated)
+    direct = isinstance(vec, gym.vector.SyncVectorEnv)
+    with ThreadPoolExecutor(int(threads) - 1) if direct and threads > 1 else contextlib.nullcontext() as pool:
+        for start in range(0, n, n_envs):
+            idx = np.minimum(np.arange(start, start + n_envs), n - 1)
             keep = idx >= start + np.arange(n_envs)  # False on the padding copies of the last point
-            out[idx[keep], e] = total[keep]
+            pin_psis(vec, pts[idx])
+            for e in range(int(episodes)):
+                seeds = [int(seed + e * n + j) for j in idx[keep]]
+                if direct:
+                    out[idx[keep], e] = run_episodes(vec, policy, seeds, pool, int(threads))[0]
+                else:
+                    out[idx[keep], e] = _vector_returns(vec, policy, [int(seed + e * n + j) for j in idx])[keep]
     return out
+
+
+def _vector_returns(vec: gym.vector.VectorEnv, policy: Callable[[np.ndarray], np.ndarray], seeds: list[int]):
+    """One episode per sub-env through the vector env's own ``reset``/``step``: the returns."""
+    obs, _ = vec.reset(seed=seeds)
+    total = np.zeros(vec.num_envs)
+    running = np.ones(vec.num_envs, dtype=bool)
+    while running.any():
+        obs, reward, terminated, truncated, _ = vec.step(policy(obs))
+        total += np.where(running, reward, 0.0)
+        running &= ~(terminated | truncated)
+    return total

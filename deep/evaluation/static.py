@@ -2,7 +2,14 @@
 
 For each grid point ``psi_j``, ``episodes`` episodes with the deterministic policy; the point's score is its
 mean return ``m_j``. Worst case ``min_j m_j``, average ``mean_j m_j`` (DESIGN section 5). The grid runs in
-batches of ``n_envs`` sub-envs of a gymnasium vector env with one batched policy call per step.
+batches of ``n_envs`` sub-envs of a gymnasium vector env with one batched policy call per step
+(:func:`deep.envs.vector.evaluate_psis`, sub-envs stepped by ``threads`` threads).
+
+A float32 matrix product over a batch sums in another order than over one row, so a plain batched forward
+gives actions a few ulp away from one-observation forwards, and Hopper's contacts amplify that into
+different returns: the numbers would depend on ``n_envs``. :func:`rowwise_policy` is the batched actor whose
+every row equals its one-observation forward, bit for bit, so the grid's numbers are those of evaluating one
+episode at a time, whatever the batching.
 """
 
 from __future__ import annotations
@@ -11,6 +18,9 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+import torch
+import torch.nn.functional as F
+from torch.overrides import TorchFunctionMode
 from tqdm import tqdm
 
 from deep.envs import make_vector_env
@@ -18,6 +28,42 @@ from deep.envs.vector import evaluate_psis
 from deep.evaluation.policy import Partial, finished
 from tcmdp.io import atomic_write_json
 from tcmdp.spaces import param_space
+
+# Below this many multiply-adds per row ATen's bmm takes a naive loop instead of BLAS (aten/src/ATen/native/
+# LinearAlgebra.cpp, baddbmm_with_gemm_), which sums in yet another order; such layers go row by row.
+_BMM_NAIVE_BELOW = 400
+
+
+class _RowwiseLinear(TorchFunctionMode):
+    """``F.linear`` on a batch ``(n, k)`` as n one-row products (a batched matmul with one row per matrix),
+    which BLAS computes exactly as it computes the product of a single ``(1, k)`` row."""
+
+    def __torch_function__(self, func, types, args=(), kwargs=None):
+        kwargs = kwargs or {}
+        if func is not F.linear:
+            return func(*args, **kwargs)
+        x, weight = args[0], args[1]
+        bias = args[2] if len(args) > 2 else kwargs.get("bias")
+        if x.ndim != 2 or len(x) == 1:
+            return func(*args, **kwargs)
+        if weight.shape[0] * weight.shape[1] < _BMM_NAIVE_BELOW:
+            return torch.cat([func(row, weight, bias) for row in x.split(1)])
+        rows, w = x[:, None, :], weight.T.expand(len(x), -1, -1)
+        out = torch.bmm(rows, w) if bias is None else torch.baddbmm(bias.expand(len(x), 1, -1), rows, w)
+        return out[:, 0]
+
+
+def rowwise_policy(actor: torch.nn.Module, device: torch.device | str = "cpu") -> Callable[[np.ndarray], np.ndarray]:
+    """``obs (n, obs_dim) -> mu(obs) (n, act_dim)`` in one forward whose row ``i`` is bit-identical to
+    ``actor(obs[i:i+1])`` (``Agent.policy``) for an actor made of ``nn.Linear`` layers and element-wise maps."""
+    device = torch.device(device)
+
+    def policy(obs: np.ndarray) -> np.ndarray:
+        with torch.inference_mode(), _RowwiseLinear():
+            x = torch.as_tensor(np.asarray(obs, dtype=np.float32), device=device)
+            return actor(x).cpu().numpy()
+
+    return policy
 
 
 def evaluate_static(
