@@ -73,6 +73,8 @@ class M2TD3Agent(Agent):
         for i in sorted(restart):
             self._restart(i)
         self.restarts += len(restart)
+        with torch.no_grad():
+            self.prob.div_(self.prob.sum())
         hat, prob = self.candidates(), self.prob.cpu().numpy().astype(float)
         k = self.rng.choice(len(prob), p=prob / prob.sum())
         frac = min(1.0, step / max(1, total_steps))

@@ -1,0 +1,100 @@
+"""The TD3 core's pieces: batched twin critic, torch TC step rule, replay buffer, TC-M2TD3 adversary, M2TD3."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from agents_helpers import tiny_config, train
+from hypothesis import given
+from hypothesis import strategies as st
+
+from deep.agents import ReplayBuffer
+from deep.agents.nets import TwinCritic
+from deep.agents.psi import TorchStep
+from tcmdp import PARAM_SPACES, Ball
+
+
+def test_twin_critic_is_two_independent_mlps():
+    torch.manual_seed(0)
+    critic = TwinCritic(5, hidden=8)
+    x = torch.randn(7, 5)
+    q = critic(x)
+    assert q.shape == (2, 7, 1)
+    for j in range(2):
+        h = torch.relu(x @ critic.w1[j] + critic.b1[j])
+        h = torch.relu(h @ critic.w2[j] + critic.b2[j])
+        torch.testing.assert_close(q[j], h @ critic.w3[j] + critic.b3[j])
+    torch.testing.assert_close(critic.q1(x), q[0])
+    assert not torch.allclose(q[0], q[1])  # independently initialised
+
+
+@given(
+    norm=st.sampled_from(["inf", "2"]),
+    units=st.sampled_from(["normalized", "raw"]),
+    radius=st.floats(0.0, 0.7),
+    seed=st.integers(0, 10_000),
+)
+def test_torch_step_matches_ball_step(norm, units, radius, seed):
+    space, ball = PARAM_SPACES["Hopper-v5"], Ball(radius, norm, units)
+    rng = np.random.default_rng(seed)
+    psi = space.sample_uniform(rng, 16)
+    x = rng.uniform(-1.3, 1.3, (16, 3))
+    expected = space.normalize(ball.step(space, psi, ball.action_to_b(x, 3)))
+    got = TorchStep(ball, space, torch.device("cpu"))(torch.tensor(space.normalize(psi)), torch.tensor(x))
+    np.testing.assert_allclose(got.numpy(), expected, atol=1e-6)
+
+
+def test_buffer_stores_psi_pairs_and_wraps():
+    space = PARAM_SPACES["Pendulum-v1"]
+    buf = ReplayBuffer(4, obs_dim=3, act_dim=1, space=space, device=torch.device("cpu"))
+    for i in range(6):
+        psi, psi_next = space.low + 0.1 * i, space.low + 0.1 * i + 0.05
+        buf.add(np.full(3, i), [i], np.zeros(2), float(i), i == 5, psi, psi_next, np.full(3, i + 1))
+    assert buf.size == 4 and buf.pos == 2
+    assert sorted(buf.storage[:, buf.slices["rew"]].flatten().tolist()) == [2.0, 3.0, 4.0, 5.0]
+    torch.manual_seed(0)
+    b = buf.sample(64)
+    i = b.rew.flatten()
+    torch.testing.assert_close(b.obs, i[:, None].expand(-1, 3))
+    torch.testing.assert_close(b.next_obs, i[:, None].expand(-1, 3) + 1)
+    torch.testing.assert_close(b.not_done.flatten(), (i != 5).float())
+    torch.testing.assert_close(b.u, torch.tensor(space.normalize(space.low + 0.1 * i[:, None].numpy())).float())
+    torch.testing.assert_close(b.u_next - b.u, torch.full((64, 2), 0.05 / 1.5))
+    state = buf.state_dict()
+    again = ReplayBuffer(4, 3, 1, space, torch.device("cpu"))
+    again.load_state_dict(state)
+    assert torch.equal(again.storage, buf.storage) and (again.pos, again.size) == (2, 4)
+    with pytest.raises(ValueError, match="buffer_size must be > 0, got 0"):
+        ReplayBuffer(0, 3, 1, space, torch.device("cpu"))
+
+
+def test_tc_m2td3_adversary_is_trained_and_lowers_q(tmp_path):
+    cfg = tiny_config(method="TC-M2TD3", steps=600, radius=0.5, learning_starts=200)
+    trainer = train(cfg, tmp_path / "run", callback=None)
+    agent = trainer.agent
+    fresh = train(tiny_config(method="TC-M2TD3", steps=1, radius=0.5), tmp_path / "fresh").agent
+    for trained, initial in zip(agent.adversary.parameters(), fresh.adversary.parameters()):
+        assert not torch.equal(trained, initial)  # same seed, so only training changed them
+    torch.manual_seed(1)
+    b = trainer.buffer.sample(512)
+    with torch.no_grad():
+        a = agent.core.actor(b.obs)
+        u_adv = agent.step_u(b.u, agent.adversary_x(b.obs, a, b.u))
+        q_adv = agent.core.critic.q1(torch.cat([b.obs, a, u_adv], 1)).mean()
+        q_zero = agent.core.critic.q1(torch.cat([b.obs, a, b.u], 1)).mean()  # b = 0: psi stays
+    assert q_adv < q_zero
+
+
+def test_m2td3_candidates_move_and_choose_episode_psi(tmp_path):
+    trainer = train(tiny_config(method="M2TD3", steps=500, learning_starts=100), tmp_path)
+    agent = trainer.agent
+    prob = agent.prob.numpy()
+    assert prob.shape == (5,) and abs(prob.sum() - 1) < 1e-5
+    assert np.all((agent.candidates() > 0) & (agent.candidates() < 1))
+    assert 0 < agent._t.sum() <= (trainer.updates + 1) // 2  # one candidate step per delayed update (restarts reset)
+    psi = agent.episode_psi(trainer.step, trainer.cfg.steps)
+    assert trainer.info.space.contains(psi)
+    b = trainer.buffer
+    psi_buf = b.storage[: b.size, b.slices["psi"]].numpy()
+    assert len(np.unique(psi_buf.round(6), axis=0)) == trainer.episodes + 1  # one omega per episode
