@@ -77,8 +77,10 @@ def evaluate_static(
     seed: int = 0,
     max_episode_steps: int | None = None,
     progress: bool = True,
+    threads: int | None = None,
 ) -> dict:
-    """Run (or resume) the static protocol and write ``out`` (JSON); returns the result."""
+    """Run (or resume) the static protocol and write ``out`` (JSON); returns the result. ``threads``: sub-env
+    stepping threads (default: the cores); it changes the speed, never the numbers."""
     settings = {"grid_size": grid_size, "episodes": episodes, "seed": seed, "max_episode_steps": max_episode_steps}
     done = finished(out, settings)
     if done is not None:
@@ -97,7 +99,7 @@ def evaluate_static(
             if key not in partial.done:
                 # Seeds depend on the point's global index, so chunking does not change the numbers.
                 block = np.stack([
-                    evaluate_psis(vec, policy, points, episodes=1, seed=seed + e * len(grid) + start)[:, 0]
+                    evaluate_psis(vec, policy, points, 1, seed + e * len(grid) + start, threads)[:, 0]
                     for e in range(episodes)
                 ], axis=1)  # fmt: skip
                 partial.save(key, block.tolist())
