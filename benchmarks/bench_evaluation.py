@@ -33,6 +33,7 @@ import time
 import warnings
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 import torch
 from tqdm import tqdm
@@ -70,6 +71,23 @@ def one_at_a_time(agent, grid: np.ndarray, seed: int, max_steps: int) -> tuple[n
             done = terminated or truncated
     env.close()
     return returns, lengths
+
+
+def physics_seconds(run) -> float:
+    """Wall seconds spent inside ``mujoco.mj_step`` (the GIL-free physics) while ``run()`` runs."""
+    real, spent = mujoco.mj_step, [0.0]
+
+    def timed(*args, **kwargs):
+        start = time.perf_counter()
+        real(*args, **kwargs)
+        spent[0] += time.perf_counter() - start
+
+    mujoco.mj_step = timed  # gymnasium's MujocoEnv calls it through the module
+    try:
+        run()
+    finally:
+        mujoco.mj_step = real
+    return spent[0]
 
 
 def build_agent(run: str | None, seed: int):
@@ -119,26 +137,33 @@ def main() -> int:
         "vec-plain": vectorised(batched_policy, args.threads),
     }
     reference, lengths = one_at_a_time(agent, grid, args.seed, args.max_steps)  # also warms every code path up
+    physics = physics_seconds(lambda: one_at_a_time(agent, grid, args.seed, args.max_steps))
     times: dict[str, list[float]] = {name: [] for name in configs}
+    cpu: dict[str, list[float]] = {name: [] for name in configs}
     results: dict[str, np.ndarray] = {}
     with tqdm(total=args.repeats * len(configs), desc="rounds", unit="run") as bar:
         for _ in range(args.repeats):
             for name, run in configs.items():
-                start = time.perf_counter()
+                start, start_cpu = time.perf_counter(), time.process_time()
                 results[name] = run()
                 times[name].append(time.perf_counter() - start)
+                cpu[name].append(time.process_time() - start_cpu)
                 bar.update()
     vec.close()
 
     rate = {name: len(grid) / statistics.median(t) for name, t in times.items()}
     steps = int(lengths.sum())
+    us = 1e6 / steps
     print(f"\n{ENV}: {len(grid)} grid points x 1 episode, cap {args.max_steps} steps, mean episode length "
           f"{lengths.mean():.1f} (min {lengths.min()}, max {lengths.max()}); n_envs {vec.num_envs}, "
           f"{args.threads} stepping threads, torch {args.torch_threads} thread(s), {args.repeats} rounds")  # fmt: skip
-    print(f"{'config':<10} {'episodes/s':>11} {'steps/s':>9} {'speed-up':>9}")
+    print(f"{'config':<10} {'episodes/s':>11} {'steps/s':>9} {'speed-up':>9} {'CPU us/step':>12}")
     for name in configs:
         r = rate[name]
-        print(f"{name:<10} {r:11.2f} {r * steps / len(grid):9.0f} {r / rate['one']:8.2f}x")
+        cpu_us = statistics.median(cpu[name]) * us
+        print(f"{name:<10} {r:11.2f} {r * steps / len(grid):9.0f} {r / rate['one']:8.2f}x {cpu_us:12.1f}")
+    print(f"inside mj_step (one pass of 'one', wall): {physics * us:.1f} us/step; 'one' takes "
+          f"{us / rate['one'] * len(grid):.1f} us/step")  # fmt: skip
     exact = [name for name in configs if name != "vec-plain"]
     identical = all(np.array_equal(results[name], reference) for name in exact)
     diff = np.abs(results["vec-plain"] - reference)

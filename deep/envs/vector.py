@@ -81,7 +81,8 @@ def run_episodes(
     is exactly the one ``make_env`` gives one at a time whenever ``policy``'s rows do not depend on the
     batch. With ``threads`` = T > 1 the running sub-envs are split into T contiguous slices, the main thread
     stepping the first and ``pool`` (T - 1 workers) the others, concurrently: MuJoCo releases the GIL inside
-    ``mj_step``, which dominates a step, so the threads overlap.
+    ``mj_step``, which dominates a step, so the threads overlap. The sub-envs are stepped behind the vector
+    env's back: reset ``vec`` before using its own ``step`` again.
     """
     envs = vec.envs[: len(seeds)]
     obs = np.stack([env.reset(seed=s)[0] for env, s in zip(envs, seeds)])

@@ -14,15 +14,6 @@ from tcmdp import Ball, param_space
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
 
 
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    # One-observation forwards on several torch threads are ~50x slower on a loaded 2-core machine.
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 def td3_agent(name, variant="vanilla", seed=0):
     torch.manual_seed(seed)
     env = make_env(name, variant=variant)
