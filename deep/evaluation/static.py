@@ -14,7 +14,8 @@ episode at a time, whatever the batching.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import contextlib
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -66,6 +67,18 @@ def rowwise_policy(actor: torch.nn.Module, device: torch.device | str = "cpu") -
     return policy
 
 
+@contextlib.contextmanager
+def torch_threads_set(n: int | None) -> Iterator[None]:
+    """torch on ``n`` intra-op threads inside the block (None: unchanged), its setting restored after."""
+    before = torch.get_num_threads()
+    if n is not None:
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
 def evaluate_static(
     env_name: str,
     variant: str,
@@ -78,9 +91,14 @@ def evaluate_static(
     max_episode_steps: int | None = None,
     progress: bool = True,
     threads: int | None = None,
+    torch_threads: int | None = 1,
 ) -> dict:
-    """Run (or resume) the static protocol and write ``out`` (JSON); returns the result. ``threads``: sub-env
-    stepping threads (default: the cores); it changes the speed, never the numbers."""
+    """Run (or resume) the static protocol and write ``out`` (JSON); returns the result.
+
+    ``threads``: sub-env stepping threads (default: the cores). ``torch_threads``: torch's intra-op threads
+    while the grid runs (None: leave torch's setting), 1 by default because torch's idle worker threads spin
+    on the cores the stepping threads need (Hopper-v5 on 2 shared cores: 4x fewer episodes/s with torch's
+    default of one thread per core). Neither changes the numbers of a :func:`rowwise_policy`."""
     settings = {"grid_size": grid_size, "episodes": episodes, "seed": seed, "max_episode_steps": max_episode_steps}
     done = finished(out, settings)
     if done is not None:
@@ -92,7 +110,8 @@ def evaluate_static(
     partial = Partial(out.with_suffix(".partial.json"), settings)
     returns = np.zeros((len(grid), episodes))
     chunks = range(0, len(grid), n_envs)
-    with tqdm(total=len(grid) * episodes, desc="static", unit="ep", disable=not progress) as bar:
+    bar = tqdm(total=len(grid) * episodes, desc="static", unit="ep", disable=not progress)
+    with bar, torch_threads_set(torch_threads):
         for start in chunks:
             key = str(start)
             points = grid[start : start + n_envs]

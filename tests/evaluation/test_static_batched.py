@@ -59,3 +59,19 @@ def test_static_grid_equals_one_episode_at_a_time_whatever_the_batching(tmp_path
             episodes=2, n_envs=n_envs, seed=4, max_episode_steps=40, progress=False, threads=threads,
         )  # fmt: skip
         np.testing.assert_array_equal(result["returns"], expected)
+
+
+def test_static_runs_torch_on_torch_threads_and_restores_it(tmp_path):
+    seen = []
+
+    def policy(obs):
+        seen.append(torch.get_num_threads())
+        return np.zeros((len(obs), 1), np.float32)
+
+    torch.set_num_threads(2)  # the conftest fixture restores the thread count afterwards
+    kw = dict(grid_size=2, episodes=1, n_envs=4, max_episode_steps=5, progress=False)
+    evaluate_static("Pendulum-v1", "vanilla", policy, tmp_path / "a.json", **kw)
+    assert set(seen) == {1} and torch.get_num_threads() == 2
+    seen.clear()
+    evaluate_static("Pendulum-v1", "vanilla", policy, tmp_path / "b.json", torch_threads=None, **kw)
+    assert set(seen) == {2}
