@@ -13,7 +13,9 @@ Each sub-env is ``make_env(name, **make_kwargs)`` (nature "none" unless told); p
 sub-env starts at its psi until pinned again (and, under nature "none", keeps it). A schedule nature draws its
 own psi_0 and refuses to be pinned. :func:`evaluate_psis` runs a grid of any size in batches of ``n_envs``
 points: the static evaluation protocol of DESIGN section 5 (psi fixed per episode, deterministic policy) is
-one call.
+one call. On a sync vector env it steps the sub-envs itself (:func:`run_episodes`): only the episodes still
+running, split over threads that overlap inside MuJoCo's GIL-free ``mj_step``, each sub-env through its own
+wrapped ``step``, so every episode is the one ``make_env`` runs alone.
 """
 
 from __future__ import annotations
@@ -141,15 +143,17 @@ def evaluate_psis(
             keep = idx >= start + np.arange(n_envs)  # False on the padding copies of the last point
             pin_psis(vec, pts[idx])
             for e in range(int(episodes)):
-                seeds = [int(seed + e * n + j) for j in idx[keep]]
+                seeds = int(seed) + e * n + idx
                 if direct:
-                    out[idx[keep], e] = run_episodes(vec, policy, seeds, pool, int(threads))[0]
+                    out[idx[keep], e] = run_episodes(vec, policy, seeds[keep].tolist(), pool, int(threads))[0]
                 else:
-                    out[idx[keep], e] = _vector_returns(vec, policy, [int(seed + e * n + j) for j in idx])[keep]
+                    out[idx[keep], e] = _vector_returns(vec, policy, seeds.tolist())[keep]
     return out
 
 
-def _vector_returns(vec: gym.vector.VectorEnv, policy: Callable[[np.ndarray], np.ndarray], seeds: list[int]):
+def _vector_returns(
+    vec: gym.vector.VectorEnv, policy: Callable[[np.ndarray], np.ndarray], seeds: list[int]
+) -> np.ndarray:
     """One episode per sub-env through the vector env's own ``reset``/``step``: the returns."""
     obs, _ = vec.reset(seed=seeds)
     total = np.zeros(vec.num_envs)
