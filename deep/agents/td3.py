@@ -11,9 +11,9 @@ Same algorithm as CleanRL's ``td3_continuous_action.py``; the defaults are the p
 
 ``cond`` is an optional extra critic input (M2TD3's omega, TC-M2TD3's psi); plain TD3 has none.
 Speed (DESIGN section 6) without changing the arithmetic: both critics are one batched network
-(:class:`~deep.agents.nets.TwinCritic`), Adam is the fused kernel, the Polyak update is one ``_foreach_lerp_``,
-the actor's backward pass skips the critic's weight gradients (``backward(inputs=...)``), and no loss is read
-back to the host inside the loop.
+(:class:`~deep.agents.nets.TwinCritic`), Adam is the fused kernel called directly (:class:`FusedAdam`), the
+Polyak update is one ``_foreach_lerp_``, the actor's backward pass skips the critic's weight gradients
+(``backward(inputs=...)``), and no loss is read back to the host inside the loop.
 """
 
 from __future__ import annotations
@@ -65,9 +65,40 @@ class TD3Config:
             raise ValueError(f"learning_starts must be >= 0, got {self.learning_starts!r}")
 
 
-def make_adam(params: list[torch.nn.Parameter], lr: float, maximize: bool = False) -> torch.optim.Adam:
-    """Adam with the fused kernel (one launch for all tensors) on CPU and CUDA."""
-    return torch.optim.Adam(params, lr=lr, fused=True, maximize=maximize)
+class FusedAdam:
+    """Adam (betas 0.9/0.999, eps 1e-8, no weight decay): the kernel ``torch.optim.Adam(fused=True)`` runs, called
+    directly. ``torch.optim``'s per-step Python bookkeeping costs about as much as the kernel itself at
+    these sizes, and it runs up to three times per env step."""
+
+    def __init__(self, params: list[torch.nn.Parameter], lr: float, maximize: bool = False) -> None:
+        self.params, self.lr, self.maximize = list(params), lr, maximize
+        self.exp_avg = [torch.zeros_like(p) for p in self.params]
+        self.exp_avg_sq = [torch.zeros_like(p) for p in self.params]
+        self.steps = [torch.zeros((), dtype=torch.float32, device=p.device) for p in self.params]
+
+    def zero_grad(self) -> None:
+        for p in self.params:
+            p.grad = None
+
+    def step(self) -> None:
+        torch._foreach_add_(self.steps, 1.0)
+        grads = [p.grad for p in self.params]
+        torch._fused_adam_(
+            self.params, grads, self.exp_avg, self.exp_avg_sq, [], self.steps, lr=self.lr, beta1=0.9, beta2=0.999,
+            weight_decay=0.0, eps=1e-8, amsgrad=False, maximize=self.maximize,
+        )  # fmt: skip
+
+    def state_dict(self) -> dict:
+        return {"exp_avg": self.exp_avg, "exp_avg_sq": self.exp_avg_sq, "steps": self.steps}
+
+    def load_state_dict(self, state: dict) -> None:
+        for name in ("exp_avg", "exp_avg_sq", "steps"):
+            torch._foreach_copy_(getattr(self, name), state[name])
+
+
+def make_adam(params: list[torch.nn.Parameter], lr: float, maximize: bool = False) -> FusedAdam:
+    """The optimiser of every network here."""
+    return FusedAdam(params, lr, maximize)
 
 
 def frozen_copy(module: torch.nn.Module) -> torch.nn.Module:
@@ -109,8 +140,8 @@ class TD3:
         """``a' = clip(mu_targ(o') + clip(eps, -c, c) scale, low, high)`` (TD3 target policy smoothing)."""
         std, clip = self.noise_scale
         noise = torch.randn(next_obs.shape[0], self.low.shape[0], device=next_obs.device).mul_(std)
-        noise = torch.maximum(torch.minimum(noise, clip), -clip)
-        return torch.maximum(torch.minimum(self.actor_target(next_obs).add_(noise), self.high), self.low)
+        noise = torch.clamp(noise, -clip, clip)
+        return torch.clamp(self.actor_target(next_obs).add_(noise), self.low, self.high)
 
     @torch.no_grad()
     def td_target(self, rew: torch.Tensor, not_done: torch.Tensor, next_x: torch.Tensor) -> torch.Tensor:

@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from deep.agents import ReplayBuffer
 from deep.agents.nets import TwinCritic
 from deep.agents.psi import TorchStep
+from deep.agents.td3 import FusedAdam
 from tcmdp import PARAM_SPACES, Ball
 
 
@@ -27,6 +28,28 @@ def test_twin_critic_is_two_independent_mlps():
         torch.testing.assert_close(q[j], h @ critic.w3[j] + critic.b3[j])
     torch.testing.assert_close(critic.q1(x), q[0])
     assert not torch.allclose(q[0], q[1])  # independently initialised
+
+
+@pytest.mark.parametrize("maximize", [False, True])
+def test_fused_adam_is_torch_adam(maximize):
+    torch.manual_seed(0)
+    ours, ref = torch.nn.Linear(4, 3), torch.nn.Linear(4, 3)
+    ref.load_state_dict(ours.state_dict())
+    opt, ref_opt = (
+        FusedAdam(list(ours.parameters()), 1e-2, maximize),
+        torch.optim.Adam(ref.parameters(), 1e-2, maximize=maximize),
+    )
+    for _ in range(5):
+        x = torch.randn(8, 4)
+        for net, o in ((ours, opt), (ref, ref_opt)):
+            o.zero_grad()
+            net(x).pow(2).mean().backward()
+            o.step()
+    for p, q in zip(ours.parameters(), ref.parameters()):
+        torch.testing.assert_close(p, q)
+    again = FusedAdam(list(ours.parameters()), 1e-2, maximize)
+    again.load_state_dict(opt.state_dict())
+    assert all(torch.equal(a, b) for a, b in zip(again.exp_avg_sq, opt.exp_avg_sq)) and again.steps[0] == 5
 
 
 @given(

@@ -1,0 +1,129 @@
+"""Run directories: determinism, resume (in-process and after a real SIGINT), NaN stop, bad input."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import torch
+from agents_helpers import tiny_config, train
+
+from deep.train import NonFiniteLoss, Trainer
+from tcmdp.cli import main as cli_main
+
+
+def _params(trainer: Trainer) -> list[torch.Tensor]:
+    return [p.detach().clone() for p in trainer.agent.core.actor.parameters()]
+
+
+def test_same_seed_same_run_on_cpu(tmp_path):
+    runs = [train(tiny_config(method="TC-RARL", steps=300, seed=s), tmp_path / str(i)) for i, s in enumerate([4, 4, 5])]
+    a, b, c = runs
+    assert torch.equal(a.buffer.storage, b.buffer.storage)
+    assert all(torch.equal(x, y) for x, y in zip(_params(a), _params(b)))
+    assert not torch.equal(a.buffer.storage, c.buffer.storage)
+    metrics = [(r.out / "metrics.csv").read_text().splitlines() for r in runs]
+    strip = [[",".join(v for k, v in enumerate(line.split(",")) if k != 2) for line in m] for m in metrics]  # sps
+    assert strip[0] == strip[1] != strip[2]
+
+
+def test_stopped_and_resumed_run_matches_uninterrupted(tmp_path):
+    cfg = tiny_config(method="Stacked-TC-M2TD3", steps=400, checkpoint_every=100, log_every=50, metrics="jsonl")
+    whole = train(cfg, tmp_path / "whole")
+
+    def stop_at_250(trainer, row):
+        if trainer.step == 250:
+            trainer.stop(signal.SIGTERM)
+
+    cut = Trainer(cfg, tmp_path / "cut", progress=False)
+    assert cut.run(callback=stop_at_250) == "interrupted"
+    assert torch.load(tmp_path / "cut" / "checkpoint.pt", weights_only=False)["step"] == 250
+    resumed = Trainer(cfg, tmp_path / "cut", resume=True, progress=False)
+    assert resumed.step == 250 and resumed.buffer.size == 250
+    assert resumed.run() == "done"
+    assert (resumed.step, resumed.buffer.size, resumed.updates) == (whole.step, whole.buffer.size, whole.updates)
+    steps = [json.loads(line)["step"] for line in (tmp_path / "cut" / "metrics.jsonl").read_text().splitlines()]
+    assert steps == list(range(50, 401, 50))  # no duplicated rows around the interruption
+
+
+def test_sigint_saves_a_checkpoint_and_resume_finishes(tmp_path):
+    out = tmp_path / "run"
+    args = (
+        "--env Pendulum-v1 --method TD3 --steps 3000 --learning-starts 2800 --log-every 100 --threads 1 --no-progress"
+    )
+    cmd = [sys.executable, "-m", "tcmdp", "train", *args.split(), "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    deadline = time.time() + 120
+    while not (out / "metrics.csv").exists() or len((out / "metrics.csv").read_text().splitlines()) < 3:
+        assert time.time() < deadline and proc.poll() is None, proc.stdout.read() if proc.poll() else "timeout"
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    output, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 130, output
+    assert "checkpoint saved; continue with: tcmdp train --resume" in output
+    step = torch.load(out / "checkpoint.pt", weights_only=False)["step"]
+    assert 200 <= step < 3000
+    with pytest.raises(SystemExit) as exc:  # a resume that contradicts the saved config is refused
+        cli_main(["train", "--resume", str(out), "--method", "DR"])
+    assert exc.value.code == 2
+    assert cli_main(["train", "--resume", str(out), "--no-progress", "--threads", "1"]) == 0
+    state = torch.load(out / "checkpoint.pt", weights_only=False)
+    assert state["step"] == 3000 and state["buffer"]["size"] == 3000 and state["updates"] == 200
+
+
+def test_resume_mismatch_message(tmp_path, capsys):
+    train(tiny_config(steps=120), tmp_path)
+    with pytest.raises(SystemExit):
+        cli_main(["train", "--resume", str(tmp_path), "--seed", "9"])
+    assert "its config.json has seed=0, but 9 was given" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        cli_main(["train", "--resume", str(tmp_path / "nowhere")])
+    assert "has no config.json" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        cli_main(["train", "--out", str(tmp_path), "--env", "Pendulum-v1", "--steps", "10"])
+    assert "already holds a run; continue it with --resume" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--method", "SAC"], "method must be one of ['TD3', 'DR', 'M2TD3'"),
+        (["--env", "Cartpole-v1"], "env must be one of ['Ant-v5', 'HalfCheetah-v5', 'Hopper-v5'"),
+        (["--method", "TD3", "--variant", "stacked"], "method 'TD3' has variant 'vanilla', got variant='stacked'"),
+        (["--steps", "0"], "steps must be a positive integer, got 0"),
+        (["--steps", "-5"], "steps must be a positive integer, got -5"),
+        (["--radius", "-1"], "radius must be finite and >= 0"),
+        (["--device", "tpu"], "device must be 'cpu' or 'cuda[:N]', got 'tpu'"),
+    ],
+)
+def test_bad_input_is_a_clean_cli_error(tmp_path, capsys, argv, message):
+    with pytest.raises(SystemExit) as exc:
+        cli_main(["train", "--out", str(tmp_path / "x"), *argv])
+    assert exc.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_unknown_variant_lists_the_valid_ones(capsys):
+    with pytest.raises(SystemExit):
+        cli_main(["train", "--method", "TC-RARL", "--variant", "blind"])
+    assert "choose from 'vanilla', 'stacked', 'oracle'" in capsys.readouterr().err
+
+
+def test_nan_loss_stops_and_keeps_the_last_good_checkpoint(tmp_path):
+    cfg = tiny_config(steps=400, checkpoint_every=100, log_every=50)
+
+    def poison(trainer, row):
+        if trainer.step == 250:
+            with torch.no_grad():
+                trainer.agent.core.critic.w3.fill_(float("nan"))
+
+    trainer = Trainer(cfg, tmp_path, progress=False)
+    with pytest.raises(NonFiniteLoss, match=r"non-finite loss at step 300: .*critic_loss.*checkpoint\.pt"):
+        trainer.run(callback=poison)
+    assert torch.load(tmp_path / "checkpoint.pt", weights_only=False)["step"] == 200
+    assert sorted(os.listdir(tmp_path / "agents")) == ["agent-000000100.pt", "agent-000000200.pt"]
