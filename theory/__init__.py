@@ -1,1 +1,83 @@
-"""Exact operators and solvers on finite parametric MDPs (depends on ``tcmdp`` only)."""
+"""Exact operators and solvers on finite parametric MDPs (depends on ``tcmdp`` only; never on ``deep``).
+
+Typical use::
+
+    from tcmdp import Ball
+    from theory import TC, PsiRect, make_pendulum, solve, start_value
+
+    mdp = make_pendulum()                       # Pendulum-v1 dynamics, psi = (mass, length), 11x11 psi grid
+    res = solve(TC(mdp, Ball(0.1)), tol=1e-6)   # oracle TC value v[g, s], ||v - v*||_inf <= 1e-6
+    start_value(mdp, res.v)                     # value at the start distribution, worst initial psi
+
+Public API:
+
+- model: :class:`ParametricMDP` (dense or block-diagonal CSR kernel, validated on construction);
+- operators (pure functions, :mod:`theory.operators`): :func:`bellman`, :func:`policy_bellman`, :func:`psi_rect`,
+  :func:`tc` (timings ``"sa"``/``"s"``), :func:`tc_policy`, :func:`sa_rect` (L1 / KL), with the inner solvers
+  :func:`l1_worst`, :func:`kl_worst`, :func:`matrix_game` and :class:`PsiNeighbourhood` (the min-filter);
+- formulations for the solvers: :class:`PerPsi` (nominal at every psi; "static" is its min over psi),
+  :class:`PsiRect`, :class:`TC`, :class:`SaRect`, and :func:`covering_l1_radius`;
+- solvers: :func:`value_iteration`, :func:`safeguarded_mpi` (fast, provably convergent), :func:`solve`,
+  :func:`evaluate_policy` (exact, per psi), :func:`evaluate_chain`;
+- agents: :func:`worst_case_oracle`, :func:`worst_case_vanilla`, :func:`worst_case_stacked`,
+  :func:`best_vanilla_policy`, :func:`best_stacked_policy`, :func:`start_value`;
+- Lipschitz tools (Theorem 2): :func:`lipschitz_constants`, :func:`lipschitz_prime`,
+  :func:`random_lipschitz_sequence`, :func:`model_sequence`, :func:`theorem2_check`;
+- models: :func:`make_pendulum` (+ :class:`PendulumConfig`, :class:`PendulumGrid`, :func:`tabular_policy` to
+  turn a Pendulum-v1 policy into a tabular one), :func:`random_factor_mdp`, :func:`river_swim`,
+  :func:`machine_replacement`.
+"""
+
+from theory.agents import (
+    PolicySearch,
+    StackedValue,
+    best_stacked_policy,
+    best_vanilla_policy,
+    start_value,
+    worst_case_oracle,
+    worst_case_stacked,
+    worst_case_vanilla,
+)
+from theory.formulations import TC, PerPsi, PsiRect, SaRect, covering_l1_radius
+from theory.inner import PaddedRows, kl_worst, l1_worst, matrix_game
+from theory.lipschitz import (
+    MDPSequence,
+    Theorem2Check,
+    lipschitz_constants,
+    lipschitz_prime,
+    model_sequence,
+    random_lipschitz_sequence,
+    theorem2_check,
+)
+from theory.mdp import ParametricMDP
+from theory.models import (
+    PendulumConfig,
+    PendulumGrid,
+    machine_replacement,
+    make_pendulum,
+    random_factor_mdp,
+    river_swim,
+    tabular_policy,
+)
+from theory.neighbourhood import PsiNeighbourhood
+from theory.operators import bellman, policy_bellman, psi_rect, sa_rect, tc, tc_policy
+from theory.solvers import (
+    MPIConfig,
+    SolveResult,
+    evaluate_chain,
+    evaluate_policy,
+    safeguarded_mpi,
+    solve,
+    value_iteration,
+)
+
+__all__ = [
+    "MDPSequence", "MPIConfig", "PaddedRows", "ParametricMDP", "PendulumConfig", "PendulumGrid", "PerPsi",
+    "PolicySearch", "PsiNeighbourhood", "PsiRect", "SaRect", "SolveResult", "StackedValue", "TC", "Theorem2Check",
+    "bellman", "best_stacked_policy", "best_vanilla_policy", "covering_l1_radius", "evaluate_chain",
+    "evaluate_policy", "kl_worst", "l1_worst", "lipschitz_constants", "lipschitz_prime", "machine_replacement",
+    "make_pendulum", "matrix_game", "model_sequence", "policy_bellman", "psi_rect", "random_factor_mdp",
+    "random_lipschitz_sequence", "river_swim", "sa_rect", "safeguarded_mpi", "solve", "start_value",
+    "tabular_policy", "tc", "tc_policy", "theorem2_check", "value_iteration", "worst_case_oracle",
+    "worst_case_stacked", "worst_case_vanilla",
+]

@@ -1,0 +1,34 @@
+import csv
+import json
+
+import pytest
+
+from tcmdp.cli import main
+
+
+def test_theory_solve_writes_a_consistent_table(tmp_path, capsys):
+    out = tmp_path / "solve"
+    code = main(["theory", "solve", "--model", "river_swim", "--gamma", "0.9", "--n-psi", "6",
+                 "--radii", "0", "0.2", "1", "--out", str(out)])
+    assert code == 0
+    printed = capsys.readouterr().out
+    assert "psi-rect" in printed and "TC L=0.2" in printed
+    rows = {r["formulation"]: r for r in csv.DictReader(open(out / "theory_solve.csv"))}
+    assert list(rows) == ["sa-rect L1", "sa-rect KL", "psi-rect", "TC L=0", "TC L=0.2", "TC L=1", "static"]
+    value = {k: float(r["value"]) for k, r in rows.items()}
+    assert value["sa-rect L1"] <= value["psi-rect"] + 1e-6  # the covering L1 ball holds every P_psi
+    assert value["psi-rect"] <= value["TC L=1"] + 1e-6 and value["TC L=1"] <= value["TC L=0.2"] + 1e-6
+    assert value["TC L=0.2"] <= value["TC L=0"] + 1e-6 and value["TC L=0"] == pytest.approx(value["static"], abs=2e-6)
+    assert all(float(r["error_bound"]) <= 1e-6 for r in rows.values())
+    data = json.load(open(out / "theory_solve.json"))
+    assert data["args"]["model"] == "river_swim" and len(data["rows"]) == 7
+
+
+def test_theory_solve_rejects_bad_arguments(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["theory", "solve", "--model", "river_swim", "--tol", "0"])
+    assert exc.value.code == 2
+    assert "--tol must be > 0" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["theory", "solve", "--model", "river_swim", "--l1-radius", "wide"])
+    assert "--l1-radius must be a number or 'covering'" in capsys.readouterr().err

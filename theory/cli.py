@@ -1,0 +1,95 @@
+"""``tcmdp theory solve``: robust values of one model under every formulation, as a table (and CSV / JSON).
+
+For each formulation (sa-rect L1 and KL around the nominal kernel, psi-rectangular, TC at several L, static)
+it prints the robust value at the start distribution, the solver's iterations and the time taken. Values are
+``J = min_{psi_0} sum_s mu(s) v(s, psi_0)`` (nature also picks the initial psi; the ``mean`` column averages
+psi_0 over the grid instead). psi-rect and sa-rect values do not depend on psi_0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from tcmdp import NORMS, UNITS, Ball
+from tcmdp.io import atomic_write_csv, atomic_write_json
+from theory.agents import start_value
+from theory.formulations import TC, PerPsi, PsiRect, SaRect, covering_l1_radius
+from theory.models import MODELS, PendulumConfig, machine_replacement, make_pendulum, river_swim
+from theory.solvers import SOLVERS, solve
+
+FIELDS = ["formulation", "L", "value", "value_mean_psi0", "iterations", "backups", "seconds", "error_bound"]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
+    p = sub.add_parser("solve", help="robust values of a model under every formulation")
+    p.add_argument("--model", choices=sorted(MODELS), default="pendulum")
+    p.add_argument("--gamma", type=float, default=0.99)
+    p.add_argument("--n-theta", type=int, default=41, help="pendulum: angle grid points (default 41)")
+    p.add_argument("--n-thdot", type=int, default=41, help="pendulum: speed grid points (default 41)")
+    p.add_argument("--n-torque", type=int, default=9, help="pendulum: torque grid points (default 9)")
+    p.add_argument("--n-psi", type=int, default=11, help="psi grid points per dimension (default 11)")
+    p.add_argument("--radii", type=float, nargs="+", default=[0.0, 0.05, 0.1, 0.2, 1.0], metavar="L",
+                   help="TC radii L (default 0 0.05 0.1 0.2 1.0)")
+    p.add_argument("--norm", choices=NORMS, default="inf")
+    p.add_argument("--units", choices=UNITS, default="normalized")
+    p.add_argument("--timing", choices=["sa", "s"], default="sa", help="TC adversary timing (\"s\": small models)")
+    p.add_argument("--l1-radius", default="covering",
+                   help="sa-rect L1 radius: a number or 'covering' (the smallest ball holding every P_psi)")
+    p.add_argument("--kl-radius", type=float, default=0.05, help="sa-rect KL radius (default 0.05)")
+    p.add_argument("--tol", type=float, default=1e-6, help="guaranteed sup-norm accuracy of every value")
+    p.add_argument("--solver", choices=sorted(SOLVERS), default="mpi")
+    p.add_argument("--out", type=Path, default=None, help="directory for theory_solve.csv and .json")
+
+
+def build_model(args: argparse.Namespace):
+    if args.model == "pendulum":
+        cfg = PendulumConfig(args.n_theta, args.n_thdot, args.n_torque, args.n_psi, args.gamma)
+        return make_pendulum(cfg)
+    if args.model == "river_swim":
+        return river_swim(n_psi=args.n_psi, gamma=args.gamma)
+    return machine_replacement(n_psi=args.n_psi, gamma=args.gamma)
+
+
+def main(args: argparse.Namespace) -> int:
+    for name in ("tol", "kl_radius"):
+        if not getattr(args, name) > 0:
+            raise ValueError(f"--{name.replace('_', '-')} must be > 0, got {getattr(args, name)!r}")
+    t0 = time.perf_counter()
+    mdp = build_model(args)
+    built = time.perf_counter() - t0
+    print(f"{args.model}: {mdp!r}, kernel {mdp.kernel_nbytes() / 2**20:.1f} MiB, built in {built:.2f} s")
+    if args.l1_radius == "covering":
+        l1 = covering_l1_radius(mdp)
+    else:
+        try:
+            l1 = float(args.l1_radius)
+        except ValueError as exc:
+            raise ValueError(f"--l1-radius must be a number or 'covering', got {args.l1_radius!r}") from exc
+    problems = [
+        ("sa-rect L1", None, SaRect(mdp, "l1", l1)),
+        ("sa-rect KL", None, SaRect(mdp, "kl", args.kl_radius)),
+        ("psi-rect", None, PsiRect(mdp)),
+    ]
+    problems += [(f"TC L={L:g}", L, TC(mdp, Ball(L, args.norm, args.units), args.timing)) for L in args.radii]
+    problems.append(("static", 0.0, PerPsi(mdp)))
+    rows = []
+    print(f"{'formulation':<14} {'value':>10} {'mean psi0':>10} {'iters':>6} {'backups':>8} {'seconds':>8}")
+    for label, L, problem in problems:
+        res = solve(problem, tol=args.tol, method=args.solver)
+        row = {
+            "formulation": label, "L": L, "value": start_value(mdp, res.v, "worst"),
+            "value_mean_psi0": start_value(mdp, res.v, "mean"), "iterations": res.iterations,
+            "backups": res.backups, "seconds": res.seconds, "error_bound": res.error_bound,
+        }
+        rows.append(row)
+        print(f"{label:<14} {row['value']:>10.4f} {row['value_mean_psi0']:>10.4f} {res.iterations:>6d} "
+              f"{res.backups:>8d} {res.seconds:>8.2f}")
+    if args.out is not None:
+        atomic_write_csv(args.out / "theory_solve.csv", rows, FIELDS)
+        meta = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}
+        atomic_write_json(args.out / "theory_solve.json", {"args": meta, "rows": rows})
+        print(f"wrote {args.out / 'theory_solve.csv'} and {args.out / 'theory_solve.json'}")
+    return 0

@@ -1,0 +1,190 @@
+"""Robust formulations as objects the solvers iterate: a backup plus its linearisation.
+
+Each formulation wraps one operator of :mod:`theory.operators` and knows how to freeze the decisions of its
+last backup (agent action and nature's choice) into a plain Markov chain ``T^d u = r_d + gamma P_d lift(u)``,
+which is what the fast solver iterates between full backups. ``T^d v = T v`` at the point where the decisions
+were taken, and ``T^d`` is a gamma-contraction; nothing else is assumed of it (the solver's safeguard makes
+convergence independent of how good the frozen decisions are).
+
+| class | value shape | operator |
+|---|---|---|
+| :class:`PerPsi` | ``(G, S)`` | nominal Bellman at every psi (``policy=None``) or ``T^pi`` |
+| :class:`PsiRect` | ``(S,)`` | psi-rectangular |
+| :class:`TC` | ``(G, S)`` | time-constrained ``T*_B`` (``policy=None``) or ``T^pi_B``, timings ``"sa"`` / ``"s"`` |
+| :class:`SaRect` | ``(S,)`` | sa-rectangular L1 / KL ball around the kernel at one grid point |
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from tcmdp import Ball
+from theory.inner import PaddedRows
+from theory.mdp import ParametricMDP
+from theory.neighbourhood import PsiNeighbourhood
+from theory.operators import BALL_KINDS, as_policy, bellman, policy_bellman, psi_rect, sa_rect, tc, tc_policy
+
+
+class Formulation:
+    """Base class: ``backup(v) -> (T v, decision)``, ``linearise(decision) -> (r_d, P_d)``, ``lift(u)``."""
+
+    name = "formulation"
+    shape: tuple[int, ...]
+    gamma: float
+
+    def backup(self, v: np.ndarray) -> tuple[np.ndarray, Any]:
+        raise NotImplementedError
+
+    def linearise(self, decision: Any) -> tuple[np.ndarray, sp.csr_matrix]:
+        raise NotImplementedError
+
+    def lift(self, u: np.ndarray) -> np.ndarray:
+        """The vector ``P_d`` multiplies: ``u`` flattened (overridden where ``P_d`` reads a psi-tiled value)."""
+        return u.ravel()
+
+
+def _frozen_rows(mdp: ParametricMDP, out: np.ndarray, krow: np.ndarray, weight: np.ndarray, n_out: int):
+    """``r_d = D r`` and ``P_d = D K`` for the weight matrix ``D[out, krow] = weight`` over kernel rows."""
+    r_flat = mdp.reward_rows
+    if weight is None:  # one kernel row per output row: plain row selection
+        return r_flat[krow], mdp.csr[krow]
+    keep = weight > 0
+    D = sp.csr_matrix((weight[keep], (out[keep], krow[keep])), shape=(n_out, mdp.G * mdp.S * mdp.A))
+    return D @ r_flat, (D @ mdp.csr).tocsr()
+
+
+class PerPsi(Formulation):
+    """The nominal operator at every grid psi (independent MDPs solved together); optionally for a fixed policy."""
+
+    name = "nominal"
+
+    def __init__(self, mdp: ParametricMDP, policy: np.ndarray | None = None) -> None:
+        self.mdp, self.gamma, self.shape = mdp, mdp.gamma, (mdp.G, mdp.S)
+        self.policy = None if policy is None else as_policy(policy, mdp.G, mdp.S, mdp.A)
+
+    def backup(self, v):
+        if self.policy is None:
+            return bellman(self.mdp, v)
+        return policy_bellman(self.mdp, v, self.policy), None
+
+    def linearise(self, decision):
+        m = self.mdp
+        g, s = np.divmod(np.arange(m.G * m.S), m.S)
+        if self.policy is None:
+            return _frozen_rows(m, g * m.S + s, m.row_index(g, s, decision.actions.ravel()), None, m.G * m.S)
+        out = np.repeat(g * m.S + s, m.A)
+        krow = m.row_index(g[:, None], s[:, None], np.arange(m.A)[None, :]).ravel()
+        return _frozen_rows(m, out, krow, np.ascontiguousarray(self.policy).ravel(), m.G * m.S)
+
+
+class PsiRect(Formulation):
+    """psi-rectangular robust MDP: nature picks any grid psi at every step (``v`` independent of psi)."""
+
+    name = "psi-rect"
+
+    def __init__(self, mdp: ParametricMDP) -> None:
+        self.mdp, self.gamma, self.shape = mdp, mdp.gamma, (mdp.S,)
+
+    def backup(self, v):
+        tv, a, g = psi_rect(self.mdp, v)
+        return tv, (a, g)
+
+    def linearise(self, decision):
+        a, g = decision
+        m = self.mdp
+        s = np.arange(m.S)
+        return _frozen_rows(m, s, m.row_index(g, s, a), None, m.S)
+
+    def lift(self, u):
+        return np.tile(u, self.mdp.G)
+
+
+class TC(Formulation):
+    """The time-constrained robust MDP on the augmented state ``(g, s)`` for one ball ``B(0, L)``.
+
+    ``policy=None`` gives the optimal (oracle) operator ``T*_B``; a policy ``pi(a | g, s)`` (or a vanilla
+    ``pi(a | s)``, broadcast over psi) gives ``T^pi_B``, the adversary's MDP against that fixed agent.
+    """
+
+    name = "tc"
+
+    def __init__(
+        self, mdp: ParametricMDP, ball: Ball | PsiNeighbourhood, timing: str = "sa", policy: np.ndarray | None = None
+    ) -> None:
+        self.mdp, self.gamma, self.shape, self.timing = mdp, mdp.gamma, (mdp.G, mdp.S), timing
+        self.nbhd = ball if isinstance(ball, PsiNeighbourhood) else PsiNeighbourhood(mdp, ball)
+        self.policy = None if policy is None else as_policy(policy, mdp.G, mdp.S, mdp.A)
+
+    def backup(self, v):
+        if self.policy is None:
+            return tc(self.mdp, v, self.nbhd, self.timing)
+        return tc_policy(self.mdp, v, self.nbhd, self.policy, self.timing)
+
+    def linearise(self, decision):
+        m = self.mdp
+        G, S, A = m.G, m.S, m.A
+        gs = np.arange(G * S)
+        s_of = np.arange(S)[None, :]
+        if self.policy is None and self.timing == "sa":
+            a, g2 = decision.actions, decision.nature
+            return _frozen_rows(m, gs, m.row_index(g2, s_of, a).ravel(), None, G * S)
+        if self.policy is None:  # "s": agent mix x[g, s, a] times nature's mix y[g, s, j]
+            x, y = decision
+            J = y.shape[2]
+            g2 = np.broadcast_to(self.nbhd.shifted.T[:, None, :, None], (G, S, J, A))
+            krow = m.row_index(g2, s_of[..., None, None], np.arange(A))
+            weight = y[:, :, :, None] * x[:, :, None, :]
+            out = np.broadcast_to(gs.reshape(G, S, 1, 1), krow.shape)
+            return _frozen_rows(m, out.ravel(), krow.ravel(), weight.ravel(), G * S)
+        g2 = decision if decision.ndim == 3 else np.broadcast_to(decision[..., None], (G, S, A))
+        krow = m.row_index(g2, s_of[..., None], np.arange(A))
+        out = np.repeat(gs, A)
+        return _frozen_rows(m, out, krow.ravel(), np.ascontiguousarray(self.policy).ravel(), G * S)
+
+
+class SaRect(Formulation):
+    """Classic sa-rectangular robust MDP: an L1 or KL ball around the kernel at grid point ``g``.
+
+    ``radius`` is a scalar or one value per ``(s, a)`` (shape ``(S, A)``); ``g`` defaults to the grid point
+    nearest the nominal psi. Rewards are those of that grid point.
+    """
+
+    def __init__(self, mdp: ParametricMDP, kind: str, radius: float | np.ndarray, g: int | None = None) -> None:
+        if kind not in BALL_KINDS:
+            raise ValueError(f"kind must be one of {list(BALL_KINDS)}, got {kind!r}")
+        self.mdp, self.gamma, self.shape, self.kind = mdp, mdp.gamma, (mdp.S,), kind
+        radius = np.asarray(radius, dtype=float)
+        if radius.shape not in ((), (mdp.S, mdp.A)):
+            raise ValueError(f"radius must be a scalar or have shape ({mdp.S}, {mdp.A}), got {radius.shape}")
+        self.radius = radius if radius.ndim == 0 else np.ascontiguousarray(radius.T).ravel()  # block row order
+        self.name = f"sa-rect {kind}"
+        self.g = mdp.nominal_index() if g is None else int(g)
+        self.rows = PaddedRows.from_csr(mdp.block(self.g))
+        self.reward = np.array(mdp.reward_full[self.g])
+
+    def backup(self, v):
+        tv, a, worst = sa_rect(self.rows, self.reward, self.gamma, v, self.radius, self.kind)
+        return tv, (a, worst)
+
+    def linearise(self, decision):
+        a, worst = decision
+        s = np.arange(self.mdp.S)
+        r = a * self.mdp.S + s
+        return self.reward[s, a], PaddedRows(worst.idx[r], worst.prob[r], worst.n_cols).to_csr()
+
+
+def covering_l1_radius(mdp: ParametricMDP, g: int | None = None) -> np.ndarray:
+    """Per-(s, a) L1 radius of the smallest sa-rectangular ball around ``P_g`` containing every ``P_g'``.
+
+    ``radius[s, a] = max_{g'} ||P_g'(. | s, a) - P_g(. | s, a)||_1``. With it, the sa-rect L1 set contains
+    the parametric set, so its robust value lower-bounds the psi-rectangular one.
+    """
+    g = mdp.nominal_index() if g is None else int(g)
+    ref = mdp.block(g)
+    out = np.zeros(mdp.S * mdp.A)
+    for h in range(mdp.G):
+        out = np.maximum(out, np.asarray(abs(mdp.block(h) - ref).sum(axis=1)).ravel())
+    return out.reshape(mdp.A, mdp.S).T

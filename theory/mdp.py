@@ -1,0 +1,254 @@
+"""``ParametricMDP``: a finite MDP whose kernel depends on a parameter psi on a grid (DESIGN section 4).
+
+Indexing convention used everywhere in ``theory``: ``g`` is a psi grid point, ``s`` a state, ``a`` an action.
+The kernel is stored either dense, ``P[g, s, a, s']`` of shape ``(G, S, A, S)``, or as one scipy CSR matrix
+``K`` of shape ``(G*S*A, G*S)``, row ``(g*A + a)*S + s`` (see :meth:`ParametricMDP.row_index`) and column
+``g*S + s'``. The CSR form is block-diagonal in g, so ``K @ v.ravel()`` computes ``P_g v_g`` for every psi at
+once (one mat-vec): this is why the augmented TC game costs barely more than the per-psi backups. Rows are
+ordered (g, a, s) rather than (g, s, a) because the backups reduce over a: with S contiguous those reductions
+run 10x faster (measured); arrays are still exposed as ``W[g, s, a]`` (a transposed view).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from tcmdp import ParamSpace
+
+ROW_SUM_TOL = 1e-9
+
+
+def _index(flat: int, shape: tuple[int, ...]) -> tuple[int, ...]:
+    return tuple(int(i) for i in np.unravel_index(int(flat), shape))
+
+
+@dataclass(eq=False)
+class ParametricMDP:
+    """A finite parametric MDP ``(S, A, {P_psi}_{psi in grid}, r, gamma)``.
+
+    Args:
+        space: the parameter box Psi.
+        points: the psi grid, shape ``(G, d)`` in physical units. Use :meth:`on_grid` for a regular grid.
+        kernel: dense ``(G, S, A, S)`` array or sparse ``(G*S*A, G*S)`` matrix, block-diagonal in g.
+        reward: ``r[g, s, a]`` of shape ``(G, S, A)`` or ``r[s, a]`` (the same for every psi).
+        gamma: discount factor, ``0 <= gamma < 1``.
+        start: start distribution over states (default uniform).
+        grid_shape: points per psi dimension when ``points`` is the regular grid ``space.grid(grid_shape)``
+            (enables the min-filter TC adversary); ``None`` for an irregular set of points.
+        info: model-specific metadata (state grids, torque values, ...).
+
+    Construction validates everything and raises ``ValueError`` naming the offending index.
+    """
+
+    space: ParamSpace
+    points: np.ndarray
+    kernel: np.ndarray | sp.csr_matrix
+    reward: np.ndarray
+    gamma: float
+    start: np.ndarray | None = None
+    grid_shape: tuple[int, ...] | None = None
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.points = self.space.check(np.asarray(self.points, dtype=float), "points")
+        if self.points.ndim != 2:
+            raise ValueError(f"points must have shape (G, {self.space.d}), got {self.points.shape}")
+        G = len(self.points)
+        if not 0.0 <= float(self.gamma) < 1.0 or not np.isfinite(self.gamma):
+            raise ValueError(f"gamma must satisfy 0 <= gamma < 1, got {self.gamma!r}")
+        self.gamma = float(self.gamma)
+        if sp.issparse(self.kernel):
+            self.kernel, S, A = _check_sparse_kernel(self.kernel, G)
+        else:
+            self.kernel, S, A = _check_dense_kernel(self.kernel, G)
+        self.S, self.A, self.G = S, A, G
+        self.reward = _check_reward(self.reward, G, S, A)
+        if self.start is None:
+            self.start = np.full(S, 1.0 / S)
+        self.start = _check_distribution(self.start, S, "start")
+        if self.grid_shape is not None:
+            self.grid_shape = tuple(int(n) for n in self.grid_shape)
+            expected = self.space.grid(self.grid_shape)
+            if expected.shape != self.points.shape or not np.allclose(expected, self.points, rtol=0, atol=1e-12):
+                raise ValueError(f"grid_shape {self.grid_shape} does not match points: points must be space.grid")
+        self._csr: sp.csr_matrix | None = self.kernel if sp.issparse(self.kernel) else None
+
+    @classmethod
+    def on_grid(
+        cls,
+        space: ParamSpace,
+        grid_shape: int | tuple[int, ...],
+        kernel: np.ndarray | sp.csr_matrix,
+        reward: np.ndarray,
+        gamma: float,
+        **kwargs: Any,
+    ) -> ParametricMDP:
+        """Build on the regular grid ``space.grid(grid_shape)`` (last dimension fastest)."""
+        shape = (int(grid_shape),) * space.d if np.isscalar(grid_shape) else tuple(grid_shape)
+        return cls(space, space.grid(shape), kernel, reward, gamma, grid_shape=shape, **kwargs)
+
+    # ----- kernel access -------------------------------------------------------------------------------------
+    @property
+    def is_sparse(self) -> bool:
+        return sp.issparse(self.kernel)
+
+    @property
+    def csr(self) -> sp.csr_matrix:
+        """The kernel as the block-diagonal CSR matrix ``(G*S*A, G*S)`` (built once from a dense kernel)."""
+        if self._csr is None:
+            A, S = self.A, self.S
+            self._csr = sp.block_diag([P.transpose(1, 0, 2).reshape(A * S, S) for P in self.kernel], format="csr")
+        return self._csr
+
+    def row_index(self, g: np.ndarray | int, s: np.ndarray | int, a: np.ndarray | int) -> np.ndarray | int:
+        """Row of ``(g, s, a)`` in the CSR kernel: ``(g*A + a)*S + s``."""
+        return (np.asarray(g) * self.A + np.asarray(a)) * self.S + np.asarray(s)
+
+    @property
+    def reward_rows(self) -> np.ndarray:
+        """``r[g, s, a]`` flattened in the CSR kernel's row order (``reward_rows[row_index(g, s, a)]``)."""
+        return np.ascontiguousarray(np.moveaxis(self.reward_full, 2, 1)).ravel()
+
+    @property
+    def reward_full(self) -> np.ndarray:
+        """``r[g, s, a]`` broadcast to shape ``(G, S, A)``."""
+        return np.broadcast_to(self.reward, (self.G, self.S, self.A))
+
+    def expected_next(self, v: np.ndarray) -> np.ndarray:
+        """``(P_g v_g)[s, a] = sum_s' P_g(s'|s, a) v[g, s']`` for every g at once, shape ``(G, S, A)``.
+
+        ``v`` has shape ``(G, S)``; pass ``np.broadcast_to(v, (G, S))`` for a psi-independent value.
+        """
+        v = np.asarray(v, dtype=float)
+        if v.shape != (self.G, self.S):
+            raise ValueError(f"v must have shape ({self.G}, {self.S}), got {v.shape}")
+        if self.is_sparse:
+            out = self.kernel @ np.ascontiguousarray(v).ravel()
+            return out.reshape(self.G, self.A, self.S).transpose(0, 2, 1)
+        return np.einsum("gsat,gt->gsa", self.kernel, v, optimize=True)
+
+    def q_values(self, v: np.ndarray) -> np.ndarray:
+        """``W[g, s, a] = r[g, s, a] + gamma * (P_g v_g)[s, a]``: the one-step backup for every psi.
+
+        gamma multiplies ``v`` (G*S numbers) rather than the result (G*S*A): one pass fewer over W.
+        """
+        w = self.expected_next(self.gamma * np.asarray(v, dtype=float))
+        w += self.reward
+        return w
+
+    def kernel_at(self, g: int) -> np.ndarray:
+        """The dense kernel ``P_g[s, a, s']`` of one grid point (small models, tests, Lipschitz tools)."""
+        if self.is_sparse:
+            S, A = self.S, self.A
+            return self.block(g).toarray().reshape(A, S, S).transpose(1, 0, 2)
+        return np.asarray(self.kernel[g])
+
+    def block(self, g: int) -> sp.csr_matrix:
+        """The CSR block of grid point g: rows ``a*S + s``, columns ``s'`` (shape ``(A*S, S)``)."""
+        S, A = self.S, self.A
+        return self.csr[g * S * A : (g + 1) * S * A, g * S : (g + 1) * S]
+
+    def nominal_index(self) -> int:
+        """The grid point closest (in normalised units) to ``space.nominal``."""
+        u = self.space.normalize(self.points)
+        return int(np.argmin(np.linalg.norm(u - self.space.normalize(self.space.nominal), axis=1)))
+
+    def kernel_nbytes(self) -> int:
+        """Memory held by the kernel's arrays, in bytes."""
+        if self.is_sparse:
+            k = self.kernel
+            return int(k.data.nbytes + k.indices.nbytes + k.indptr.nbytes)
+        return int(np.asarray(self.kernel).nbytes)
+
+    def require_unit_rewards(self, context: str) -> None:
+        """Raise ``ValueError`` naming the first ``r[g, s, a]`` outside ``[0, 1]`` (Theorem 2 assumes it)."""
+        r = self.reward_full
+        bad = np.flatnonzero((r < 0) | (r > 1))
+        if bad.size:
+            g, s, a = _index(bad[0], r.shape)
+            raise ValueError(f"{context} needs rewards in [0, 1]: reward[g={g}, s={s}, a={a}] = {r[g, s, a]}")
+
+    def __repr__(self) -> str:
+        kind = f"sparse nnz={self.kernel.nnz}" if self.is_sparse else "dense"
+        return f"ParametricMDP(S={self.S}, A={self.A}, G={self.G}, gamma={self.gamma}, kernel={kind})"
+
+
+def _check_dense_kernel(kernel: object, G: int) -> tuple[np.ndarray, int, int]:
+    P = np.asarray(kernel, dtype=float)
+    if P.ndim != 4 or P.shape[0] != G or P.shape[1] != P.shape[3]:
+        raise ValueError(f"kernel must have shape (G={G}, S, A, S), got {P.shape}")
+    _, S, A, _ = P.shape
+    bad = np.flatnonzero(~np.isfinite(P))
+    if bad.size:
+        g, s, a, t = _index(bad[0], P.shape)
+        raise ValueError(f"kernel[g={g}, s={s}, a={a}, s'={t}] is not finite: {P[g, s, a, t]}")
+    bad = np.flatnonzero(P < 0)
+    if bad.size:
+        g, s, a, t = _index(bad[0], P.shape)
+        raise ValueError(f"kernel[g={g}, s={s}, a={a}, s'={t}] is negative: {P[g, s, a, t]}")
+    _check_row_sums(P.sum(axis=3).ravel(), (G, S, A))
+    return P, S, A
+
+
+def _check_sparse_kernel(kernel: sp.spmatrix, G: int) -> tuple[sp.csr_matrix, int, int]:
+    K = sp.csr_matrix(kernel, dtype=float)
+    n_rows, n_cols = K.shape
+    if n_cols % G or n_rows % n_cols:
+        raise ValueError(f"sparse kernel must have shape (G*S*A, G*S) with G={G}, got {K.shape}")
+    S = n_cols // G
+    A = n_rows // n_cols
+    if A < 1:
+        raise ValueError(f"sparse kernel must have shape (G*S*A, G*S) with G={G}, got {K.shape}")
+    K.sum_duplicates()
+    rows = np.repeat(np.arange(n_rows), np.diff(K.indptr))
+    for what, mask in (("is not finite", ~np.isfinite(K.data)), ("is negative", K.data < 0)):
+        bad = np.flatnonzero(mask)
+        if bad.size:
+            g, a, s = _index(rows[bad[0]], (G, A, S))
+            t = int(K.indices[bad[0]]) % S
+            raise ValueError(f"kernel[g={g}, s={s}, a={a}, s'={t}] {what}: {K.data[bad[0]]}")
+    # Block-diagonal: row (g, s, a) may only reach columns (g, s').
+    bad = np.flatnonzero(K.indices // S != rows // (S * A))
+    if bad.size:
+        g, a, s = _index(rows[bad[0]], (G, A, S))
+        g2, t = divmod(int(K.indices[bad[0]]), S)
+        raise ValueError(f"kernel row (g={g}, s={s}, a={a}) reaches column (g={g2}, s'={t}): must stay in block g={g}")
+    sums = np.asarray(K.sum(axis=1)).ravel().reshape(G, A, S).transpose(0, 2, 1)
+    _check_row_sums(sums.ravel(), (G, S, A))
+    return K, S, A
+
+
+def _check_row_sums(sums: np.ndarray, shape: tuple[int, int, int]) -> None:
+    bad = np.flatnonzero(np.abs(sums - 1.0) > ROW_SUM_TOL)
+    if bad.size:
+        g, s, a = _index(bad[0], shape)
+        raise ValueError(f"kernel row (g={g}, s={s}, a={a}) sums to {sums[bad[0]]!r}, not 1 (tolerance {ROW_SUM_TOL})")
+
+
+def _check_reward(reward: object, G: int, S: int, A: int) -> np.ndarray:
+    r = np.asarray(reward, dtype=float)
+    if r.shape not in ((G, S, A), (S, A)):
+        raise ValueError(f"reward must have shape (G={G}, S={S}, A={A}) or (S={S}, A={A}), got {r.shape}")
+    bad = np.flatnonzero(~np.isfinite(r))
+    if bad.size:
+        idx = _index(bad[0], r.shape)
+        names = ("g", "s", "a")[-r.ndim :]
+        where = ", ".join(f"{n}={i}" for n, i in zip(names, idx))
+        raise ValueError(f"reward[{where}] is not finite: {r[idx]}")
+    return r
+
+
+def _check_distribution(p: object, n: int, name: str) -> np.ndarray:
+    arr = np.asarray(p, dtype=float)
+    if arr.shape != (n,):
+        raise ValueError(f"{name} must have shape ({n},), got {arr.shape}")
+    bad = np.flatnonzero(~np.isfinite(arr) | (arr < 0))
+    if bad.size:
+        raise ValueError(f"{name}[{bad[0]}] must be finite and >= 0, got {arr[bad[0]]}")
+    if abs(arr.sum() - 1.0) > ROW_SUM_TOL:
+        raise ValueError(f"{name} must sum to 1, got {arr.sum()!r}")
+    return arr

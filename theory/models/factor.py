@@ -1,0 +1,53 @@
+"""A random factor model (Goyal & Grand-Clement 2018 style) for property tests.
+
+``P_psi(. | s, a) = sum_i w_i(u) F_i(. | s, a)`` with one random factor kernel ``F_i`` per vertex of Psi and
+``w(u)`` the multilinear (barycentric) weights of ``u = normalize(psi)`` on the unit cube's vertices, so
+``P_psi`` is a convex combination of the factors, equals ``F_i`` at vertex i, and is Lipschitz in psi.
+Rewards are random in [0, 1], optionally mixed over psi the same way.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+from tcmdp import ParamSpace
+from theory.mdp import ParametricMDP
+
+
+def vertex_weights(u: np.ndarray) -> np.ndarray:
+    """Multilinear weights ``w_i(u) = prod_k (u_k if bit_k(i) else 1 - u_k)``, shape ``(n, 2^d)``; rows sum to 1."""
+    u = np.atleast_2d(u)
+    bits = np.array(list(itertools.product((0, 1), repeat=u.shape[1])))
+    return np.prod(np.where(bits[None, :, :] == 1, u[:, None, :], 1 - u[:, None, :]), axis=2)
+
+
+def random_factor_mdp(
+    rng: np.random.Generator,
+    n_states: int = 4,
+    n_actions: int = 2,
+    d: int = 1,
+    n_psi: int | tuple[int, ...] = 3,
+    gamma: float = 0.9,
+    density: float = 1.0,
+    psi_reward: bool = True,
+) -> ParametricMDP:
+    """A random dense parametric MDP on ``[0, 1]^d`` with factor kernels (see the module docstring).
+
+    ``density`` is the probability that a successor is in a factor row's support (at least one always is).
+    """
+    space = ParamSpace([f"psi{k}" for k in range(d)], [0.0] * d, [1.0] * d)
+    shape = (int(n_psi),) * d if np.isscalar(n_psi) else tuple(n_psi)
+    points = space.grid(shape)
+    S, A, n_f = n_states, n_actions, 2**d
+    raw = rng.random((n_f, S, A, S)) * (rng.random((n_f, S, A, S)) < density)
+    raw[..., 0] += (raw.sum(axis=3) == 0) * 1.0  # keep every row non-empty
+    factors = raw / raw.sum(axis=3, keepdims=True)
+    w = vertex_weights(space.normalize(points))
+    kernel = np.einsum("gi,isat->gsat", w, factors)
+    kernel /= kernel.sum(axis=3, keepdims=True)  # exact row sums after the mixing's rounding
+    rewards = rng.random((n_f, S, A))
+    reward = np.einsum("gi,isa->gsa", w, rewards) if psi_reward else rewards[0]
+    return ParametricMDP(space, points, kernel, np.clip(reward, 0, 1), gamma, grid_shape=shape,
+                         info={"model": "factor"})

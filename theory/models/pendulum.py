@@ -1,0 +1,177 @@
+"""The discretised pendulum: gymnasium Pendulum-v1's dynamics with psi = (mass, length) (DESIGN section 4).
+
+Dynamics (gymnasium ``PendulumEnv.step``, g = 10, dt = 0.05, max_speed = 8, max_torque = 2):
+
+    thdot' = clip(thdot + (3 g / (2 l) sin th + 3 / (m l^2) u) dt, -8, 8),     th' = th + thdot' dt,
+
+with Psi = ``tcmdp.param_space("Pendulum-v1")`` (mass and length in [0.5, 2.0]), so theory and deep share psi.
+
+Discretisation (our choices, documented here and in the README):
+
+- states: ``n_theta`` angles ``th_j = -pi + 2 pi j / n_theta`` (periodic: th wraps) times ``n_thdot`` speeds
+  ``linspace(-8, 8, n_thdot)``; state ``s = j * n_thdot + i``;
+- actions: ``n_torque`` torques ``linspace(-2, 2, n_torque)``;
+- next states: ``(th', thdot')`` is spread onto the 4 surrounding grid states with bilinear weights (periodic in
+  th), so each (s, a) has 4 successors and the expected successor coordinates equal ``(th', thdot')`` exactly
+  (up to the angle wrap);
+- reward: gymnasium's cost ``c = angle_normalize(th)^2 + 0.1 thdot^2 + 0.001 u^2`` of the current state and
+  torque, rescaled to ``r = 1 - c / c_max`` with ``c_max = pi^2 + 0.1 * 8^2 + 0.001 * 2^2``, so ``r in [0, 1]``
+  (an affine map of gymnasium's reward ``-c``: the same optimal policies; returns map back by
+  ``-c_max * (J - 1 / (1 - gamma))``);
+- start distribution: uniform over grid states with ``|thdot| <= 1`` (gymnasium resets to th ~ U(-pi, pi),
+  thdot ~ U(-1, 1)).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from tcmdp import param_space
+from theory.mdp import ParametricMDP
+
+GRAVITY, DT, MAX_SPEED, MAX_TORQUE = 10.0, 0.05, 8.0, 2.0
+MAX_COST = np.pi**2 + 0.1 * MAX_SPEED**2 + 0.001 * MAX_TORQUE**2
+
+
+@dataclass
+class PendulumConfig:
+    """Grid sizes of the discretised pendulum (the benchmark's setting by default)."""
+
+    n_theta: int = 41
+    n_thdot: int = 41
+    n_torque: int = 9
+    n_psi: int | tuple[int, int] = 11  # grid points per psi dimension (mass, length)
+    gamma: float = 0.99
+
+
+@dataclass(frozen=True)
+class PendulumGrid:
+    """The state and torque grids, and the maps between grid states and ``(th, thdot)`` / observations."""
+
+    theta: np.ndarray
+    thdot: np.ndarray
+    torque: np.ndarray
+
+    @property
+    def n_states(self) -> int:
+        return len(self.theta) * len(self.thdot)
+
+    def coords(self, s: np.ndarray | int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``(th, thdot)`` of grid states ``s`` (all states when ``s`` is None)."""
+        s = np.arange(self.n_states) if s is None else np.asarray(s)
+        j, i = np.divmod(s, len(self.thdot))
+        return self.theta[j], self.thdot[i]
+
+    def state_index(self, th: np.ndarray | float, thdot: np.ndarray | float) -> np.ndarray:
+        """The nearest grid state of ``(th, thdot)`` (th wraps, thdot is clipped to [-8, 8])."""
+        dth = 2 * np.pi / len(self.theta)
+        j = np.rint((np.mod(np.asarray(th) + np.pi, 2 * np.pi)) / dth).astype(int) % len(self.theta)
+        dw = (self.thdot[-1] - self.thdot[0]) / (len(self.thdot) - 1)
+        i = np.clip(np.rint((np.asarray(thdot) - self.thdot[0]) / dw).astype(int), 0, len(self.thdot) - 1)
+        return j * len(self.thdot) + i
+
+    def observations(self) -> np.ndarray:
+        """Pendulum-v1 observations ``[cos th, sin th, thdot]`` of every grid state, shape ``(S, 3)``."""
+        th, w = self.coords()
+        return np.stack([np.cos(th), np.sin(th), w], axis=1)
+
+
+def pendulum_step(th, thdot, u, mass, length):
+    """One gymnasium Pendulum-v1 step (arrays broadcast): returns ``(th', thdot')``."""
+    new_thdot = thdot + (3 * GRAVITY / (2 * length) * np.sin(th) + 3.0 / (mass * length**2) * u) * DT
+    new_thdot = np.clip(new_thdot, -MAX_SPEED, MAX_SPEED)
+    return th + new_thdot * DT, new_thdot
+
+
+def angle_normalize(x):
+    return ((x + np.pi) % (2 * np.pi)) - np.pi
+
+
+def make_pendulum(config: PendulumConfig | None = None) -> ParametricMDP:
+    """Build the discretised pendulum as a sparse :class:`ParametricMDP` (``info["grid"]`` is its grid)."""
+    cfg = config or PendulumConfig()
+    for name in ("n_theta", "n_thdot", "n_torque"):
+        if int(getattr(cfg, name)) < 2:
+            raise ValueError(f"{name} must be >= 2, got {getattr(cfg, name)!r}")
+    space = param_space("Pendulum-v1")
+    grid = PendulumGrid(
+        theta=-np.pi + 2 * np.pi * np.arange(cfg.n_theta) / cfg.n_theta,
+        thdot=np.linspace(-MAX_SPEED, MAX_SPEED, cfg.n_thdot),
+        torque=np.linspace(-MAX_TORQUE, MAX_TORQUE, cfg.n_torque),
+    )
+    n_psi = (cfg.n_psi,) * 2 if np.isscalar(cfg.n_psi) else tuple(cfg.n_psi)
+    points = space.grid(n_psi)
+    S, A, G = grid.n_states, cfg.n_torque, len(points)
+    th, w = grid.coords()
+    mass, length = points[:, 0, None, None], points[:, 1, None, None]
+    # Arrays are laid out (g, a, s): the CSR kernel's row order (see theory.mdp).
+    new_th, new_w = pendulum_step(th[None, None, :], w[None, None, :], grid.torque[None, :, None], mass, length)
+    # Bilinear weights onto the periodic angle grid and the clipped speed grid.
+    x = np.mod(new_th + np.pi, 2 * np.pi) / (2 * np.pi / cfg.n_theta)
+    j0 = np.floor(x).astype(np.int64)
+    fx = x - j0
+    j0 %= cfg.n_theta
+    j1 = (j0 + 1) % cfg.n_theta
+    y = (new_w + MAX_SPEED) / (2 * MAX_SPEED / (cfg.n_thdot - 1))
+    i0 = np.clip(np.floor(y).astype(np.int64), 0, cfg.n_thdot - 2)
+    fy = np.clip(y - i0, 0.0, 1.0)
+    base = (np.arange(G) * S)[:, None, None]
+    cols = np.stack([j0 * cfg.n_thdot + i0, j1 * cfg.n_thdot + i0, j0 * cfg.n_thdot + i0 + 1,
+                     j1 * cfg.n_thdot + i0 + 1], axis=-1) + base[..., None]
+    probs = np.stack([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy], axis=-1)
+    order = np.argsort(cols, axis=-1)  # canonical CSR (sorted columns) avoids a re-sort in validation
+    cols = np.take_along_axis(cols, order, axis=-1).reshape(-1)
+    probs = np.take_along_axis(probs, order, axis=-1).reshape(-1)
+    n_rows = G * S * A
+    kernel = sp.csr_matrix((probs, cols.astype(np.int32), np.arange(0, 4 * n_rows + 1, 4)), shape=(n_rows, G * S))
+    kernel.has_canonical_format = True
+    cost = angle_normalize(th)[:, None] ** 2 + 0.1 * w[:, None] ** 2 + 0.001 * grid.torque[None, :] ** 2
+    reward = 1.0 - cost / MAX_COST
+    start = (np.abs(w) <= 1.0 + 1e-12).astype(float)
+    start /= start.sum()
+    return ParametricMDP(
+        space, points, kernel, reward, cfg.gamma, start=start, grid_shape=n_psi,
+        info={"model": "pendulum", "grid": grid, "config": cfg},
+    )
+
+
+def tabular_policy(
+    mdp: ParametricMDP,
+    policy: Callable[[np.ndarray], np.ndarray],
+    oracle: bool = False,
+    mode: str = "interpolate",
+) -> np.ndarray:
+    """Turn a Pendulum-v1 policy ``pi(obs) -> torque`` into a tabular policy on the model's grid.
+
+    ``policy`` takes a batch of observations, shape ``(N, 3)`` = ``[cos th, sin th, thdot]`` (or ``(N, 5)`` with
+    the normalised psi ``u = (mass, length)`` appended when ``oracle``, deep's Oracle observation), and returns
+    ``N`` torques. ``mode="nearest"`` puts all mass on the nearest grid torque; ``"interpolate"`` splits it
+    between the two neighbouring grid torques so that the mean torque is the policy's (clipped to [-2, 2]).
+    Returns ``pi[s, a]`` of shape ``(S, A)``, or ``pi[g, s, a]`` of shape ``(G, S, A)`` when ``oracle``.
+    """
+    if mode not in ("nearest", "interpolate"):
+        raise ValueError(f"mode must be 'nearest' or 'interpolate', got {mode!r}")
+    grid: PendulumGrid = mdp.info["grid"]
+    obs = grid.observations()
+    if oracle:
+        u = mdp.space.normalize(mdp.points)
+        obs = np.concatenate([np.repeat(obs[None], mdp.G, 0), np.repeat(u[:, None, :], len(obs), 1)], axis=2)
+        obs = obs.reshape(-1, 5)
+    torque = np.clip(np.asarray(policy(obs), dtype=float).reshape(-1), -MAX_TORQUE, MAX_TORQUE)
+    if torque.shape[0] != obs.shape[0]:
+        raise ValueError(f"policy must return one torque per observation ({obs.shape[0]}), got {torque.shape}")
+    A = len(grid.torque)
+    pos = (torque + MAX_TORQUE) / (2 * MAX_TORQUE) * (A - 1)
+    out = np.zeros((len(torque), A))
+    if mode == "nearest":
+        out[np.arange(len(torque)), np.rint(pos).astype(int)] = 1.0
+    else:
+        k0 = np.clip(np.floor(pos).astype(int), 0, A - 2)
+        frac = pos - k0
+        np.add.at(out, (np.arange(len(torque)), k0), 1 - frac)
+        np.add.at(out, (np.arange(len(torque)), k0 + 1), frac)
+    return out.reshape(mdp.G, mdp.S, A) if oracle else out

@@ -1,0 +1,177 @@
+"""Robust Bellman operators on a :class:`ParametricMDP`, as pure functions of arrays (DESIGN sections 1, 4).
+
+Every operator starts from the one-step backup computed once for every psi (one sparse mat-vec):
+
+    W[g, s, a] = r[g, s, a] + gamma * sum_s' P_g(s' | s, a) v[g, s'].
+
+- nominal, at every psi at once:  ``(T v)[g, s] = max_a W[g, s, a]``;
+- psi-rectangular (nature picks any grid psi per (s, a) and step):  ``(T v)[s] = max_a min_g W[g, s, a]`` with
+  ``v`` independent of psi;
+- time-constrained (the paper's TC operator on the augmented state (s, psi), Theorem 1):
+  ``"sa"`` timing (nature sees the action, the paper's Algorithm 1):
+  ``(T v)[g, s] = max_a min_{g' in N(g)} W[g', s, a]``;
+  ``"s"`` timing (nature commits first; a matrix game per (g, s), solved by LP):
+  ``(T v)[g, s] = max_{x in simplex(A)} min_{g' in N(g)} sum_a x_a W[g', s, a]``;
+- classic sa-rectangular L1 / KL balls around a nominal kernel ``p0``:
+  ``(T v)[s] = max_a r[s, a] + gamma * min_{p in ball(p0(s, a))} p . v``.
+
+``W`` is never recomputed per neighbour: the TC adversary is a min-filter over the psi grid applied to ``W``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from theory.inner import PaddedRows, kl_worst, l1_worst, matrix_game
+from theory.mdp import ParametricMDP
+from theory.neighbourhood import PsiNeighbourhood
+
+TIMINGS = ("sa", "s")
+BALL_KINDS = ("l1", "kl")
+
+
+class Greedy:
+    """The decisions behind a backup ``(T v)[g, s] = max_a E[g, s, a]``, computed only when asked for.
+
+    ``actions[g, s] = argmax_a E[g, s, a]``; for a TC backup (``E = erode(W)``) ``nature[g, s]`` is a g' in
+    ``N(g)`` with ``W[g', s, actions[g, s]] = (T v)[g, s]``. Value iteration never asks, so it pays for neither.
+    """
+
+    def __init__(self, e: np.ndarray, tv: np.ndarray, w: np.ndarray | None = None, nbhd=None) -> None:
+        self._e, self._tv, self._w, self._nbhd = e, tv, w, nbhd
+        self._actions: np.ndarray | None = None
+        self._nature: np.ndarray | None = None
+
+    @property
+    def actions(self) -> np.ndarray:
+        if self._actions is None:
+            self._actions = self._e.argmax(axis=-1)
+        return self._actions
+
+    @property
+    def nature(self) -> np.ndarray:
+        if self._nature is None:
+            self._nature = self._nbhd.argmin(self._w, self._tv, action=self.actions)
+        return self._nature
+
+
+def as_policy(policy: np.ndarray, G: int, S: int, A: int) -> np.ndarray:
+    """Normalise an agent policy to probabilities ``pi[g, s, a]`` of shape ``(G, S, A)``.
+
+    Accepts deterministic actions ``(S,)`` or ``(G, S)`` (integers) and probabilities ``(S, A)`` or ``(G, S, A)``.
+    A policy without a g axis is a vanilla policy ``pi(s)`` and is broadcast over psi.
+    """
+    pi = np.asarray(policy)
+    if pi.shape in ((S,), (G, S)) and np.issubdtype(pi.dtype, np.integer):
+        bad = np.flatnonzero((pi < 0) | (pi >= A))
+        if bad.size:
+            raise ValueError(f"policy action at flat index {bad[0]} is {pi.ravel()[bad[0]]}, outside [0, {A})")
+        return np.broadcast_to(np.eye(A)[pi], (G, S, A))
+    if pi.shape not in ((S, A), (G, S, A)):
+        raise ValueError(f"policy must have shape ({S},), ({G}, {S}), ({S}, {A}) or ({G}, {S}, {A}), got {pi.shape}")
+    pi = pi.astype(float)
+    rows = pi.reshape(-1, A)
+    bad = np.flatnonzero(~np.isfinite(rows).all(axis=1) | (rows < 0).any(axis=1) | (np.abs(rows.sum(1) - 1) > 1e-9))
+    if bad.size:
+        where = np.unravel_index(bad[0], pi.shape[:-1])
+        raise ValueError(f"policy row {tuple(int(i) for i in where)} is not a distribution: {rows[bad[0]]}")
+    return np.broadcast_to(pi, (G, S, A))
+
+
+def bellman(mdp: ParametricMDP, v: np.ndarray) -> tuple[np.ndarray, Greedy]:
+    """Nominal Bellman optimality operator at every psi: ``(T v)[g, s] = max_a W[g, s, a]``.
+
+    Returns ``T v`` (shape ``(G, S)``) and its :class:`Greedy` decisions (``.actions``).
+    """
+    w = mdp.q_values(v)
+    tv = w.max(axis=2)
+    return tv, Greedy(w, tv)
+
+
+def policy_bellman(mdp: ParametricMDP, v: np.ndarray, policy: np.ndarray) -> np.ndarray:
+    """``(T^pi v)[g, s] = sum_a pi(a | g, s) W[g, s, a]`` at every psi."""
+    pi = as_policy(policy, mdp.G, mdp.S, mdp.A)
+    return np.einsum("gsa,gsa->gs", pi, mdp.q_values(v))
+
+
+def psi_rect(mdp: ParametricMDP, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """psi-rectangular robust operator ``(T v)[s] = max_a min_g W[g, s, a]`` for ``v`` of shape ``(S,)``.
+
+    Returns ``(T v, agent action a*(s), nature's grid point g*(s))``.
+    """
+    w = mdp.q_values(np.broadcast_to(v, (mdp.G, mdp.S)))
+    worst = w.min(axis=0)
+    a = worst.argmax(axis=1)
+    g = w[:, np.arange(mdp.S), a].argmin(axis=0)
+    return worst[np.arange(mdp.S), a], a, g
+
+
+def tc(mdp: ParametricMDP, v: np.ndarray, nbhd: PsiNeighbourhood, timing: str = "sa") -> tuple[np.ndarray, object]:
+    """Time-constrained optimality operator ``T*_B`` on the augmented state ``(g, s)`` (paper, Theorem 1).
+
+    ``"sa"``: ``(T v)[g, s] = max_a min_{g' in N(g)} W[g', s, a]``; returns ``T v`` and its :class:`Greedy`
+    decisions (``.actions`` a*[g, s], ``.nature`` g'*[g, s]).
+    ``"s"``: ``(T v)[g, s] = max_{x} min_{g' in N(g)} sum_a x_a W[g', s, a]`` (one LP per (g, s); small models);
+    returns ``T v`` and ``(x[g, s, a], y[g, s, j])``, ``y`` nature's mix over ``nbhd.shifted[:, g]``.
+    """
+    if timing not in TIMINGS:
+        raise ValueError(f"timing must be one of {list(TIMINGS)}, got {timing!r}")
+    w = mdp.q_values(v)
+    if timing == "sa":
+        e = nbhd.erode(w)
+        tv = e.max(axis=2)
+        return tv, Greedy(e, tv, w, nbhd)
+    tv = np.empty((mdp.G, mdp.S))
+    x = np.empty((mdp.G, mdp.S, mdp.A))
+    y = np.zeros((mdp.G, mdp.S, nbhd.size))
+    for g in range(mdp.G):
+        cols = nbhd.shifted[:, g]
+        uniq, first = np.unique(cols, return_index=True)
+        for s in range(mdp.S):
+            tv[g, s], x[g, s], mix = matrix_game(w[uniq, s, :])
+            y[g, s, first] = mix
+    return tv, (x, y)
+
+
+def tc_policy(
+    mdp: ParametricMDP, v: np.ndarray, nbhd: PsiNeighbourhood, policy: np.ndarray, timing: str = "sa"
+) -> tuple[np.ndarray, np.ndarray]:
+    """``T^pi_B``: the TC operator for a fixed agent policy ``pi(a | g, s)`` (nature still minimises).
+
+    ``"sa"``: ``(T v)[g, s] = sum_a pi(a|g,s) min_{g' in N(g)} W[g', s, a]``, nature's choice ``g'[g, s, a]``;
+    ``"s"``: ``(T v)[g, s] = min_{g' in N(g)} sum_a pi(a|g,s) W[g', s, a]``, nature's choice ``g'[g, s]``.
+    For a deterministic policy the two coincide.
+    """
+    if timing not in TIMINGS:
+        raise ValueError(f"timing must be one of {list(TIMINGS)}, got {timing!r}")
+    pi = as_policy(policy, mdp.G, mdp.S, mdp.A)
+    w = mdp.q_values(v)
+    if timing == "sa":
+        e = nbhd.erode(w)
+        return np.einsum("gsa,gsa->gs", pi, e), nbhd.argmin(w, e)
+    best = np.full((mdp.G, mdp.S), np.inf)
+    choice = np.zeros((mdp.G, mdp.S), dtype=np.int64)
+    for idx in nbhd.shifted:
+        cand = np.einsum("gsa,gsa->gs", pi, w[idx])
+        better = cand < best
+        best[better] = cand[better]
+        choice[better] = np.broadcast_to(idx[:, None], better.shape)[better]
+    return best, choice
+
+
+def sa_rect(
+    rows: PaddedRows, reward: np.ndarray, gamma: float, v: np.ndarray, radius: float | np.ndarray, kind: str = "l1"
+) -> tuple[np.ndarray, np.ndarray, PaddedRows]:
+    """sa-rectangular robust operator around nominal rows ``p0(s, a)`` (row ``a*S + s`` of ``rows``, the order
+    of :meth:`ParametricMDP.block`; a per-row ``radius`` uses the same order).
+
+    ``(T v)[s] = max_a r[s, a] + gamma * min_{p in ball(p0(s,a), radius)} p . v`` with an L1 (exact, sort-based)
+    or KL (1-D dual) ball. Returns ``(T v, a*(s), the worst rows)``.
+    """
+    if kind not in BALL_KINDS:
+        raise ValueError(f"kind must be one of {list(BALL_KINDS)}, got {kind!r}")
+    S, A = reward.shape
+    inner, worst = (l1_worst if kind == "l1" else kl_worst)(rows, v, radius)
+    q = reward + gamma * inner.reshape(A, S).T
+    a = q.argmax(axis=1)
+    return q[np.arange(S), a], a, worst
