@@ -53,8 +53,7 @@ def evaluate_run(args: argparse.Namespace, progress: bool = True) -> dict[str, d
         raise ValueError(f"run_dir {str(run_dir)!r} has no checkpoint {agent_file.name!r} to evaluate")
 
     from deep.evaluation.fixed import evaluate_fixed
-    from deep.evaluation.policy import batched_policy
-    from deep.evaluation.static import evaluate_static
+    from deep.evaluation.static import evaluate_static, rowwise_policy
     from deep.evaluation.tc_worst import AdversaryConfig, evaluate_tc_worst
     from deep.train import load_agent
 
@@ -62,7 +61,8 @@ def evaluate_run(args: argparse.Namespace, progress: bool = True) -> dict[str, d
     env.close()
     spec = agent.method
     env_name = json.loads((run_dir / "config.json").read_text())["env"]
-    policy = batched_policy(agent.core.actor, args.device)
+    # Rows equal one-observation forwards bit for bit, so results do not depend on the batching.
+    policy = rowwise_policy(agent.core.actor, args.device)
     out = run_dir / "eval"
     results: dict[str, dict] = {}
     for protocol in protocols:
