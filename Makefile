@@ -19,6 +19,7 @@ setup: $(BIN)/tcmdp
 demo: setup
 	$(BIN)/tcmdp --help
 	$(BIN)/tcmdp schedules --out $(OUT)/schedules
+	$(BIN)/python paper_figures/pipeline.py demo --out $(OUT)
 
 test: setup
 	$(BIN)/ruff check .
