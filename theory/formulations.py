@@ -50,7 +50,15 @@ def _frozen_rows(mdp: ParametricMDP, out: np.ndarray, krow: np.ndarray, weight: 
     """``r_d = D r`` and ``P_d = D K`` for the weight matrix ``D[out, krow] = weight`` over kernel rows."""
     r_flat = mdp.reward_rows
     if weight is None:  # one kernel row per output row: plain row selection
-        return r_flat[krow], mdp.csr[krow]
+        K = mdp.csr
+        width = K.nnz // K.shape[0]
+        if width and K.nnz == width * K.shape[0] and np.all(np.diff(K.indptr) == width):
+            # Every row has the same number of entries (the pendulum's 4): gather them as a block.
+            data = K.data.reshape(-1, width)[krow].ravel()
+            cols = K.indices.reshape(-1, width)[krow].ravel()
+            indptr = np.arange(0, data.size + 1, width)
+            return r_flat[krow], sp.csr_matrix((data, cols, indptr), shape=(len(krow), K.shape[1]))
+        return r_flat[krow], K[krow]
     keep = weight > 0
     D = sp.csr_matrix((weight[keep], (out[keep], krow[keep])), shape=(n_out, mdp.G * mdp.S * mdp.A))
     return D @ r_flat, (D @ mdp.csr).tocsr()

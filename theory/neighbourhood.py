@@ -91,9 +91,12 @@ class PsiNeighbourhood:
         ``(g, s)``, a g' with ``W[g', s, action[g, s]] == target[g, s]``. Ties go to the first offset.
         """
         best = np.full(target.shape, -1, dtype=np.int64)
-        s_idx = np.arange(target.shape[1])[None, :] if action is not None else None
+        if action is not None:  # gather W[g', s, action[g, s]] from W's (g, a, s) memory with one flat index
+            G, S, A = w.shape
+            flat = np.ascontiguousarray(w.transpose(0, 2, 1)).ravel()
+            base = action * S + np.arange(S)[None, :]
         for idx in self.shifted:
-            cand = w[idx] if action is None else w[idx[:, None], s_idx, action]
+            cand = w[idx] if action is None else flat.take(idx[:, None] * (A * S) + base)
             hit = (best < 0) & (cand <= target)
             best[hit] = np.broadcast_to(idx.reshape((-1,) + (1,) * (target.ndim - 1)), target.shape)[hit]
         return best
@@ -103,19 +106,35 @@ class PsiNeighbourhood:
 def _erode_box(x: np.ndarray, k: tuple[int, ...], out: np.ndarray) -> None:
     """``out[i, j, ...] = min`` of ``x`` over the box ``|i' - i| <= k[0], |j' - j| <= k[1], ...`` (clipped).
 
-    Works slab by slab along the first axis, so each slab's min over the remaining axes runs on data that
-    fits in cache (measured 1.6x faster than whole-array passes on the pendulum's 15 MB backups).
+    Works slab by slab along the first axis: each slab ``x[j]`` is eroded over the remaining axes once, while it
+    is in cache, and kept only while a window still needs it; ``out[i]`` is then the min of the window's eroded
+    slabs. Every element of ``x`` is read from memory once (measured 1.6x faster than whole-array passes on the
+    pendulum's 15 MB backups).
     """
-    n0 = x.shape[0]
+    n0, k0, rest = x.shape[0], k[0], k[1:]
+    eroded: dict[int, np.ndarray] = {}
+
+    def slab(j: int) -> np.ndarray:
+        if j not in eroded:
+            if len(rest) == 1 and rest[0]:
+                eroded[j] = np.empty_like(x[j])
+                _running_min(x[j], rest[0], eroded[j])
+            elif any(rest):
+                eroded[j] = np.empty_like(x[j])
+                _erode_box(x[j], rest, eroded[j])
+            else:
+                eroded[j] = x[j]
+        return eroded[j]
+
     for i in range(n0):
-        lo, hi = max(0, i - k[0]), min(n0, i + k[0] + 1)
-        slab = x[lo] if hi - lo == 1 else np.minimum.reduce(x[lo:hi], axis=0)
-        if len(k) == 2 and k[1]:
-            _running_min(slab, k[1], out[i])
-        elif len(k) > 2 and any(k[1:]):
-            _erode_box(slab, k[1:], out[i])
+        lo, hi = max(0, i - k0), min(n0, i + k0 + 1)
+        if hi - lo == 1:
+            out[i] = slab(lo)
         else:
-            out[i] = slab
+            np.minimum(slab(lo), slab(lo + 1), out=out[i])
+            for j in range(lo + 2, hi):
+                np.minimum(out[i], slab(j), out=out[i])
+        eroded.pop(i - k0, None)  # the next windows start after it
 
 
 def _running_min(x: np.ndarray, k: int, out: np.ndarray) -> None:

@@ -29,7 +29,8 @@ from theory.operators import as_policy
 class MPIConfig:
     """Hyper-parameters of :func:`safeguarded_mpi`."""
 
-    max_inner: int = 100  # most frozen-decision sweeps between two full backups
+    max_inner: int = 128  # most frozen-decision sweeps between two full backups
+    start_inner: int = 4  # sweeps of the first candidate; doubled after an accepted one, quartered after a rejection
     inner_rtol: float = 1e-3  # stop the sweeps when a sweep moves u by less than inner_rtol * ||T v - v||
     max_outer: int = 100_000
 
@@ -99,11 +100,14 @@ def safeguarded_mpi(
     """Robust modified policy iteration with a convergence safeguard (the fast solver).
 
     Each outer iteration freezes the decisions ``d`` (agent action, nature's choice) of the backup ``T v``,
-    runs up to ``max_inner`` cheap sweeps ``u <- r_d + gamma P_d u`` of the frozen Markov chain from ``u = T v``
-    (modified policy iteration's partial evaluation; a sweep costs one mat-vec with G*S rows instead of the
-    backup's G*S*A, and no min-filter), then computes ``T u`` and accepts ``u`` only if a safeguard holds;
-    otherwise it takes the value-iteration step ``v <- T v``. Plain robust MPI without a check can fail to
-    converge in max-min problems, because the frozen nature is not a best response to the new ``u``.
+    runs ``m`` cheap sweeps ``u <- r_d + gamma P_d u`` of the frozen Markov chain from ``u = T v`` (modified
+    policy iteration's partial evaluation; a sweep costs one mat-vec with G*S rows instead of the backup's G*S*A,
+    and no min-filter), then computes ``T u`` and accepts ``u`` only if a safeguard holds; otherwise it takes the
+    value-iteration step ``v <- T v``. Plain robust MPI without a check can fail to converge in max-min problems:
+    the frozen nature is not a best response to the new ``u``, and the longer the sweeps the more ``u``
+    overshoots. So ``m`` adapts: doubled (up to ``max_inner``) after an accepted candidate, quartered after a
+    rejection, which keeps the wasted work of rejections small while decisions still change and lets ``m`` grow
+    once they settle. Sweeps also stop early once a sweep moves ``u`` by less than ``inner_rtol ||T v - v||``.
 
     Safeguard and why it converges (T is a monotone gamma-contraction with fixed point v*):
 
@@ -127,14 +131,14 @@ def safeguarded_mpi(
     tv, decision = problem.backup(v)
     residual = _sup(tv - v)
     monotone = bool(np.all(tv >= v))
-    backups, sweeps, k = 1, 0, 0
+    backups, sweeps, k, m = 1, 0, 0, max(1, cfg.start_inner)
     bar = tqdm(total=None, desc=f"MPI {problem.name}", disable=not progress, unit="iter")
     while factor * residual > tol and k < cfg.max_outer:
         k += 1
         bar.update(1)
         r_d, P_d = problem.linearise(decision)
         u = tv.ravel().copy()
-        for _ in range(cfg.max_inner):
+        for _ in range(m):
             nxt = r_d + gamma * (P_d @ problem.lift(u))
             step = _sup(nxt - u)
             u = nxt
@@ -150,7 +154,9 @@ def safeguarded_mpi(
             accept, monotone = True, False
         if accept:
             v, tv, decision, residual = u, tu, decision_u, residual_u
+            m = min(2 * m, cfg.max_inner)
         else:
+            m = max(1, m // 4)
             v = tv
             tv, decision = problem.backup(v)
             backups += 1
