@@ -29,7 +29,10 @@ from theory.operators import BALL_KINDS, as_policy, bellman, policy_bellman, psi
 
 
 class Formulation:
-    """Base class: ``backup(v) -> (T v, decision)``, ``linearise(decision) -> (r_d, P_d)``, ``lift(u)``."""
+    """Base class: ``backup(v) -> (T v, decision)``, ``linearise(decision) -> (r_d, P_d)``, ``lift(u)``.
+
+    ``linearise`` returns a fresh ``P_d`` (the fast solver scales it in place).
+    """
 
     name = "formulation"
     shape: tuple[int, ...]

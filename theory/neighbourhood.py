@@ -57,6 +57,18 @@ class PsiNeighbourhood:
             # Pad each list with its own first entry so a fixed-width gather computes the same min.
             self.shifted = np.array([np.resize(n, width) for n in self.lists]).T
 
+    def erode_max(self, w: np.ndarray) -> np.ndarray:
+        """``max_a erode(w)[g, s, a]`` for ``w`` of shape ``(G, S, A)``, without writing the erosion to memory
+        (regular L-inf grids; other cases reduce :meth:`erode`)."""
+        k = tuple(int(i) for i in getattr(self, "half_width", ()))
+        if self.mode != "separable" or not any(k) or max(k) > 3:
+            return self.erode(w).max(axis=-1)
+        x = w.reshape(*self.grid_shape, *w.shape[1:])
+        out = np.empty(x.shape[:-1])
+        for i, slab in _eroded_slabs(x, k):
+            out[i] = slab.max(axis=-1)
+        return out.reshape(w.shape[:-1])
+
     @property
     def size(self) -> int:
         """Largest neighbourhood size (number of g' per g)."""
@@ -104,15 +116,22 @@ class PsiNeighbourhood:
 
 
 def _erode_box(x: np.ndarray, k: tuple[int, ...], out: np.ndarray) -> None:
-    """``out[i, j, ...] = min`` of ``x`` over the box ``|i' - i| <= k[0], |j' - j| <= k[1], ...`` (clipped).
+    """``out[i, j, ...] = min`` of ``x`` over the box ``|i' - i| <= k[0], |j' - j| <= k[1], ...`` (clipped)."""
+    for i, slab in _eroded_slabs(x, k):
+        out[i] = slab
+
+
+def _eroded_slabs(x: np.ndarray, k: tuple[int, ...]):
+    """Yield ``(i, E[i])`` for the box erosion ``E`` of ``x`` (``E[i]`` is a buffer reused by the next step).
 
     Works slab by slab along the first axis: each slab ``x[j]`` is eroded over the remaining axes once, while it
-    is in cache, and kept only while a window still needs it; ``out[i]`` is then the min of the window's eroded
-    slabs. Every element of ``x`` is read from memory once (measured 1.6x faster than whole-array passes on the
-    pendulum's 15 MB backups).
+    is in cache, and kept only while a window still needs it; ``E[i]`` is the min of the window's eroded slabs.
+    Every element of ``x`` is read from memory once (measured 1.6x faster than whole-array passes on the
+    pendulum's 15 MB backups), and a caller that reduces ``E[i]`` at once never writes ``E`` to memory.
     """
     n0, k0, rest = x.shape[0], k[0], k[1:]
     eroded: dict[int, np.ndarray] = {}
+    buf = np.empty_like(x[0])
 
     def slab(j: int) -> np.ndarray:
         if j not in eroded:
@@ -129,11 +148,12 @@ def _erode_box(x: np.ndarray, k: tuple[int, ...], out: np.ndarray) -> None:
     for i in range(n0):
         lo, hi = max(0, i - k0), min(n0, i + k0 + 1)
         if hi - lo == 1:
-            out[i] = slab(lo)
+            yield i, slab(lo)
         else:
-            np.minimum(slab(lo), slab(lo + 1), out=out[i])
+            np.minimum(slab(lo), slab(lo + 1), out=buf)
             for j in range(lo + 2, hi):
-                np.minimum(out[i], slab(j), out=out[i])
+                np.minimum(buf, slab(j), out=buf)
+            yield i, buf
         eroded.pop(i - k0, None)  # the next windows start after it
 
 

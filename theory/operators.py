@@ -37,15 +37,16 @@ class Greedy:
     ``N(g)`` with ``W[g', s, actions[g, s]] = (T v)[g, s]``. Value iteration never asks, so it pays for neither.
     """
 
-    def __init__(self, e: np.ndarray, tv: np.ndarray, w: np.ndarray | None = None, nbhd=None) -> None:
-        self._e, self._tv, self._w, self._nbhd = e, tv, w, nbhd
+    def __init__(self, e: np.ndarray | None, tv: np.ndarray, w: np.ndarray | None = None, nbhd=None) -> None:
+        self._e, self._tv, self._w, self._nbhd = e, tv, w, nbhd  # e=None: E = erode(w), recomputed if asked
         self._actions: np.ndarray | None = None
         self._nature: np.ndarray | None = None
 
     @property
     def actions(self) -> np.ndarray:
         if self._actions is None:
-            self._actions = self._e.argmax(axis=-1)
+            e = self._nbhd.erode(self._w) if self._e is None else self._e
+            self._actions = e.argmax(axis=-1)
         return self._actions
 
     @property
@@ -118,9 +119,8 @@ def tc(mdp: ParametricMDP, v: np.ndarray, nbhd: PsiNeighbourhood, timing: str = 
         raise ValueError(f"timing must be one of {list(TIMINGS)}, got {timing!r}")
     w = mdp.q_values(v)
     if timing == "sa":
-        e = nbhd.erode(w)
-        tv = e.max(axis=2)
-        return tv, Greedy(e, tv, w, nbhd)
+        tv = nbhd.erode_max(w)
+        return tv, Greedy(None, tv, w, nbhd)
     tv = np.empty((mdp.G, mdp.S))
     x = np.empty((mdp.G, mdp.S, mdp.A))
     y = np.zeros((mdp.G, mdp.S, nbhd.size))

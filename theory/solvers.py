@@ -137,14 +137,16 @@ def safeguarded_mpi(
         k += 1
         bar.update(1)
         r_d, P_d = problem.linearise(decision)
+        P_d.data *= gamma  # a fresh matrix: scale once, not every sweep
         u = tv.ravel().copy()
-        for _ in range(m):
-            nxt = r_d + gamma * (P_d @ problem.lift(u))
-            step = _sup(nxt - u)
-            u = nxt
+        for j in range(m):
+            nxt = P_d @ problem.lift(u)
+            nxt += r_d
             sweeps += 1
-            if step <= cfg.inner_rtol * residual:
+            if j % 8 == 7 and _sup(nxt - u) <= cfg.inner_rtol * residual:  # checked every 8th sweep: it costs 2
+                u = nxt
                 break
+            u = nxt
         u = u.reshape(problem.shape)
         tu, decision_u = problem.backup(u)
         backups += 1
