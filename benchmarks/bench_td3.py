@@ -6,23 +6,24 @@ Adam, a numpy replay buffer sampled into fresh tensors every step, one update pe
 second step, parameter-by-parameter Polyak copies, and a loss read back every 100 steps for logging.
 Ours is ``deep.train.Trainer`` (the code ``tcmdp train`` runs) with TD3 and every TC method.
 
-Both use the paper's hyper-parameters (256-256 MLPs, batch 256). Each measurement fills the buffer with
-``--learning-starts`` random steps and then times ``--steps`` env-steps *after* learning starts (env step,
-action inference, buffer write, sample, update). The CPU is shared with other jobs, so configurations are
-interleaved, repeated ``--repeats`` times, and medians reported.
+Both use the paper's hyper-parameters (256-256 MLPs, batch 256). Every configuration lives in this one
+process: each first plays ``--learning-starts`` random steps and one untimed chunk, then the configurations
+take turns, ``--repeats`` rounds of ``--chunk`` env-steps each *after* learning starts (env step, action
+inference, buffer write, sample, update). The CPU is shared with other jobs whose load comes and goes, so
+fine interleaving keeps every configuration under the same conditions; medians are reported.
 
-    python benchmarks/bench_td3.py                  # full table (a few minutes)
-    python benchmarks/bench_td3.py --steps 300 --repeats 1 --methods TD3   # smoke run
+    python benchmarks/bench_td3.py                               # the README table (a few minutes)
+    python benchmarks/bench_td3.py --chunk 50 --repeats 2 --methods TD3 --no-memory   # smoke run
 """
 
 from __future__ import annotations
 
 import argparse
 import copy
-import os
 import resource
 import statistics
 import time
+from pathlib import Path
 from tempfile import TemporaryDirectory
 
 import gymnasium as gym
@@ -66,89 +67,94 @@ class RefActor(nn.Module):
         return torch.tanh(self.fc_mu(x)) * self.action_scale + self.action_bias
 
 
-def reference_sps(env_id: str, learning_starts: int, steps: int, seed: int) -> float:
-    """Env-steps/s of the eager reference over ``steps`` steps after ``learning_starts`` random ones."""
-    gamma, tau, policy_noise, noise_clip, expl, batch, policy_frequency = 0.99, 0.005, 0.2, 0.5, 0.1, 256, 2
-    rng = np.random.default_rng(seed)
-    torch.manual_seed(seed)
-    env = gym.make(env_id)
-    low, high = env.action_space.low, env.action_space.high
-    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    actor = RefActor(obs_dim, act_dim, low, high)
-    qf1, qf2 = QNetwork(obs_dim, act_dim), QNetwork(obs_dim, act_dim)
-    qf1_target, qf2_target, target_actor = copy.deepcopy(qf1), copy.deepcopy(qf2), copy.deepcopy(actor)
-    q_optimizer = torch.optim.Adam(list(qf1.parameters()) + list(qf2.parameters()), lr=3e-4)
-    actor_optimizer = torch.optim.Adam(list(actor.parameters()), lr=3e-4)
-    total = learning_starts + steps
-    buf = {
-        "obs": np.zeros((total, obs_dim), np.float32),
-        "next_obs": np.zeros((total, obs_dim), np.float32),
-        "actions": np.zeros((total, act_dim), np.float32),
-        "rewards": np.zeros(total, np.float32),
-        "dones": np.zeros(total, np.float32),
-    }
-    obs, _ = env.reset(seed=seed)
-    start = None
-    for global_step in range(total):
-        if global_step == learning_starts:
-            start = time.perf_counter()
-        if global_step < learning_starts:
-            actions = env.action_space.sample()
-        else:
-            with torch.no_grad():
-                actions = actor(torch.Tensor(obs).unsqueeze(0))[0]
-                actions += torch.normal(0, actor.action_scale * expl)
-                actions = actions.cpu().numpy().clip(low, high)
-        next_obs, reward, terminated, truncated, _ = env.step(actions)
-        for key, value in zip(buf, (obs, next_obs, actions, reward, terminated)):
-            buf[key][global_step] = value
-        obs = next_obs if not (terminated or truncated) else env.reset()[0]
-        if global_step > learning_starts:
-            idx = rng.integers(0, global_step + 1, batch)
-            data_obs, data_next, data_act = (torch.tensor(buf[k][idx]) for k in ("obs", "next_obs", "actions"))
-            data_rew, data_done = torch.tensor(buf["rewards"][idx]), torch.tensor(buf["dones"][idx])
-            with torch.no_grad():
-                clipped_noise = (torch.randn_like(data_act) * policy_noise).clamp(-noise_clip, noise_clip)
-                next_state_actions = (target_actor(data_next) + clipped_noise * target_actor.action_scale).clamp(
-                    torch.tensor(low), torch.tensor(high)
-                )
-                qf1_next_target = qf1_target(data_next, next_state_actions)
-                qf2_next_target = qf2_target(data_next, next_state_actions)
-                min_qf_next_target = torch.min(qf1_next_target, qf2_next_target)
-                next_q_value = data_rew + (1 - data_done) * gamma * min_qf_next_target.view(-1)
-            qf1_a_values = qf1(data_obs, data_act).view(-1)
-            qf2_a_values = qf2(data_obs, data_act).view(-1)
-            qf_loss = F.mse_loss(qf1_a_values, next_q_value) + F.mse_loss(qf2_a_values, next_q_value)
-            q_optimizer.zero_grad()
-            qf_loss.backward()
-            q_optimizer.step()
-            if global_step % policy_frequency == 0:
-                actor_loss = -qf1(data_obs, actor(data_obs)).mean()
-                actor_optimizer.zero_grad()
-                actor_loss.backward()
-                actor_optimizer.step()
-                for net, target in ((actor, target_actor), (qf1, qf1_target), (qf2, qf2_target)):
-                    for param, target_param in zip(net.parameters(), target.parameters()):
-                        target_param.data.copy_(tau * param.data + (1 - tau) * target_param.data)
-            if global_step % 100 == 0:
-                qf_loss.item()  # CleanRL logs losses every 100 steps
-    return steps / (time.perf_counter() - start)
+class EagerTD3:
+    """The reference loop; ``run(n)`` continues it for ``n`` env steps (the first ``learning_starts`` are random)."""
+
+    def __init__(self, env_id: str, learning_starts: int, capacity: int, seed: int) -> None:
+        self.rng = np.random.default_rng(seed)
+        torch.manual_seed(seed)
+        self.env = env = gym.make(env_id)
+        self.low, self.high = env.action_space.low, env.action_space.high
+        obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+        self.actor = RefActor(obs_dim, act_dim, self.low, self.high)
+        self.qf1, self.qf2 = QNetwork(obs_dim, act_dim), QNetwork(obs_dim, act_dim)
+        self.qf1_target, self.qf2_target = copy.deepcopy(self.qf1), copy.deepcopy(self.qf2)
+        self.target_actor = copy.deepcopy(self.actor)
+        self.q_optimizer = torch.optim.Adam(list(self.qf1.parameters()) + list(self.qf2.parameters()), lr=3e-4)
+        self.actor_optimizer = torch.optim.Adam(list(self.actor.parameters()), lr=3e-4)
+        self.buf = {
+            "obs": np.zeros((capacity, obs_dim), np.float32),
+            "next_obs": np.zeros((capacity, obs_dim), np.float32),
+            "actions": np.zeros((capacity, act_dim), np.float32),
+            "rewards": np.zeros(capacity, np.float32),
+            "dones": np.zeros(capacity, np.float32),
+        }
+        self.learning_starts, self.global_step = learning_starts, 0
+        self.obs, _ = env.reset(seed=seed)
+
+    def run(self, n: int) -> None:
+        gamma, tau, policy_noise, noise_clip, expl, batch, policy_frequency = 0.99, 0.005, 0.2, 0.5, 0.1, 256, 2
+        env, actor, buf, low, high = self.env, self.actor, self.buf, self.low, self.high
+        qf1, qf2, qf1_target, qf2_target, target_actor = (
+            self.qf1, self.qf2, self.qf1_target, self.qf2_target, self.target_actor
+        )  # fmt: skip
+        for global_step in range(self.global_step, self.global_step + n):
+            if global_step < self.learning_starts:
+                actions = env.action_space.sample()
+            else:
+                with torch.no_grad():
+                    actions = actor(torch.Tensor(self.obs).unsqueeze(0))[0]
+                    actions += torch.normal(0, actor.action_scale * expl)
+                    actions = actions.cpu().numpy().clip(low, high)
+            next_obs, reward, terminated, truncated, _ = env.step(actions)
+            for key, value in zip(buf, (self.obs, next_obs, actions, reward, terminated)):
+                buf[key][global_step] = value
+            self.obs = next_obs if not (terminated or truncated) else env.reset()[0]
+            if global_step > self.learning_starts:
+                idx = self.rng.integers(0, global_step + 1, batch)
+                data_obs, data_next, data_act = (torch.tensor(buf[k][idx]) for k in ("obs", "next_obs", "actions"))
+                data_rew, data_done = torch.tensor(buf["rewards"][idx]), torch.tensor(buf["dones"][idx])
+                with torch.no_grad():
+                    clipped_noise = (torch.randn_like(data_act) * policy_noise).clamp(-noise_clip, noise_clip)
+                    next_state_actions = (target_actor(data_next) + clipped_noise * target_actor.action_scale).clamp(
+                        torch.tensor(low), torch.tensor(high)
+                    )
+                    qf1_next_target = qf1_target(data_next, next_state_actions)
+                    qf2_next_target = qf2_target(data_next, next_state_actions)
+                    min_qf_next_target = torch.min(qf1_next_target, qf2_next_target)
+                    next_q_value = data_rew + (1 - data_done) * gamma * min_qf_next_target.view(-1)
+                qf1_a_values = qf1(data_obs, data_act).view(-1)
+                qf2_a_values = qf2(data_obs, data_act).view(-1)
+                qf_loss = F.mse_loss(qf1_a_values, next_q_value) + F.mse_loss(qf2_a_values, next_q_value)
+                self.q_optimizer.zero_grad()
+                qf_loss.backward()
+                self.q_optimizer.step()
+                if global_step % policy_frequency == 0:
+                    actor_loss = -qf1(data_obs, actor(data_obs)).mean()
+                    self.actor_optimizer.zero_grad()
+                    actor_loss.backward()
+                    self.actor_optimizer.step()
+                    for net, target in ((actor, target_actor), (qf1, qf1_target), (qf2, qf2_target)):
+                        for param, target_param in zip(net.parameters(), target.parameters()):
+                            target_param.data.copy_(tau * param.data + (1 - tau) * target_param.data)
+                if global_step % 100 == 0:
+                    qf_loss.item()  # CleanRL logs losses every 100 steps
+        self.global_step += n
 
 
 # --- ours ----------------------------------------------------------------------------------------------------
-def ours_sps(env_id: str, method: str, learning_starts: int, steps: int, seed: int) -> float:
-    """Env-steps/s of ``deep.train.Trainer`` over the steps after ``learning_starts``."""
-    cfg = TrainConfig(
-        env=env_id, method=method, steps=learning_starts + steps, seed=seed, log_every=learning_starts,
-        checkpoint_every=10**9, td3=TD3Config(learning_starts=learning_starts),
-    )  # fmt: skip
-    marks: dict[int, float] = {}
-    with TemporaryDirectory() as tmp:
-        trainer = Trainer(cfg, tmp, progress=False)
-        trainer.save_checkpoint = lambda: None  # time the training loop, not the final checkpoint write
-        trainer.run(callback=lambda t, row: marks.setdefault(t.step, time.perf_counter()))
-        end = time.perf_counter()
-    return steps / (end - marks[learning_starts])
+class Ours:
+    """``deep.train.Trainer`` (what ``tcmdp train`` runs) for one method, advanced ``n`` steps at a time."""
+
+    def __init__(self, env_id: str, method: str, learning_starts: int, capacity: int, seed: int, tmp: str) -> None:
+        cfg = TrainConfig(
+            env=env_id, method=method, steps=capacity, seed=seed, log_every=10**9, checkpoint_every=10**9,
+            td3=TD3Config(learning_starts=learning_starts),
+        )  # fmt: skip
+        self.trainer = Trainer(cfg, Path(tmp) / method, progress=False)
+
+    def run(self, n: int) -> None:
+        self.trainer.run(until=self.trainer.step + n)
 
 
 # --- memory ------------------------------------------------------------------------------------------------
@@ -168,32 +174,37 @@ def buffer_memory(env_id: str, variant: str, capacity: int) -> tuple[float, floa
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="Hopper-v5")
-    parser.add_argument("--steps", type=int, default=1500, help="timed env-steps after learning starts")
+    parser.add_argument("--chunk", type=int, default=200, help="env-steps per timed chunk")
+    parser.add_argument("--repeats", type=int, default=8, help="timed chunks per configuration, interleaved")
     parser.add_argument("--learning-starts", type=int, default=1000)
-    parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--methods", nargs="+", default=["TD3", *TC_METHODS])
-    parser.add_argument("--threads", type=int, default=len(os.sched_getaffinity(0)))
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (1: the CPU is shared)")
     parser.add_argument("--capacity", type=int, default=1_000_000, help="buffer size for the memory table")
     parser.add_argument("--no-memory", action="store_true")
+    parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    print(f"torch {torch.__version__}, {args.threads} threads, {args.env}, {args.steps} timed steps after "
-          f"{args.learning_starts} random ones, {args.repeats} interleaved repeats (medians)", flush=True)  # fmt: skip
-    results: dict[str, list[float]] = {"reference": [], **{m: [] for m in args.methods}}
-    for rep in range(args.repeats):
-        for name in results:
-            if name == "reference":
-                sps = reference_sps(args.env, args.learning_starts, args.steps, seed=rep)
-            else:
-                sps = ours_sps(args.env, name, args.learning_starts, args.steps, seed=rep)
-            results[name].append(sps)
-            print(f"  repeat {rep}: {name:<18} {sps:7.1f} steps/s", flush=True)
-    ref = statistics.median(results["reference"])
+    print(f"torch {torch.__version__}, {args.threads} thread(s), {args.env}, {args.learning_starts} random steps, "
+          f"then {args.repeats} interleaved chunks of {args.chunk} env-steps per configuration (medians)")  # fmt: skip
+    steps = args.learning_starts + args.chunk * (args.repeats + 1)
+    with TemporaryDirectory() as tmp:
+        runs = {"reference": EagerTD3(args.env, args.learning_starts, steps, args.seed)}
+        runs.update({m: Ours(args.env, m, args.learning_starts, steps, args.seed, tmp) for m in args.methods})
+        for run in runs.values():  # the random phase, then one untimed chunk (warm-up)
+            run.run(args.learning_starts + args.chunk)
+        rates: dict[str, list[float]] = {name: [] for name in runs}
+        for rep in range(args.repeats):
+            for name, run in runs.items():
+                start = time.perf_counter()
+                run.run(args.chunk)
+                rates[name].append(args.chunk / (time.perf_counter() - start))
+            print(f"  round {rep}: " + ", ".join(f"{k} {v[-1]:.0f}" for k, v in rates.items()), flush=True)
+    ref = statistics.median(rates["reference"])
     print("\n| method | env-steps/s (median) | vs eager reference | target |\n|---|---|---|---|")
     print(f"| eager reference (CleanRL shape) | {ref:.0f} | 1.00x | |")
     ok = True
     for name in args.methods:
-        sps = statistics.median(results[name])
+        sps = statistics.median(rates[name])
         target = 1.25 if name == "TD3" else 0.6
         ok &= sps / ref >= target
         print(f"| ours: {name} | {sps:.0f} | {sps / ref:.2f}x | >= {target}x |")

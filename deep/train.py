@@ -111,6 +111,8 @@ class Trainer:
         )
         self.step = self.updates = self.episodes = 0
         self._stop: int | None = None
+        self._rollout: tuple | None = None  # (obs, info, return, length) of the episode in flight
+        self.writer: Any = None
         self.loss_names = ["critic_loss", "actor_loss"] + (
             ["adv_critic_loss", "adv_actor_loss"] if spec.family == "rarl" else []
         )
@@ -124,22 +126,28 @@ class Trainer:
         self._reset_window()
 
     # --- the loop -----------------------------------------------------------------------------------------
-    def run(self, callback: Callable[[Trainer, dict[str, Any]], None] | None = None) -> str:
+    def run(self, callback: Callable[[Trainer, dict[str, Any]], None] | None = None, until: int | None = None) -> str:
         """Train until ``cfg.steps``; returns "done" or "interrupted" (SIGINT/SIGTERM). ``callback(trainer,
-        row)`` runs after each metrics row (tests use it to stop early or inject faults)."""
+        row)`` runs after each metrics row (tests use it to stop early or inject faults). With ``until``, return
+        "paused" at that step instead; a later ``run`` continues the same episode."""
         from torch.utils.tensorboard import SummaryWriter
         from tqdm import tqdm
 
         cfg, env, agent, buffer = self.cfg, self.env, self.agent, self.buffer
         batch_size, learning_starts = cfg.td3.batch_size, cfg.td3.learning_starts
+        end = cfg.steps if until is None else min(until, cfg.steps)
         no_x = np.zeros(self.info.space.d, dtype=np.float32)
-        self.writer = SummaryWriter(str(self.out / "tb"), purge_step=self.step or None)
+        if self.writer is None:
+            self.writer = SummaryWriter(str(self.out / "tb"), purge_step=self.step or None)
         bar = tqdm(total=cfg.steps, initial=self.step, unit="step", disable=not self.progress, mininterval=1.0)
         old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         try:
-            obs, info = self._reset(seed=cfg.seed if self.step == 0 else int(self.rng.integers(2**31)))
-            ep_return, ep_length = 0.0, 0
-            while self.step < cfg.steps and self._stop is None:
+            if self._rollout is None:
+                obs, info = self._reset(seed=cfg.seed if self.step == 0 else int(self.rng.integers(2**31)))
+                ep_return, ep_length = 0.0, 0
+            else:
+                obs, info, ep_return, ep_length = self._rollout
+            while self.step < end and self._stop is None:
                 u = info["u"]
                 if self.step < learning_starts:
                     a, x = agent.random_action()
@@ -173,13 +181,19 @@ class Trainer:
                         callback(self, row)
                 if self.step % cfg.checkpoint_every == 0 or self.step == cfg.steps:
                     self.save_checkpoint()
+            self._rollout = (obs, info, ep_return, ep_length)
             if self._stop is not None:
                 self.save_checkpoint()
+        except BaseException:
+            self.writer.close()
+            raise
         finally:
             for s, handler in old.items():
                 signal.signal(s, handler)
             bar.close()
-            self.writer.close()
+        if self.step < cfg.steps and self._stop is None:
+            return "paused"
+        self.writer.close()
         return "done" if self._stop is None else "interrupted"
 
     def stop(self, signum: int = signal.SIGINT) -> None:
