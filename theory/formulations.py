@@ -53,9 +53,8 @@ def _frozen_rows(mdp: ParametricMDP, out: np.ndarray, krow: np.ndarray, weight: 
     """``r_d = D r`` and ``P_d = D K`` for the weight matrix ``D[out, krow] = weight`` over kernel rows."""
     r_flat = mdp.reward_rows
     if weight is None:  # one kernel row per output row: plain row selection
-        K = mdp.csr
-        width = K.nnz // K.shape[0]
-        if width and K.nnz == width * K.shape[0] and np.all(np.diff(K.indptr) == width):
+        K, width = mdp.csr, mdp.row_width
+        if width:
             # Every row has the same number of entries (the pendulum's 4): gather them as a block.
             data = K.data.reshape(-1, width)[krow].ravel()
             cols = K.indices.reshape(-1, width)[krow].ravel()

@@ -76,6 +76,8 @@ class ParametricMDP:
             if expected.shape != self.points.shape or not np.allclose(expected, self.points, rtol=0, atol=1e-12):
                 raise ValueError(f"grid_shape {self.grid_shape} does not match points: points must be space.grid")
         self._csr: sp.csr_matrix | None = self.kernel if sp.issparse(self.kernel) else None
+        self._reward_rows: np.ndarray | None = None
+        self._row_width: int | None = None
 
     @classmethod
     def on_grid(
@@ -110,8 +112,20 @@ class ParametricMDP:
 
     @property
     def reward_rows(self) -> np.ndarray:
-        """``r[g, s, a]`` flattened in the CSR kernel's row order (``reward_rows[row_index(g, s, a)]``)."""
-        return np.ascontiguousarray(np.moveaxis(self.reward_full, 2, 1)).ravel()
+        """``r[g, s, a]`` flattened in the CSR kernel's row order (``reward_rows[row_index(g, s, a)]``), cached."""
+        if self._reward_rows is None:
+            self._reward_rows = np.ascontiguousarray(np.moveaxis(self.reward_full, 2, 1)).ravel()
+            self._reward_rows.setflags(write=False)
+        return self._reward_rows
+
+    @property
+    def row_width(self) -> int:
+        """Entries per CSR row when every row has the same number (the pendulum's 4), else 0 (cached)."""
+        if self._row_width is None:
+            K = self.csr
+            width = K.nnz // max(K.shape[0], 1)
+            self._row_width = int(width if width and np.all(np.diff(K.indptr) == width) else 0)
+        return self._row_width
 
     @property
     def reward_full(self) -> np.ndarray:
