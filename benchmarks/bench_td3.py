@@ -10,7 +10,8 @@ Both use the paper's hyper-parameters (256-256 MLPs, batch 256). Every configura
 process: each first plays ``--learning-starts`` random steps and one untimed chunk, then the configurations
 take turns, ``--repeats`` rounds of ``--chunk`` env-steps each *after* learning starts (env step, action
 inference, buffer write, sample, update). The CPU is shared with other jobs whose load comes and goes, so
-fine interleaving keeps every configuration under the same conditions; medians are reported.
+fine interleaving keeps every configuration under the same conditions; medians are reported, of the rates
+and of the per-round ratios to the reference.
 
     python benchmarks/bench_td3.py                               # the README table (a few minutes)
     python benchmarks/bench_td3.py --chunk 50 --repeats 2 --methods TD3 --no-memory   # smoke run
@@ -20,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import resource
 import statistics
 import time
 from pathlib import Path
@@ -158,17 +158,21 @@ class Ours:
 
 
 # --- memory ------------------------------------------------------------------------------------------------
+def _rss_mib() -> float:
+    with open("/proc/self/status") as f:
+        return next(int(line.split()[1]) for line in f if line.startswith("VmRSS:")) / 1024
+
+
 def buffer_memory(env_id: str, variant: str, capacity: int) -> tuple[float, float]:
-    """(bytes of the storage, peak RSS growth after writing every page), both in MiB."""
+    """(MiB of the storage, MiB of resident memory it adds once every row is written)."""
     env = make_env(env_id, variant=variant)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    before = _rss_mib()
     buf = ReplayBuffer(capacity, obs_dim, act_dim, PARAM_SPACES[env_id], torch.device("cpu"))
     buf.storage.fill_(1.0)
-    after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    nbytes = buf.nbytes
+    grown, nbytes = _rss_mib() - before, buf.nbytes
     del buf
-    return nbytes / 2**20, (after - before) / 1024
+    return nbytes / 2**20, grown
 
 
 def main() -> int:
@@ -199,22 +203,25 @@ def main() -> int:
                 run.run(args.chunk)
                 rates[name].append(args.chunk / (time.perf_counter() - start))
             print(f"  round {rep}: " + ", ".join(f"{k} {v[-1]:.0f}" for k, v in rates.items()), flush=True)
+    # Paired ratios: each round's rate over the reference's rate in the same round (the load moves between rounds).
     ref = statistics.median(rates["reference"])
-    print("\n| method | env-steps/s (median) | vs eager reference | target |\n|---|---|---|---|")
-    print(f"| eager reference (CleanRL shape) | {ref:.0f} | 1.00x | |")
+    print("\n| method | env-steps/s (median) | vs reference (medians) | vs reference (median paired) | target |")
+    print("|---|---|---|---|---|")
+    print(f"| eager reference (CleanRL shape) | {ref:.0f} | 1.00x | 1.00x | |")
     ok = True
     for name in args.methods:
         sps = statistics.median(rates[name])
+        paired = statistics.median(r / q for r, q in zip(rates[name], rates["reference"]))
         target = 1.25 if name == "TD3" else 0.6
-        ok &= sps / ref >= target
-        print(f"| ours: {name} | {sps:.0f} | {sps / ref:.2f}x | >= {target}x |")
+        ok &= paired >= target
+        print(f"| ours: {name} | {sps:.0f} | {sps / ref:.2f}x | {paired:.2f}x | >= {target}x |")
     if not args.no_memory:
-        print(f"\n| buffer ({args.capacity:,} transitions) | variant | storage MiB | peak RSS growth MiB |")
-        print("|---|---|---|---|")
+        print(f"\n| buffer ({args.capacity:,} transitions) | variant | row floats | storage MiB | RSS growth MiB |")
+        print("|---|---|---|---|---|")
         for env_id in ("Hopper-v5", "HumanoidStandup-v5"):
             for variant in ("vanilla", "stacked"):
                 nbytes, rss = buffer_memory(env_id, variant, args.capacity)
-                print(f"| {env_id} | {variant} | {nbytes:.0f} | {rss:.0f} |")
+                print(f"| {env_id} | {variant} | {nbytes * 2**20 / 4 / args.capacity:.0f} | {nbytes:.0f} | {rss:.0f} |")
     return 0 if ok else 1
 
 
