@@ -56,7 +56,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--small", action="store_true", help="21x21 states, 5 torques, 5x5 psi: a smoke run")
     parser.add_argument("--repeats", type=int, default=15, help="backup timing repeats (default 15)")
-    parser.add_argument("--solver-repeats", type=int, default=3, help="fast-solver repeats (default 3)")
+    parser.add_argument("--solver-repeats", type=int, default=2, help="(VI, MPI) pairs, run back to back (default 2)")
     parser.add_argument("--lp-sample", type=int, default=30, help="L1 rows solved by HiGHS (default 30)")
     args = parser.parse_args()
     cfg = PendulumConfig(21, 21, 5, 5, 0.99) if args.small else PendulumConfig(41, 41, 9, 11, 0.99)
@@ -76,14 +76,18 @@ def main() -> None:
           f"-> TC / nominal = {med['tc'] / med['nominal']:.2f}x (target <= 1.5x)")
 
     # 2. Fast solver vs value iteration, tol 1e-6 at gamma 0.99.
-    vi = value_iteration(problem, tol=1e-6)
-    fast = [safeguarded_mpi(problem, tol=1e-6, config=MPIConfig()) for _ in range(args.solver_repeats)]
-    fast_s = float(np.median([r.seconds for r in fast]))
-    gap = float(np.abs(vi.v - fast[0].v).max())
-    print(f"[2] tol 1e-6, gamma 0.99: value iteration {vi.iterations} backups in {vi.seconds:.1f} s; "
-          f"safeguarded MPI {fast[0].iterations} outer iterations, {fast[0].backups} backups + "
-          f"{fast[0].inner_sweeps} frozen sweeps in {fast_s:.2f} s (median of {args.solver_repeats})")
-    print(f"    -> VI / MPI = {vi.seconds / fast_s:.1f}x (target >= 5x); max |v_VI - v_MPI| = {gap:.1e}")
+    pairs = [(value_iteration(problem, tol=1e-6), safeguarded_mpi(problem, tol=1e-6, config=MPIConfig()))
+             for _ in range(args.solver_repeats)]
+    vi, fast = pairs[0]
+    vi_s = float(np.median([p[0].seconds for p in pairs]))
+    fast_s = float(np.median([p[1].seconds for p in pairs]))
+    ratio = float(np.median([p[0].seconds / p[1].seconds for p in pairs]))
+    gap = float(np.abs(vi.v - fast.v).max())
+    print(f"[2] tol 1e-6, gamma 0.99: value iteration {vi.iterations} backups in {vi_s:.1f} s; "
+          f"safeguarded MPI {fast.iterations} outer iterations, {fast.backups} backups + "
+          f"{fast.inner_sweeps} frozen sweeps in {fast_s:.2f} s (medians of {args.solver_repeats} pairs)")
+    print(f"    -> VI / MPI = {ratio:.1f}x (median of the pairs' ratios; target >= 5x); "
+          f"max |v_VI - v_MPI| = {gap:.1e}")
 
     # 3. sa-rect L1 backup vs HiGHS LPs on a sample of rows.
     radius = 0.2

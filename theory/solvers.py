@@ -30,7 +30,8 @@ class MPIConfig:
     """Hyper-parameters of :func:`safeguarded_mpi`."""
 
     max_inner: int = 128  # most frozen-decision sweeps between two full backups
-    start_inner: int = 4  # sweeps of the first candidate; doubled after an accepted one, quartered after a rejection
+    start_inner: int = 4  # sweeps of the first candidate; doubled after an accepted one
+    shrink: int = 4  # divides the sweeps after a rejected candidate
     inner_rtol: float = 1e-3  # stop the sweeps when a sweep moves u by less than inner_rtol * ||T v - v||
     max_outer: int = 100_000
 
@@ -158,7 +159,7 @@ def safeguarded_mpi(
             v, tv, decision, residual = u, tu, decision_u, residual_u
             m = min(2 * m, cfg.max_inner)
         else:
-            m = max(1, m // 4)
+            m = max(1, m // cfg.shrink)
             v = tv
             tv, decision = problem.backup(v)
             backups += 1
