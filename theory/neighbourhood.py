@@ -57,16 +57,17 @@ class PsiNeighbourhood:
             # Pad each list with its own first entry so a fixed-width gather computes the same min.
             self.shifted = np.array([np.resize(n, width) for n in self.lists]).T
 
-    def erode_max(self, w: np.ndarray) -> np.ndarray:
-        """``max_a erode(w)[g, s, a]`` for ``w`` of shape ``(G, S, A)``, without writing the erosion to memory
-        (regular L-inf grids; other cases reduce :meth:`erode`)."""
+    def erode_max(self, w: np.ndarray, arg: bool = False) -> np.ndarray:
+        """``max_a erode(w)[g, s, a]`` (or its ``argmax`` when ``arg``) for ``w`` of shape ``(G, S, A)``, without
+        writing the erosion to memory (regular L-inf grids; other cases reduce :meth:`erode`)."""
         k = tuple(int(i) for i in getattr(self, "half_width", ()))
         if self.mode != "separable" or not any(k) or max(k) > 3:
-            return self.erode(w).max(axis=-1)
+            e = self.erode(w)
+            return e.argmax(axis=-1) if arg else e.max(axis=-1)
         x = w.reshape(*self.grid_shape, *w.shape[1:])
-        out = np.empty(x.shape[:-1])
+        out = np.empty(x.shape[:-1], dtype=np.int64 if arg else float)
         for i, slab in _eroded_slabs(x, k):
-            out[i] = slab.max(axis=-1)
+            out[i] = slab.argmax(axis=-1) if arg else slab.max(axis=-1)
         return out.reshape(w.shape[:-1])
 
     @property

@@ -45,8 +45,8 @@ class Greedy:
     @property
     def actions(self) -> np.ndarray:
         if self._actions is None:
-            e = self._nbhd.erode(self._w) if self._e is None else self._e
-            self._actions = e.argmax(axis=-1)
+            e = self._e
+            self._actions = self._nbhd.erode_max(self._w, arg=True) if e is None else e.argmax(axis=-1)
         return self._actions
 
     @property

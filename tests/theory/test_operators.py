@@ -121,6 +121,7 @@ def test_erosion_equals_brute_force_min_over_tcmdp_neighbours(norm, L):
     brute = np.array([w[n].min(axis=0) for n in lists])
     np.testing.assert_array_equal(nbhd.erode(w), brute)
     np.testing.assert_array_equal(nbhd.erode_max(w), brute.max(axis=-1))
+    np.testing.assert_array_equal(nbhd.erode_max(w, arg=True), brute.argmax(axis=-1))
     assert {nbhd.mode} <= {"separable", "footprint"}
     arg = nbhd.argmin(w, brute)
     for g, n in enumerate(lists):
