@@ -76,19 +76,17 @@ def write_table(out: Path, stem: str, rows: list[dict[str, Any]], fields: list[s
     return md
 
 
-def write_results(out: Path, results: dict[str, Any]) -> Path:
+def write_results(out: Path, results: dict[str, Any]) -> None:
     """The notebook's key numbers as ``results.json`` (what the test suite checks)."""
-    return atomic_write_json(out / "results.json", results)
+    atomic_write_json(out / "results.json", results)
 
 
-def show_figure(fig: Any, stem: Path) -> list[Path]:
+def show_figure(fig: Any, stem: Path) -> None:
     """Save ``fig`` as ``stem.png`` / ``stem.pdf`` (``tcmdp.io.save_figure``) and display the PNG inline, so the
     executed notebook carries the figure in its outputs."""
     from IPython.display import Image, display
 
-    paths = save_figure(fig, stem)
-    display(Image(filename=str(paths[0])))
-    return paths
+    display(Image(filename=str(save_figure(fig, stem)[0])))
 
 
 # --- 01: conservatism ---------------------------------------------------------------------------------------
