@@ -117,7 +117,7 @@ class StackedWorstCase(Formulation):
         u = (self.next_value @ (self.gamma * v.ravel())).reshape(m.G, m.A, m.S).transpose(0, 2, 1)
         return u + m.reward
 
-    def backup(self, v):
+    def backup(self, v, decisions=False):
         w = self.q_values(v)
         if self.timing == "sa":
             e = self.nbhd.erode(w)

@@ -38,7 +38,9 @@ class Formulation:
     shape: tuple[int, ...]
     gamma: float
 
-    def backup(self, v: np.ndarray) -> tuple[np.ndarray, Any]:
+    def backup(self, v: np.ndarray, decisions: bool = False) -> tuple[np.ndarray, Any]:
+        """``(T v, decision)``; ``decisions=True`` says the caller will use the decisions (compute them now if
+        that is cheaper than later)."""
         raise NotImplementedError
 
     def linearise(self, decision: Any) -> tuple[np.ndarray, sp.csr_matrix]:
@@ -76,7 +78,7 @@ class PerPsi(Formulation):
         self.mdp, self.gamma, self.shape = mdp, mdp.gamma, (mdp.G, mdp.S)
         self.policy = None if policy is None else as_policy(policy, mdp.G, mdp.S, mdp.A)
 
-    def backup(self, v):
+    def backup(self, v, decisions=False):
         if self.policy is None:
             return bellman(self.mdp, v)
         return policy_bellman(self.mdp, v, self.policy), None
@@ -99,7 +101,7 @@ class PsiRect(Formulation):
     def __init__(self, mdp: ParametricMDP) -> None:
         self.mdp, self.gamma, self.shape = mdp, mdp.gamma, (mdp.S,)
 
-    def backup(self, v):
+    def backup(self, v, decisions=False):
         tv, a, g = psi_rect(self.mdp, v)
         return tv, (a, g)
 
@@ -129,9 +131,9 @@ class TC(Formulation):
         self.nbhd = ball if isinstance(ball, PsiNeighbourhood) else PsiNeighbourhood(mdp, ball)
         self.policy = None if policy is None else as_policy(policy, mdp.G, mdp.S, mdp.A)
 
-    def backup(self, v):
+    def backup(self, v, decisions=False):
         if self.policy is None:
-            return tc(self.mdp, v, self.nbhd, self.timing)
+            return tc(self.mdp, v, self.nbhd, self.timing, greedy_now=decisions)
         return tc_policy(self.mdp, v, self.nbhd, self.policy, self.timing)
 
     def linearise(self, decision):
@@ -176,7 +178,7 @@ class SaRect(Formulation):
         self.rows = PaddedRows.from_csr(mdp.block(self.g))
         self.reward = np.array(mdp.reward_full[self.g])
 
-    def backup(self, v):
+    def backup(self, v, decisions=False):
         tv, a, worst = sa_rect(self.rows, self.reward, self.gamma, v, self.radius, self.kind)
         return tv, (a, worst)
 

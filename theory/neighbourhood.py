@@ -57,18 +57,29 @@ class PsiNeighbourhood:
             # Pad each list with its own first entry so a fixed-width gather computes the same min.
             self.shifted = np.array([np.resize(n, width) for n in self.lists]).T
 
-    def erode_max(self, w: np.ndarray, arg: bool = False) -> np.ndarray:
-        """``max_a erode(w)[g, s, a]`` (or its ``argmax`` when ``arg``) for ``w`` of shape ``(G, S, A)``, without
-        writing the erosion to memory (regular L-inf grids; other cases reduce :meth:`erode`)."""
+    def erode_max(self, w: np.ndarray, arg: bool | str = False):
+        """``max_a erode(w)[g, s, a]`` for ``w`` of shape ``(G, S, A)`` (its ``argmax`` when ``arg=True``, both
+        when ``arg="both"``), without writing the erosion to memory (regular L-inf grids; other cases reduce
+        :meth:`erode`)."""
         k = tuple(int(i) for i in getattr(self, "half_width", ()))
         if self.mode != "separable" or not any(k) or max(k) > 3:
             e = self.erode(w)
-            return e.argmax(axis=-1) if arg else e.max(axis=-1)
-        x = w.reshape(*self.grid_shape, *w.shape[1:])
-        out = np.empty(x.shape[:-1], dtype=np.int64 if arg else float)
-        for i, slab in _eroded_slabs(x, k):
-            out[i] = slab.argmax(axis=-1) if arg else slab.max(axis=-1)
-        return out.reshape(w.shape[:-1])
+            best, where = e.max(axis=-1), e.argmax(axis=-1)
+        else:
+            x = w.reshape(*self.grid_shape, *w.shape[1:])
+            want_max, want_arg = arg is not True, bool(arg)
+            best = np.empty(x.shape[:-1]) if want_max else None
+            where = np.empty(x.shape[:-1], dtype=np.int64) if want_arg else None
+            for i, slab in _eroded_slabs(x, k):
+                if best is not None:
+                    best[i] = slab.max(axis=-1)
+                if where is not None:
+                    where[i] = slab.argmax(axis=-1)
+            best = None if best is None else best.reshape(w.shape[:-1])
+            where = None if where is None else where.reshape(w.shape[:-1])
+        if arg == "both":
+            return best, where
+        return where if arg else best
 
     @property
     def size(self) -> int:

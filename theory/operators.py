@@ -37,9 +37,10 @@ class Greedy:
     ``N(g)`` with ``W[g', s, actions[g, s]] = (T v)[g, s]``. Value iteration never asks, so it pays for neither.
     """
 
-    def __init__(self, e: np.ndarray | None, tv: np.ndarray, w: np.ndarray | None = None, nbhd=None) -> None:
+    def __init__(self, e: np.ndarray | None, tv: np.ndarray, w: np.ndarray | None = None, nbhd=None,
+                 actions: np.ndarray | None = None) -> None:
         self._e, self._tv, self._w, self._nbhd = e, tv, w, nbhd  # e=None: E = erode(w), recomputed if asked
-        self._actions: np.ndarray | None = None
+        self._actions: np.ndarray | None = actions
         self._nature: np.ndarray | None = None
 
     @property
@@ -107,18 +108,24 @@ def psi_rect(mdp: ParametricMDP, v: np.ndarray) -> tuple[np.ndarray, np.ndarray,
     return worst[np.arange(mdp.S), a], a, g
 
 
-def tc(mdp: ParametricMDP, v: np.ndarray, nbhd: PsiNeighbourhood, timing: str = "sa") -> tuple[np.ndarray, object]:
+def tc(
+    mdp: ParametricMDP, v: np.ndarray, nbhd: PsiNeighbourhood, timing: str = "sa", greedy_now: bool = False
+) -> tuple[np.ndarray, object]:
     """Time-constrained optimality operator ``T*_B`` on the augmented state ``(g, s)`` (paper, Theorem 1).
 
     ``"sa"``: ``(T v)[g, s] = max_a min_{g' in N(g)} W[g', s, a]``; returns ``T v`` and its :class:`Greedy`
     decisions (``.actions`` a*[g, s], ``.nature`` g'*[g, s]).
     ``"s"``: ``(T v)[g, s] = max_{x} min_{g' in N(g)} sum_a x_a W[g', s, a]`` (one LP per (g, s); small models);
     returns ``T v`` and ``(x[g, s, a], y[g, s, j])``, ``y`` nature's mix over ``nbhd.shifted[:, g]``.
+    ``greedy_now`` computes the agent's actions in the same pass as ``T v`` (for callers that will use them).
     """
     if timing not in TIMINGS:
         raise ValueError(f"timing must be one of {list(TIMINGS)}, got {timing!r}")
     w = mdp.q_values(v)
     if timing == "sa":
+        if greedy_now:
+            tv, actions = nbhd.erode_max(w, arg="both")
+            return tv, Greedy(None, tv, w, nbhd, actions)
         tv = nbhd.erode_max(w)
         return tv, Greedy(None, tv, w, nbhd)
     tv = np.empty((mdp.G, mdp.S))

@@ -129,7 +129,7 @@ def safeguarded_mpi(
     factor = gamma / (1.0 - gamma)
     v = lower_start(problem) if v0 is None else np.array(v0, dtype=float)
     start = time.perf_counter()
-    tv, decision = problem.backup(v)
+    tv, decision = problem.backup(v, decisions=True)
     residual = _sup(tv - v)
     monotone = bool(np.all(tv >= v))
     backups, sweeps, k, m = 1, 0, 0, max(1, cfg.start_inner)
@@ -149,7 +149,7 @@ def safeguarded_mpi(
                 break
             u = nxt
         u = u.reshape(problem.shape)
-        tu, decision_u = problem.backup(u)
+        tu, decision_u = problem.backup(u, decisions=True)
         backups += 1
         residual_u = _sup(tu - u)
         accept = monotone and bool(np.all(tu >= u) and np.all(u >= tv))
@@ -161,7 +161,7 @@ def safeguarded_mpi(
         else:
             m = max(1, m // cfg.shrink)
             v = tv
-            tv, decision = problem.backup(v)
+            tv, decision = problem.backup(v, decisions=True)
             backups += 1
             residual = _sup(tv - v)
     bar.close()

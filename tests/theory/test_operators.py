@@ -122,6 +122,9 @@ def test_erosion_equals_brute_force_min_over_tcmdp_neighbours(norm, L):
     np.testing.assert_array_equal(nbhd.erode(w), brute)
     np.testing.assert_array_equal(nbhd.erode_max(w), brute.max(axis=-1))
     np.testing.assert_array_equal(nbhd.erode_max(w, arg=True), brute.argmax(axis=-1))
+    both = nbhd.erode_max(w, arg="both")
+    np.testing.assert_array_equal(both[0], brute.max(axis=-1))
+    np.testing.assert_array_equal(both[1], brute.argmax(axis=-1))
     assert {nbhd.mode} <= {"separable", "footprint"}
     arg = nbhd.argmin(w, brute)
     for g, n in enumerate(lists):
