@@ -75,6 +75,9 @@ def main(args: argparse.Namespace) -> int:
     ]
     problems += [(f"TC L={L:g}", L, TC(mdp, Ball(L, args.norm, args.units), args.timing)) for L in args.radii]
     problems.append(("static", 0.0, PerPsi(mdp)))
+    for label, L, problem in problems:
+        if L and isinstance(problem, TC) and max(len(n) for n in problem.nbhd.lists) == 1:
+            print(f"note: {label} is below the psi grid's spacing: nature cannot move on this grid (TC = static)")
     rows = []
     print(f"{'formulation':<14} {'value':>10} {'mean psi0':>10} {'iters':>6} {'backups':>8} {'seconds':>8}")
     for label, L, problem in problems:

@@ -32,3 +32,12 @@ def test_theory_solve_rejects_bad_arguments(capsys):
     with pytest.raises(SystemExit):
         main(["theory", "solve", "--model", "river_swim", "--l1-radius", "wide"])
     assert "--l1-radius must be a number or 'covering'" in capsys.readouterr().err
+
+
+def test_theory_solve_notes_a_radius_below_the_grid_spacing(capsys):
+    # 6 points per dimension: spacing 0.2 in normalised units, so L = 0.1 cannot move psi; L = 0.2 can.
+    assert main(["theory", "solve", "--model", "river_swim", "--gamma", "0.9", "--n-psi", "6",
+                 "--radii", "0.1", "0.2"]) == 0
+    printed = capsys.readouterr().out
+    assert "note: TC L=0.1 is below the psi grid's spacing" in printed
+    assert "TC L=0.2 is below" not in printed

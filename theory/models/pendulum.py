@@ -16,8 +16,8 @@ Discretisation (our choices, documented here and in the README):
   (up to the angle wrap);
 - reward: gymnasium's cost ``c = angle_normalize(th)^2 + 0.1 thdot^2 + 0.001 u^2`` of the current state and
   torque, rescaled to ``r = 1 - c / c_max`` with ``c_max = pi^2 + 0.1 * 8^2 + 0.001 * 2^2``, so ``r in [0, 1]``
-  (an affine map of gymnasium's reward ``-c``: the same optimal policies; returns map back by
-  ``-c_max * (J - 1 / (1 - gamma))``);
+  (an affine map of gymnasium's reward ``-c = c_max (r - 1)``: the same optimal policies; a discounted value
+  ``J`` maps back to gymnasium's discounted return ``c_max * (J - 1 / (1 - gamma)) <= 0``);
 - start distribution: uniform over grid states with ``|thdot| <= 1`` (gymnasium resets to th ~ U(-pi, pi),
   thdot ~ U(-1, 1)).
 """
