@@ -111,7 +111,7 @@ def main() -> int:
     parser.add_argument("--grid-size", type=int, default=4, help="points per psi dimension (Hopper: d = 3)")
     parser.add_argument("--max-steps", type=int, default=1000, help="episode cap (TimeLimit)")
     parser.add_argument("--n-envs", type=int, default=64, help="sub-envs of the vector env")
-    parser.add_argument("--threads", type=int, default=default_threads(), help="stepping threads (default: cores)")
+    parser.add_argument("--threads", type=int, default=default_threads(), help="stepping threads (default 1)")
     parser.add_argument("--torch-threads", type=int, default=1)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--seed", type=int, default=0)

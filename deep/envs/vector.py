@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import contextlib
 import functools
-import os
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
@@ -104,8 +103,10 @@ def run_episodes(
 
 
 def default_threads() -> int:
-    """Threads for :func:`evaluate_psis`: the CPU cores this process may run on."""
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    """Threads for :func:`evaluate_psis`: one. On the 2-core machine we measured, two stepping threads were slower
+    than one (Hopper-v5: 1.08x against 1.72x over one-at-a-time; the Python around each ``mj_step`` holds the
+    GIL), so threads are an option to try on machines with more cores, not the default."""
+    return 1
 
 
 def evaluate_psis(
