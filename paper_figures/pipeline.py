@@ -51,11 +51,12 @@ class Preset:
 
 
 PRESETS = {
-    # Small enough for about 5 minutes on 2 CPU cores; the numbers show the pipeline works, not the paper's claims.
+    # About 5 minutes on 2 idle CPU cores. Pendulum's agents learn something in 10k steps; one seed and small
+    # evaluations show the pipeline works end to end, not the paper's claims.
     "demo": Preset(
-        envs=("Pendulum-v1",), methods=("TD3", "M2TD3", "TC-M2TD3", "Oracle-TC-RARL"), seeds=(0,), steps=3000,
-        learning_starts=1000, checkpoint_every=1500, log_every=200, grid_size=4, episodes=2, horizon=200,
-        fixed_episodes=3, adversary_steps=1200,
+        envs=("Pendulum-v1",), methods=("TD3", "M2TD3", "TC-M2TD3", "Oracle-TC-RARL"), seeds=(0,), steps=10_000,
+        learning_starts=1000, checkpoint_every=5000, log_every=500, grid_size=5, episodes=2, horizon=200,
+        fixed_episodes=3, adversary_steps=3000,
         theory=("--model", "pendulum", "--n-theta", "21", "--n-thdot", "21", "--n-torque", "5"),
     ),
     # The paper's protocol (appendix): 5M steps per run, 10^3 static grid x 5 episodes, 10 x 1000-step episodes per
