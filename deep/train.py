@@ -73,8 +73,16 @@ class TrainConfig:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
         if self.metrics not in METRIC_FORMATS:
             raise ValueError(f"metrics must be one of {list(METRIC_FORMATS)}, got {self.metrics!r}")
-        if not (self.device == "cpu" or self.device.startswith("cuda")):
+        try:
+            device = torch.device(self.device)
+        except (RuntimeError, TypeError) as exc:
+            raise ValueError(f"device must be 'cpu' or 'cuda[:N]', got {self.device!r}") from exc
+        if device.type not in ("cpu", "cuda"):
             raise ValueError(f"device must be 'cpu' or 'cuda[:N]', got {self.device!r}")
+        if device.type == "cuda" and not torch.cuda.is_available():
+            raise ValueError(f"device {self.device!r} was asked for, but this torch build sees no CUDA device")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
         Ball(self.radius)  # validates the radius
 
     @property
@@ -82,8 +90,9 @@ class TrainConfig:
         return METHODS[self.method]
 
     @classmethod
-    def from_json(cls, path: Path) -> TrainConfig:
-        return cls(**json.loads(Path(path).read_text()))
+    def from_json(cls, path: Path, **override: Any) -> TrainConfig:
+        """The config saved at ``path``, with ``override`` fields replaced (e.g. ``device`` to load elsewhere)."""
+        return cls(**{**json.loads(Path(path).read_text()), **override})
 
 
 class NonFiniteLoss(RuntimeError):
@@ -354,7 +363,7 @@ def env_info(env: Any, ball: Ball) -> EnvInfo:
 def load_agent(run_dir: str | os.PathLike, step: int | None = None, device: str = "cpu") -> tuple[Agent, Any]:
     """The agent of a run (its latest checkpoint, or ``agents/agent-STEP.pt``) and a fresh env to act in."""
     run_dir = Path(run_dir)
-    cfg = TrainConfig.from_json(run_dir / "config.json")
+    cfg = TrainConfig.from_json(run_dir / "config.json", device=device)  # a GPU run loads on a CPU machine too
     spec, ball = cfg.spec, Ball(cfg.radius)
     env = make_env(cfg.env, nature=spec.nature, variant=spec.variant, psi0=spec.psi0, ball=ball)
     agent = make_agent(spec, env_info(env, ball), cfg.td3, torch.device(device), np.random.default_rng(cfg.seed))
@@ -442,6 +451,8 @@ def main(args: argparse.Namespace) -> int:
         out = args.out or Path("runs/train") / cfg.env / cfg.method / f"seed-{cfg.seed}"
         if (out / "checkpoint.pt").exists():
             raise ValueError(f"--out {out} already holds a run; continue it with --resume {out} or pick another --out")
+    if args.threads is not None and args.threads < 1:
+        raise ValueError(f"--threads must be >= 1, got {args.threads}")
     torch.set_num_threads(args.threads or len(os.sched_getaffinity(0)))
     print(json.dumps(asdict(cfg), indent=2))
     trainer = Trainer(cfg, out, resume=args.resume is not None, progress=not args.no_progress)

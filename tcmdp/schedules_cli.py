@@ -29,6 +29,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    if args.horizon < 2:
+        raise ValueError(f"--horizon must be >= 2, got {args.horizon}")
     space = param_space(args.env)
     ball = Ball(args.radius)
     rows, paths = [], {}

@@ -41,8 +41,12 @@ def test_schedules_writes_csv_and_figures(tmp_path, capsys):
     assert "linear" in capsys.readouterr().out
 
 
-def test_bad_subcommand_input_is_a_clean_error(tmp_path, capsys):
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [(["--env", "Hoper-v5"], "env must be one of"), (["--horizon", "1"], "--horizon must be >= 2, got 1")],
+)
+def test_bad_subcommand_input_is_a_clean_error(tmp_path, capsys, argv, message):
     with pytest.raises(SystemExit) as exc:
-        main(["schedules", "--env", "Hoper-v5", "--out", str(tmp_path)])
+        main(["schedules", *argv, "--out", str(tmp_path)])
     assert exc.value.code == 2
-    assert "env must be one of" in capsys.readouterr().err
+    assert message in capsys.readouterr().err

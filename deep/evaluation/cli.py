@@ -8,6 +8,7 @@ not redone.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 from pathlib import Path
 
@@ -34,6 +35,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--adversary-episodes", type=int, default=10, help="evaluation episodes (default 10)")
 
 
+def file_sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
 def protocols_of(name: str) -> tuple[str, ...]:
     if name == "all":
         return PROTOCOLS
@@ -44,6 +53,8 @@ def protocols_of(name: str) -> tuple[str, ...]:
 
 def evaluate_run(args: argparse.Namespace, progress: bool = True) -> dict[str, dict]:
     """Run the requested protocols on ``args.run_dir``; returns ``{protocol: result}``."""
+    from deep.evaluation.policy import positive
+
     protocols = protocols_of(args.protocol)
     run_dir: Path = args.run_dir
     if not (run_dir / "config.json").is_file():
@@ -51,6 +62,14 @@ def evaluate_run(args: argparse.Namespace, progress: bool = True) -> dict[str, d
     agent_file = run_dir / ("checkpoint.pt" if args.step is None else f"agents/agent-{args.step:09d}.pt")
     if not agent_file.is_file():
         raise ValueError(f"run_dir {str(run_dir)!r} has no checkpoint {agent_file.name!r} to evaluate")
+    positive(
+        grid_size=args.grid_size, episodes=args.episodes, n_envs=args.n_envs, horizon=args.horizon,
+        fixed_episodes=args.fixed_episodes, adversary_steps=args.adversary_steps,
+        adversary_episodes=args.adversary_episodes,
+    )  # fmt: skip
+    # Results are stored with the agent file's hash: evaluating another checkpoint (or a run trained further)
+    # never reuses them.
+    agent_id = f"{agent_file.name}:{file_sha256(agent_file)[:16]}"
 
     from deep.evaluation.fixed import evaluate_fixed
     from deep.evaluation.static import evaluate_static, rowwise_policy
@@ -69,14 +88,14 @@ def evaluate_run(args: argparse.Namespace, progress: bool = True) -> dict[str, d
         if protocol == "static":
             results[protocol] = evaluate_static(
                 env_name, spec.variant, policy, out / "static.json", args.grid_size, args.episodes, args.n_envs,
-                args.seed, progress=progress,
+                args.seed, progress=progress, agent=agent_id,
             )  # fmt: skip
             r = results[protocol]
             print(f"static: worst {r['worst']:.1f} at psi={r['worst_psi']}, average {r['average']:.1f}")
         elif protocol == "fixed":
             results[protocol] = evaluate_fixed(
                 env_name, spec.variant, policy, out / "fixed.json", radius=args.fixed_radius, horizon=args.horizon,
-                episodes=args.fixed_episodes, seed=args.seed, progress=progress,
+                episodes=args.fixed_episodes, seed=args.seed, progress=progress, agent=agent_id,
             )  # fmt: skip
             means = {k: round(v["mean"], 1) for k, v in results[protocol]["schedules"].items()}
             print(f"fixed adversaries: {means}")
@@ -86,7 +105,7 @@ def evaluate_run(args: argparse.Namespace, progress: bool = True) -> dict[str, d
                 seed=args.seed,
             )  # fmt: skip
             results[protocol] = evaluate_tc_worst(
-                env_name, spec.variant, policy, out / "tc_worst.json", adv, args.device, progress
+                env_name, spec.variant, policy, out / "tc_worst.json", adv, args.device, progress, agent_id
             )
             r = results[protocol]
             print(f"tc worst case: {r['mean']:.1f} ± {r['std']:.1f} after {adv.steps} adversary steps")

@@ -17,7 +17,7 @@ import numpy as np
 from tqdm import tqdm
 
 from deep.envs import make_env
-from deep.evaluation.policy import Partial, finished
+from deep.evaluation.policy import Partial, finished, positive
 from tcmdp import Ball
 from tcmdp.io import atomic_write_json
 from tcmdp.schedules import FIXED_ADVERSARIES
@@ -64,12 +64,18 @@ def evaluate_fixed(
     episodes: int = 10,
     seed: int = 0,
     progress: bool = True,
+    agent: str = "",
 ) -> dict:
-    """Run (or resume, schedule by schedule) the fixed-adversary protocol and write ``out``; returns the result."""
+    """Run (or resume, schedule by schedule) the fixed-adversary protocol and write ``out``; returns the result.
+    ``agent`` identifies the evaluated agent: results of another agent are never reused."""
+    positive(horizon=horizon, episodes=episodes)
     for name in schedules:
         if name not in FIXED_ADVERSARIES:
             raise ValueError(f"schedule must be one of {list(FIXED_ADVERSARIES)}, got {name!r}")
-    settings = {"schedules": list(schedules), "radius": radius, "horizon": horizon, "episodes": episodes, "seed": seed}
+    settings = {
+        "schedules": list(schedules), "radius": radius, "horizon": horizon, "episodes": episodes, "seed": seed,
+        "agent": agent,
+    }  # fmt: skip
     done = finished(out, settings)
     if done is not None:
         return done

@@ -48,6 +48,13 @@ class Partial:
         self.path.unlink(missing_ok=True)
 
 
+def positive(**values: Any) -> None:
+    """Raise ``ValueError`` naming the first value that is not a positive integer."""
+    for name, value in values.items():
+        if isinstance(value, bool) or int(value) != value or value < 1:
+            raise ValueError(f"{name} must be a positive integer, got {value!r}")
+
+
 def finished(path: Path, settings: dict[str, Any]) -> dict | None:
     """The final result at ``path`` if it exists and was computed with ``settings``."""
     if path.is_file():

@@ -26,7 +26,7 @@ from tqdm import tqdm
 
 from deep.envs import make_vector_env
 from deep.envs.vector import evaluate_psis
-from deep.evaluation.policy import Partial, finished
+from deep.evaluation.policy import Partial, finished, positive
 from tcmdp.io import atomic_write_json
 from tcmdp.spaces import param_space
 
@@ -92,14 +92,21 @@ def evaluate_static(
     progress: bool = True,
     threads: int | None = None,
     torch_threads: int | None = 1,
+    agent: str = "",
 ) -> dict:
     """Run (or resume) the static protocol and write ``out`` (JSON); returns the result.
 
     ``threads``: sub-env stepping threads (default: the cores). ``torch_threads``: torch's intra-op threads
     while the grid runs (None: leave torch's setting), 1 by default because torch's idle worker threads spin
     on the cores the stepping threads need (Hopper-v5 on 2 shared cores: 4x fewer episodes/s with torch's
-    default of one thread per core). Neither changes the numbers of a :func:`rowwise_policy`."""
-    settings = {"grid_size": grid_size, "episodes": episodes, "seed": seed, "max_episode_steps": max_episode_steps}
+    default of one thread per core). Neither changes the numbers of a :func:`rowwise_policy`. ``agent``
+    identifies the evaluated agent (``tcmdp evaluate`` passes its file's hash): results of another agent are
+    never reused."""
+    positive(grid_size=grid_size, episodes=episodes, n_envs=n_envs)
+    settings = {
+        "grid_size": grid_size, "episodes": episodes, "seed": seed, "max_episode_steps": max_episode_steps,
+        "agent": agent,
+    }  # fmt: skip
     done = finished(out, settings)
     if done is not None:
         return done
@@ -107,7 +114,8 @@ def evaluate_static(
     grid = space.grid(grid_size)
     n_envs = min(n_envs, len(grid))
     vec = make_vector_env(env_name, n_envs, variant=variant, max_episode_steps=max_episode_steps)
-    partial = Partial(out.with_suffix(".partial.json"), settings)
+    # Chunks are keyed by their first point, so a partial file belongs to one n_envs.
+    partial = Partial(out.with_suffix(".partial.json"), {**settings, "n_envs": n_envs})
     returns = np.zeros((len(grid), episodes))
     chunks = range(0, len(grid), n_envs)
     bar = tqdm(total=len(grid) * episodes, desc="static", unit="ep", disable=not progress)

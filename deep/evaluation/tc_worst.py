@@ -63,9 +63,10 @@ class TCWorstCase:
         cfg: AdversaryConfig,
         state_path: Path,
         device: str = "cpu",
+        agent: str = "",
     ) -> None:
         self.cfg, self.policy, self.state_path = cfg, policy, state_path
-        self.settings = {"env": env_name, "variant": variant, **dataclasses.asdict(cfg)}
+        self.settings = {"env": env_name, "variant": variant, "agent": agent, **dataclasses.asdict(cfg)}
         self.ball = Ball(cfg.radius)
         self.env = make_env(env_name, nature="tc", variant=variant, psi0="uniform", ball=self.ball)
         space = self.env.get_wrapper_attr("param_space")
@@ -159,14 +160,18 @@ def evaluate_tc_worst(
     cfg: AdversaryConfig,
     device: str = "cpu",
     progress: bool = True,
+    agent: str = "",
 ) -> dict:
-    """Run (or resume) the TC worst-case protocol and write ``out``; returns the result."""
-    settings = {"steps": cfg.steps, "radius": cfg.radius, "eval_episodes": cfg.eval_episodes, "seed": cfg.seed}
+    """Run (or resume) the TC worst-case protocol and write ``out``; returns the result. ``agent`` identifies
+    the evaluated agent: neither results nor an adversary checkpoint of another agent are reused."""
+    settings = {
+        "steps": cfg.steps, "radius": cfg.radius, "eval_episodes": cfg.eval_episodes, "seed": cfg.seed, "agent": agent,
+    }  # fmt: skip
     done = finished(out, settings)
     if done is not None:
         return done
     state_path = out.with_name("tc_worst_state.pt")
-    game = TCWorstCase(env_name, variant, policy, cfg, state_path, device)
+    game = TCWorstCase(env_name, variant, policy, cfg, state_path, device, agent)
     curve = game.train(progress)
     returns = game.evaluate()
     result = {

@@ -51,6 +51,8 @@ def stratified_bootstrap_ci(
     """
     if not 0 < confidence < 1:
         raise ValueError(f"confidence must be in (0, 1), got {confidence}")
+    if isinstance(n_boot, bool) or int(n_boot) != n_boot or n_boot < 1:
+        raise ValueError(f"n_boot must be a positive integer, got {n_boot!r}")
     if isinstance(scores, np.ndarray) and scores.ndim == 2:
         groups = [scores[:, j] for j in range(scores.shape[1])]
     else:

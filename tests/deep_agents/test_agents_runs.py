@@ -99,6 +99,9 @@ def test_resume_mismatch_message(tmp_path, capsys):
         (["--steps", "-5"], "steps must be a positive integer, got -5"),
         (["--radius", "-1"], "radius must be finite and >= 0"),
         (["--device", "tpu"], "device must be 'cpu' or 'cuda[:N]', got 'tpu'"),
+        (["--device", "cudax"], "device must be 'cpu' or 'cuda[:N]', got 'cudax'"),
+        (["--seed", "-1"], "seed must be a non-negative integer, got -1"),
+        (["--threads", "0"], "--threads must be >= 1, got 0"),
     ],
 )
 def test_bad_input_is_a_clean_cli_error(tmp_path, capsys, argv, message):

@@ -51,7 +51,7 @@ def test_static_worst_case_is_the_min_of_per_point_means(tmp_path):
 
 def test_static_resumes_from_partial_results(tmp_path):
     out = tmp_path / "static.json"
-    settings = {"grid_size": 2, "episodes": 1, "seed": 0, "max_episode_steps": 10}
+    settings = {"grid_size": 2, "episodes": 1, "seed": 0, "max_episode_steps": 10, "agent": "", "n_envs": 2}
     Partial(out.with_suffix(".partial.json"), settings).save("0", [[-1.0], [-2.0]])  # first chunk "done"
     result = evaluate_static(
         "Pendulum-v1", "vanilla", pd_policy, out, grid_size=2, episodes=1, n_envs=2, seed=0, max_episode_steps=10,
@@ -59,6 +59,18 @@ def test_static_resumes_from_partial_results(tmp_path):
     )  # fmt: skip
     assert result["returns"][:2] == [[-1.0], [-2.0]]
     assert result["returns"][2][0] == pytest.approx(one_episode(param_space("Pendulum-v1").grid(2)[2], 2, 10))
+
+
+def test_static_discards_partial_results_of_another_chunking(tmp_path):
+    out = tmp_path / "static.json"
+    settings = {"grid_size": 2, "episodes": 1, "seed": 0, "max_episode_steps": 10, "agent": "", "n_envs": 1}
+    Partial(out.with_suffix(".partial.json"), settings).save("0", [[-1.0]])
+    result = evaluate_static(
+        "Pendulum-v1", "vanilla", pd_policy, out, grid_size=2, episodes=1, n_envs=2, seed=0, max_episode_steps=10,
+        progress=False,
+    )  # fmt: skip
+    grid = param_space("Pendulum-v1").grid(2)
+    np.testing.assert_allclose(result["returns"], [[one_episode(psi, j, 10)] for j, psi in enumerate(grid)])
 
 
 @pytest.mark.parametrize("name", FIXED_ADVERSARIES)
@@ -85,7 +97,7 @@ def test_tc_worst_adversary_trains_keeps_its_curve_and_resumes(tmp_path):
 
 
 def tiny_run(path, method="TD3"):
-    cfg = TrainConfig(env="Pendulum-v1", method=method, steps=60, checkpoint_every=60, log_every=30, seed=0)
+    cfg = TrainConfig(env="Pendulum-v1", method=method, steps=60, checkpoint_every=30, log_every=30, seed=0)
     cfg.td3.learning_starts = 30
     cfg.td3.batch_size = 16
     Trainer(cfg, path, progress=False).run()
@@ -110,6 +122,10 @@ def test_evaluate_cli_writes_every_protocol_and_skips_finished_ones(tmp_path, ca
     before = (run / "eval" / "static.json").stat().st_mtime_ns
     evaluate_run(eval_args(run, "static"), progress=False)
     assert (run / "eval" / "static.json").stat().st_mtime_ns == before  # finished: not redone
+    # Another agent (an earlier snapshot) is evaluated afresh, not served the final agent's results.
+    evaluate_run(eval_args(run, "static", step=30), progress=False)
+    saved = json.loads((run / "eval" / "static.json").read_text())
+    assert saved["settings"]["agent"].startswith("agent-000000030.pt:")
 
 
 def test_evaluate_bad_input(tmp_path):
@@ -120,3 +136,6 @@ def test_evaluate_bad_input(tmp_path):
         evaluate_run(eval_args(tmp_path))
     with pytest.raises(ValueError, match="protocol must be one of .*got 'worst'"):
         evaluate_run(eval_args(tmp_path, "worst"))
+    run = tiny_run(tmp_path / "run")
+    with pytest.raises(ValueError, match="fixed_episodes must be a positive integer, got 0"):
+        evaluate_run(eval_args(run, fixed_episodes=0))

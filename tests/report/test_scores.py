@@ -41,6 +41,11 @@ def test_bootstrap_interval_contains_the_estimate_and_is_seeded():
     assert 0 < hi - lo < 0.5
 
 
+def test_bootstrap_rejects_a_bad_resample_count():
+    with pytest.raises(ValueError, match="n_boot must be a positive integer, got 0"):
+        stratified_bootstrap_ci(np.ones((3, 2)), n_boot=0)
+
+
 def test_bootstrap_of_constant_scores_is_a_point():
     assert stratified_bootstrap_ci([np.full(3, 2.0), np.full(5, 2.0)], n_boot=50) == (2.0, 2.0, 2.0)
 
