@@ -25,6 +25,7 @@ import io
 import json
 import math
 import os
+import shutil
 import signal
 import time
 from collections.abc import Callable
@@ -132,6 +133,8 @@ class Trainer:
             self.out.mkdir(parents=True, exist_ok=True)
             atomic_write_json(self.out / "config.json", asdict(cfg))
             self.metrics_path.unlink(missing_ok=True)
+            # A run killed before its first checkpoint starts over: its TensorBoard events must not mix in.
+            shutil.rmtree(self.out / "tb", ignore_errors=True)
         self._reset_window()
 
     # --- the loop -----------------------------------------------------------------------------------------

@@ -57,6 +57,8 @@ class ParamSpace:
         high: Sequence[float],
         nominal: Sequence[float] | None = None,
     ) -> None:
+        if isinstance(names, str):
+            raise ValueError(f"names must be a list of parameter names, got the string {names!r}")
         names = tuple(str(n) for n in names)
         d = len(names)
         if d == 0:

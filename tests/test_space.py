@@ -126,6 +126,8 @@ def test_registry_spaces_are_valid():
     ],
 )
 def test_bad_space(kwargs, message):
+    with pytest.raises(ValueError, match="names must be a list of parameter names, got the string 'ab'"):
+        ParamSpace("ab", [0, 0], [1, 1])
     args = {"names": ["a", "b"], "low": [0, 0], "high": [1, 1], "nominal": None} | kwargs
     with pytest.raises(ValueError, match=message):
         ParamSpace(**args)

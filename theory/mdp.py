@@ -54,11 +54,20 @@ class ParametricMDP:
     info: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        self.points = self.space.check(np.asarray(self.points, dtype=float), "points")
-        if self.points.ndim != 2:
-            raise ValueError(f"points must have shape (G, {self.space.d}), got {self.points.shape}")
+        points = np.asarray(self.points, dtype=float)
+        if points.ndim != 2 or len(points) == 0:
+            raise ValueError(f"points must have shape (G, {self.space.d}) with G >= 1, got {points.shape}")
+        self.points = self.space.check(points, "points")
+        outside = ~np.all((self.points >= self.space.low) & (self.points <= self.space.high), axis=1)
+        if outside.any():
+            g = int(np.flatnonzero(outside)[0])
+            raise ValueError(f"points must lie in Psi {self.space!r}: point {g} is {self.points[g].tolist()}")
         G = len(self.points)
-        if not 0.0 <= float(self.gamma) < 1.0 or not np.isfinite(self.gamma):
+        try:
+            gamma = float(self.gamma)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"gamma must be a number with 0 <= gamma < 1, got {self.gamma!r}") from exc
+        if not 0.0 <= gamma < 1.0:
             raise ValueError(f"gamma must satisfy 0 <= gamma < 1, got {self.gamma!r}")
         self.gamma = float(self.gamma)
         if sp.issparse(self.kernel):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import gymnasium as gym
 
 from deep.envs.natures import RARLNature, ScheduleNature, TCNature
@@ -53,7 +55,12 @@ def make_env(
         raise ValueError(
             f"schedule must be given exactly when nature='schedule', got schedule={schedule!r} with nature={nature!r}"
         )
-    if max_episode_steps is not None and (int(max_episode_steps) != max_episode_steps or max_episode_steps < 1):
+    if max_episode_steps is not None and (
+        isinstance(max_episode_steps, (bool, str))
+        or not math.isfinite(float(max_episode_steps))
+        or int(max_episode_steps) != max_episode_steps
+        or max_episode_steps < 1
+    ):
         raise ValueError(f"max_episode_steps must be a positive integer or None, got {max_episode_steps!r}")
     ball = DEFAULT_BALL if ball is None else ball
     space = PARAM_SPACES[name]

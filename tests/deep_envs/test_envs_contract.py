@@ -102,6 +102,9 @@ def test_bad_inputs_name_the_field():
         make_env("Hopper-v5", variant="history")
     with pytest.raises(ValueError, match="schedule"):
         make_env("Hopper-v5", nature="schedule")
+    for steps in ("abc", float("nan"), 0, 2.5):
+        with pytest.raises(ValueError, match="max_episode_steps must be a positive integer or None"):
+            make_env("Pendulum-v1", max_episode_steps=steps)
     env = make_env("Hopper-v5", nature="tc")
     env.reset(seed=0)
     set_psi = _attr(env, "set_psi")

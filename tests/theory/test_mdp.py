@@ -79,6 +79,15 @@ def test_bad_gamma(gamma):
         _make(_dense(), gamma=gamma)
 
 
+def test_bad_points_and_gamma_type():
+    with pytest.raises(ValueError, match=r"points must lie in Psi .* point 1 is \[5.0"):
+        ParametricMDP(SPACE, [[0.0] * SPACE.d, [5.0] * SPACE.d], _dense(), np.zeros((2, 3, 2)), 0.9)
+    with pytest.raises(ValueError, match=r"points must have shape \(G, "):
+        ParametricMDP(SPACE, [0.0] * SPACE.d, _dense(), np.zeros((2, 3, 2)), 0.9)
+    with pytest.raises(ValueError, match="gamma must be a number with 0 <= gamma < 1, got None"):
+        _make(_dense(), gamma=None)
+
+
 def test_bad_shapes_rewards_and_start():
     with pytest.raises(ValueError, match=r"kernel must have shape \(G=3, S, A, S\)"):
         ParametricMDP(SPACE, SPACE.grid(3), _dense(), np.zeros((3, 2)), 0.9)
