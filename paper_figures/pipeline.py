@@ -24,8 +24,8 @@ sys.path.insert(0, str(REPO))  # run as a script from a checkout
 
 import torch  # noqa: E402
 
+import deep.evaluation.cli as evaluation_cli  # noqa: E402
 from deep.agents import METHODS, TD3Config  # noqa: E402
-from deep.evaluation.cli import evaluate_run  # noqa: E402
 from deep.report.cli import build_report  # noqa: E402
 from deep.train import TrainConfig, Trainer  # noqa: E402
 from tcmdp import PARAM_SPACES  # noqa: E402
@@ -96,13 +96,15 @@ def train_run(preset: Preset, env: str, method: str, seed: int, run_dir: Path, d
 
 
 def evaluate(preset: Preset, run_dir: Path, device: str, progress: bool) -> None:
-    args = argparse.Namespace(
-        run_dir=run_dir, protocol="all", step=None, device=device, seed=0, grid_size=preset.grid_size,
-        episodes=preset.episodes, n_envs=50, fixed_radius=0.1, horizon=preset.horizon,
-        fixed_episodes=preset.fixed_episodes, adversary_steps=preset.adversary_steps, adversary_radius=0.001,
-        adversary_episodes=10,
-    )  # fmt: skip
-    evaluate_run(args, progress=progress)
+    """``tcmdp evaluate RUN_DIR --protocol all`` at the preset's sizes; every other option keeps its CLI default."""
+    parser = argparse.ArgumentParser()
+    evaluation_cli.add_arguments(parser)
+    args = parser.parse_args([
+        str(run_dir), "--device", device, "--grid-size", str(preset.grid_size), "--episodes", str(preset.episodes),
+        "--horizon", str(preset.horizon), "--fixed-episodes", str(preset.fixed_episodes),
+        "--adversary-steps", str(preset.adversary_steps),
+    ])  # fmt: skip
+    evaluation_cli.evaluate_run(args, progress=progress)
 
 
 def sweep(preset: Preset, out: Path, device: str, progress: bool) -> Path:
