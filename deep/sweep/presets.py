@@ -64,19 +64,20 @@ PAPER = SweepSpec(
 )
 
 # The paper's protocol on Pendulum-v1 (2-D Psi: mass, length in [0.5, 2]), sized by measurement on the 2-core
-# machine (torch on 1 thread, under load from other processes, so only the shapes of the curves are used):
-# - training budget: a TD3 run (learning_starts 1000) reached Pendulum's plateau by 8k steps: the mean return of
-#   5 training episodes per 1000 steps was -1159, -1572, -1490, -1225, -956, -523, -193 up to 7k, then -124,
-#   -126, -283, -125, -257, -435, -152, -103, -251, -121 over 8k-17k (flat within the seeds' noise). 10k steps.
-# - TC worst-case adversary: trained 10k steps against that TD3 agent (L = 0.001), the agent's return in windows
-#   of 10 episodes (2000 steps) was -326, -444, -446, -279, -350: flat after the first 2-4k steps. 5000 steps.
+# machine:
+# - training budget: TD3 (learning_starts 1000) reaches Pendulum's plateau at 7k-9k steps. The mean return of
+#   5 training episodes per 1000 steps, two seeds through this sweep: -1101, -1447, -1464, -1287, -908, -504,
+#   -313, -238 (8k), -383, -489 and -1271, -1568, -1424, -1342, -1289, -1218, -649, -185 (8k), -127, -225; an
+#   earlier single run: -956, -523, -193 at 5k-7k, then -124 .. -435 (flat within noise) over 8k-17k. 8k steps.
+# - TC worst-case adversary (L = 0.001) against a TD3 agent: the agent's return in windows of 2000 steps was
+#   -326, -444, -446, -279, -350, flat after the first window or two. 2000 steps.
 # - static grid 10 x 10 x 5 episodes (in shards of 20 points), the five fixed adversaries x 10 episodes.
-# Wall time: a probe sweep through the local sweep (2 workers; every method once, 1500 steps, full evaluation
-# sizes, 1000 adversary steps) extrapolated by benchmarks/estimate_sweep.py gives 19.9 h under the load it ran
-# in (load average 13-20 on the 2 cores from other processes; TD3 at 110 ms per learning step). TD3 learns at
-# 7.8 ms per step on the idle machine (128 env-steps/s on 1 thread, bench_td3), 14x faster: about 1.4 h idle
-# (training 2.2, adversaries 0.5, static 0.06, fixed 0.02 worker-hours). Cut to fit: training 10k steps and the
-# adversary 5000 steps instead of the paper's 5M each (the curves above are flat by then); nothing else.
+# Wall time: through the local sweep (2 Ray workers, torch on 1 thread each) a 10k-step TD3 run takes 150 s
+# (about 70 env-steps/s per worker); the TC-RARL family costs about twice TD3 per step and the M2TD3 family
+# about 1.2x (bench_td3). 12 x 5 runs at 8k steps, 8 ablation runs and 68 adversaries of 2000 steps come to
+# about 1.9 h. Cut to fit in 2 hours: training 8k steps and the adversary 2000 steps (the paper: 5M each; the
+# curves above are flat by then), and the radius ablation to one seed (seed 0) at the two extra radii; the
+# three protocols keep the paper's sizes.
 PENDULUM = SweepSpec(
     name="pendulum",
     grids=(
@@ -85,16 +86,16 @@ PENDULUM = SweepSpec(
             envs=("Pendulum-v1",),
             methods=tuple(METHODS),
             seeds=tuple(range(5)),
-            train={"steps": 10_000, "checkpoint_every": 2000, "log_every": 1000, **PAPER_RADIUS},
+            train={"steps": 8000, "checkpoint_every": 2000, "log_every": 1000, **PAPER_RADIUS},
             td3={"learning_starts": 1000},
         ),
         Grid(
             "radius-ablation",
             envs=("Pendulum-v1",),
             methods=TC_ABLATION,
-            seeds=tuple(range(5)),
+            seeds=(0,),
             train={
-                "steps": 10_000,
+                "steps": 8000,
                 "checkpoint_every": 2000,
                 "log_every": 1000,
                 "radius": [0.001, 0.01, 0.1],
@@ -109,7 +110,7 @@ PENDULUM = SweepSpec(
         "n_envs": 20,
         "horizon": 200,
         "fixed_episodes": 10,
-        "adversary_steps": 5000,
+        "adversary_steps": 2000,
         "adversary_radius": 0.001,
     },
 )
