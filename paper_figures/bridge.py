@@ -14,11 +14,16 @@ diameter 1):
 with the agent's exact static worst and mean values (psi fixed per episode). Values ``J`` are in the model's
 units (rewards ``1 - c / c_max``); ``*_gym`` columns give the same value as a discounted sum of Pendulum-v1's
 reward. Writes ``bridge.csv``, ``bridge.md``, ``bridge.json`` and ``bridge.png`` / ``bridge.pdf``.
+
+``--radii 0,0.1,0.2`` restricts the radii (a nature with a large ball is the slow part: each backup takes a
+minimum over every psi it reaches); ``--workers N`` solves N runs side by side as Ray tasks. Each run's rows are
+kept in ``DIR/agents/`` as soon as they are solved, so a killed bridge started again redoes only what was left.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 from collections.abc import Sequence
 from pathlib import Path
@@ -84,6 +89,48 @@ def trained_radius(run_dir: Path, mdp: ParametricMDP) -> float | None:
     return radius
 
 
+def exact_references(mdp: ParametricMDP, radii: Sequence[float], tol: float, progress: bool = True):
+    """The radius-free exact psi-rectangular optimum and the exact TC optimum at each radius (start values)."""
+    psi_rect = start_value(mdp, solve(PsiRect(mdp), tol=tol).v)
+    optimum = {}
+    for L in tqdm(radii, desc="TC optimum", unit="L", disable=not progress):
+        optimum[L] = start_value(mdp, solve(TC(mdp, Ball(L)), tol=tol).v)
+    return psi_rect, optimum
+
+
+def agent_rows(
+    mdp: ParametricMDP,
+    name: str,
+    pi: np.ndarray,
+    references: tuple[float, dict[float, float]],
+    about: dict[str, Any] | None = None,
+    tol: float = 1e-3,
+) -> list[dict[str, Any]]:
+    """One policy's rows, one per radius of ``references`` (from :func:`exact_references`): its exact TC worst
+    case ``min over nature of J(pi)`` beside the exact optima, and its exact static worst and mean values."""
+    psi_rect, optimum = references
+    static = evaluate_policy(mdp, pi) @ mdp.start
+    rows = []
+    for L, best in optimum.items():
+        agent = start_value(mdp, worst_case_oracle(mdp, Ball(L), pi, tol=tol).v)
+        rows.append(
+            {
+                "agent": name,
+                **(about or {}),
+                "L": L,
+                "agent_J": agent,
+                "tc_optimum_J": best,
+                "psi_rect_J": psi_rect,
+                "agent_gym": to_gym_return(mdp, agent),
+                "tc_optimum_gym": to_gym_return(mdp, best),
+                "psi_rect_gym": to_gym_return(mdp, psi_rect),
+                "static_worst_J": float(static.min()),
+                "static_mean_J": float(static.mean()),
+            }
+        )
+    return rows
+
+
 def bridge_rows(
     mdp: ParametricMDP,
     policies: dict[str, np.ndarray],
@@ -96,50 +143,87 @@ def bridge_rows(
     psi-rectangular optimum (module docstring). ``policies``: name -> tabular policy on ``mdp`` (``(S,)``,
     ``(S, A)``, ``(G, S)`` or ``(G, S, A)``); ``about``: name -> extra columns (method, seed, trained_L)."""
     radii = resolvable_radii(mdp) if radii is None else [float(L) for L in radii]
-    psi_rect = start_value(mdp, solve(PsiRect(mdp), tol=tol).v)
-    optimum = {}
-    for L in tqdm(radii, desc="TC optimum", unit="L", disable=not progress):
-        optimum[L] = start_value(mdp, solve(TC(mdp, Ball(L)), tol=tol).v)
+    references = exact_references(mdp, radii, tol, progress)
     rows = []
-    bar = tqdm(total=len(policies) * len(radii), desc="agents' TC worst case", unit="solve", disable=not progress)
-    with bar:
-        for name, pi in policies.items():
-            static = evaluate_policy(mdp, pi) @ mdp.start
-            for L in radii:
-                agent = start_value(mdp, worst_case_oracle(mdp, Ball(L), pi, tol=tol).v)
-                rows.append(
-                    {
-                        "agent": name,
-                        **(about or {}).get(name, {}),
-                        "L": L,
-                        "agent_J": agent,
-                        "tc_optimum_J": optimum[L],
-                        "psi_rect_J": psi_rect,
-                        "agent_gym": to_gym_return(mdp, agent),
-                        "tc_optimum_gym": to_gym_return(mdp, optimum[L]),
-                        "psi_rect_gym": to_gym_return(mdp, psi_rect),
-                        "static_worst_J": float(static.min()),
-                        "static_mean_J": float(static.mean()),
-                    }
-                )
-                bar.update()
+    for name, pi in tqdm(policies.items(), desc="agents' TC worst case", unit="agent", disable=not progress):
+        rows += agent_rows(mdp, name, pi, references, (about or {}).get(name), tol)
     return rows
 
 
-def run_policies(run_dirs: Sequence[Path], mdp: ParametricMDP) -> tuple[dict[str, np.ndarray], dict[str, dict]]:
-    """Each run's agent as a tabular policy on ``mdp`` (stacked agents have none and are refused), and its
-    method, seed and training radius (normalised)."""
-    policies, about = {}, {}
+def run_about(run_dir: Path, mdp: ParametricMDP) -> dict[str, Any]:
+    """A Pendulum-v1 run's method, seed and training radius (normalised), or a ``ValueError`` naming the problem."""
+    if not (Path(run_dir) / "config.json").is_file():
+        raise ValueError(f"run directory {str(run_dir)!r} has no config.json (is it a 'tcmdp train' output?)")
+    config = json.loads((Path(run_dir) / "config.json").read_text())
+    if config.get("env") != "Pendulum-v1":
+        raise ValueError(f"the bridge needs Pendulum-v1 runs, got env {config.get('env')!r} in {run_dir}")
+    return {"method": config["method"], "seed": config["seed"], "trained_L": trained_radius(run_dir, mdp)}
+
+
+def _run_rows(mdp, run_dir: str, references, tol: float) -> list[dict[str, Any]]:
+    """A run's rows: its actor tabularised on ``mdp`` (torch on one thread: one task per core), then solved."""
+    import torch
+
+    torch.set_num_threads(1)
+    pi, _ = deep_tabular_policy(Path(run_dir), mdp)
+    return agent_rows(mdp, run_dir, pi, references, run_about(Path(run_dir), mdp), tol)
+
+
+def _cache_path(out: Path, run_dir: Path) -> Path:
+    return out / "agents" / (hashlib.sha1(str(Path(run_dir).resolve()).encode()).hexdigest()[:16] + ".json")
+
+
+def runs_rows(
+    mdp: ParametricMDP,
+    run_dirs: Sequence[Path],
+    radii: Sequence[float],
+    tol: float,
+    out: Path,
+    settings: dict[str, Any],
+    workers: int = 1,
+    progress: bool = True,
+) -> list[dict[str, Any]]:
+    """:func:`bridge_rows` for run directories, one Ray task per run on ``workers`` CPUs (serial for 1).
+
+    Each run's rows are written to ``out/agents/`` as soon as they are computed (atomically, with the settings),
+    so a killed bridge started again redoes only the runs it had not finished.
+    """
+    for run in run_dirs:  # refuse bad input before any solve
+        run_about(run, mdp)
+    todo, rows = [], {}
     for run in run_dirs:
-        if not (Path(run) / "config.json").is_file():
-            raise ValueError(f"run directory {str(run)!r} has no config.json (is it a 'tcmdp train' output?)")
-        config = json.loads((Path(run) / "config.json").read_text())
-        if config.get("env") != "Pendulum-v1":
-            raise ValueError(f"the bridge needs Pendulum-v1 runs, got env {config.get('env')!r} in {run}")
-        name = str(run)
-        policies[name], _ = deep_tabular_policy(Path(run), mdp)
-        about[name] = {"method": config["method"], "seed": config["seed"], "trained_L": trained_radius(run, mdp)}
-    return policies, about
+        cache = _cache_path(out, run)
+        if cache.is_file() and json.loads(cache.read_text()).get("settings") == settings:
+            rows[str(run)] = json.loads(cache.read_text())["rows"]
+        else:
+            todo.append(str(run))
+    bar = tqdm(total=len(run_dirs), initial=len(rows), desc="agents' TC worst case", unit="agent", disable=not progress)
+
+    def keep(run: str, result: list[dict[str, Any]]) -> None:
+        rows[run] = result
+        atomic_write_json(_cache_path(out, Path(run)), {"settings": settings, "run": run, "rows": result})
+        bar.update()
+
+    if todo:
+        references = exact_references(mdp, radii, tol, progress)
+        if workers <= 1:
+            for run in todo:
+                keep(run, _run_rows(mdp, run, references, tol))
+        else:
+            import ray
+
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+            try:
+                task = ray.remote(num_cpus=1)(_run_rows)
+                shared = ray.put(mdp)
+                pending = {task.remote(shared, run, references, tol): run for run in todo}
+                while pending:
+                    done, _ = ray.wait(list(pending), num_returns=1)
+                    keep(pending.pop(done[0]), ray.get(done[0]))
+            finally:
+                ray.shutdown()
+    bar.close()
+    return [row for run in run_dirs for row in rows[str(run)]]
 
 
 def plot_bridge(rows: list[dict[str, Any]], title: str = "Pendulum-v1: exact TC worst case of each agent"):
@@ -177,6 +261,16 @@ def write_bridge(rows: list[dict[str, Any]], out: Path, settings: dict[str, Any]
     return [out / "bridge.csv", out / "bridge.md", out / "bridge.json", *save_figure(plot_bridge(rows), out / "bridge")]
 
 
+def _radii(text: str) -> list[float]:
+    try:
+        radii = sorted({float(x) for x in text.split(",")})
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"radii must be comma-separated numbers, got {text!r}") from exc
+    if not radii or radii[0] < 0:
+        raise argparse.ArgumentTypeError(f"radii must be >= 0, got {text!r}")
+    return radii
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m paper_figures.bridge", description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+", type=Path, help="Pendulum-v1 run directories (vanilla or oracle agents)")
@@ -186,15 +280,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--n-torque", type=int, default=9)
     parser.add_argument("--n-psi", type=int, default=11, help="psi grid points per dimension (default 11)")
     parser.add_argument("--tol", type=float, default=1e-3, help="solver tolerance on the values (default 1e-3)")
+    parser.add_argument(
+        "--radii", type=_radii, default=None, help="comma-separated normalised radii (default: all the grid resolves)"
+    )
+    parser.add_argument("--workers", type=int, default=1, help="runs solved side by side on Ray (default 1)")
     args = parser.parse_args(argv)
+    if args.workers < 1:
+        parser.error(f"--workers must be >= 1, got {args.workers}")
     config = PendulumConfig(n_theta=args.n_theta, n_thdot=args.n_thdot, n_torque=args.n_torque, n_psi=args.n_psi)
     try:
         mdp = make_pendulum(config)
-        policies, about = run_policies(args.runs, mdp)
-        rows = bridge_rows(mdp, policies, about=about, tol=args.tol)
+        radii = resolvable_radii(mdp) if args.radii is None else args.radii
+        settings = {**vars(config), "tol": args.tol, "radii": radii}
+        rows = runs_rows(mdp, args.runs, radii, args.tol, args.out, settings, args.workers)
     except ValueError as exc:
         parser.exit(2, f"bridge: error: {exc}\n")
-    settings = {**vars(config), "tol": args.tol, "radii": resolvable_radii(mdp)}
     for path in write_bridge(rows, args.out, settings):
         print(path)
     return 0

@@ -84,6 +84,18 @@ def test_bridge_on_a_tiny_trained_run(tmp_path, mdp, one_torch_thread):
         assert float(r["agent_J"]) <= float(r["tc_optimum_J"]) + 1e-3
     assert json.loads((out / "bridge.json").read_text())["settings"]["radii"] == [0.0, 0.5, 1.0]
     assert (out / "bridge.png").stat().st_size > 1000 and (out / "bridge.pdf").is_file()
+    # A second run with the same settings reads the cached rows; other radii are solved again, here on Ray.
+    (cache,) = (out / "agents").iterdir()
+    before = cache.stat().st_mtime_ns
+    assert bridge.main([*args, "--tol", "1e-4"]) == 0 and cache.stat().st_mtime_ns == before
+    assert bridge.main([*args, "--tol", "1e-4", "--radii", "0.5,0", "--workers", "2"]) == 0
+    again = {float(r["L"]): r for r in csv.DictReader((out / "bridge.csv").open())}
+    assert sorted(again) == [0.0, 0.5]
+    assert float(again[0.5]["agent_J"]) == pytest.approx(float(rows[1]["agent_J"]), abs=1e-9)
+    for flag, value in (("--radii", "-1"), ("--radii", "a,b"), ("--workers", "0")):
+        with pytest.raises(SystemExit) as exc:
+            bridge.main([*args, flag, value])
+        assert exc.value.code == 2
     with pytest.raises(SystemExit) as exc:
         bridge.main([str(tmp_path), "--out", str(out)])  # not a run directory
     assert exc.value.code == 2
