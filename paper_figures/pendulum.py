@@ -1,0 +1,219 @@
+"""The Pendulum-v1 answer: do the TC methods beat M2TD3, RARL and DR, with intervals, from a finished sweep.
+
+``python -m paper_figures.pendulum SWEEP_DIR --out DIR`` reads the runs of ``tcmdp sweep pendulum`` (its first
+grid: 12 methods x seeds at the paper's training radius) and writes, under ``DIR``:
+
+- ``answer.md`` / ``answer.json``: per protocol (TC worst case, static worst case, static average: the paper's
+  Tables 1-3), each method's mean return over seeds with a 95% bootstrap interval of the mean, its IQM, and
+  every TC method against each of M2TD3, RARL and DR: the difference of mean returns with a 95% bootstrap
+  interval (the seeds of the two methods resampled independently), read as ``better`` or ``worse`` when the
+  interval excludes 0 and ``not resolved`` otherwise;
+- ``answer.png`` / ``answer.pdf``: the means and intervals, one panel per protocol;
+- ``report/`` and ``report-<grid>/``: copies of the sweep's reports (Markdown and LaTeX tables with the paper's
+  normalised scores and their IQM, figures);
+- ``run.json``: the command, the commit, the sweep's wall time (``--wall-seconds``, as measured outside) and its
+  worker-seconds (summed from ``sweep.json``).
+
+Raw returns are compared, not the paper's normalised score: on Pendulum-v1 the normalisation's denominator
+``|v_M2TD3 - v_TD3|`` can be small against the seeds' spread (the report flags it), and a difference of raw
+returns needs no reference.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import subprocess
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tcmdp.deep.report.runs import collect_runs
+from tcmdp.deep.report.scores import iqm, stratified_bootstrap_ci
+
+from tcmdp.io import atomic_write_json, atomic_write_text
+from tcmdp.markdown import markdown_table
+from tcmdp.plotting import save_figure
+
+PROTOCOLS = {
+    "tc_worst": "TC worst case (paper's Table 1)",
+    "static_worst": "static worst case (Table 2)",
+    "static_average": "static average (Table 3)",
+}
+BASELINES = ("M2TD3", "RARL", "DR")
+N_BOOT = 20_000
+
+
+def difference_ci(
+    a: Sequence[float], b: Sequence[float], n_boot: int = N_BOOT, confidence: float = 0.95, seed: int = 0
+) -> tuple[float, float, float]:
+    """``mean(a) - mean(b)`` and its percentile bootstrap interval, resampling ``a`` and ``b`` independently.
+
+    Parameters
+    ----------
+    a, b : sequence of float
+        Per-seed scores of two methods (independent runs; the counts may differ).
+    n_boot : int
+        Bootstrap resamples.
+    confidence : float
+        Coverage of the interval.
+    seed : int
+        Seed of the resampling.
+
+    Returns
+    -------
+    tuple of float
+        ``(estimate, low, high)`` with ``estimate = mean(a) - mean(b)``.
+    """
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a.size == 0 or b.size == 0:
+        raise ValueError(f"difference_ci needs scores on both sides, got {a.size} and {b.size}")
+    rng = np.random.default_rng(seed)
+    boot = a[rng.integers(0, a.size, (n_boot, a.size))].mean(1) - b[rng.integers(0, b.size, (n_boot, b.size))].mean(1)
+    tail = 100 * (1 - confidence) / 2
+    low, high = np.percentile(boot, [tail, 100 - tail])
+    return float(a.mean() - b.mean()), float(low), float(high)
+
+
+def verdict(low: float, high: float) -> str:
+    """``better`` / ``worse`` when the interval of a difference excludes 0, else ``not resolved``."""
+    return "better" if low > 0 else "worse" if high < 0 else "not resolved"
+
+
+def scores_by_method(run_dirs: Sequence[Path]) -> tuple[dict[str, dict[str, list[float]]], list[str]]:
+    """``{protocol: {method: per-seed mean returns}}`` from evaluated run directories, and the report's warnings."""
+    runs, warnings = collect_runs(run_dirs)
+    scores: dict[str, dict[str, list[float]]] = {p: {} for p in PROTOCOLS}
+    for run in sorted(runs, key=lambda r: (r.label, r.seed)):
+        for protocol in PROTOCOLS:
+            if protocol in run.metrics:
+                scores[protocol].setdefault(run.label, []).append(float(run.metrics[protocol]))
+    return scores, warnings
+
+
+def answer(scores: dict[str, dict[str, list[float]]], n_boot: int = N_BOOT) -> dict[str, Any]:
+    """Per protocol: each method's mean, interval and IQM, and each TC method against each baseline."""
+    out: dict[str, Any] = {}
+    for protocol, by_method in scores.items():
+        methods = {}
+        for method, values in by_method.items():
+            mean, low, high = stratified_bootstrap_ci([np.array(values)], np.mean, n_boot=n_boot)
+            methods[method] = {"n": len(values), "mean": mean, "low": low, "high": high, "iqm": float(iqm(values))}
+        comparisons = []
+        for tc in (m for m in by_method if "TC-" in m):
+            for base in (b for b in BASELINES if b in by_method):
+                diff, low, high = difference_ci(by_method[tc], by_method[base], n_boot)
+                comparisons.append(
+                    {"tc": tc, "baseline": base, "diff": diff, "low": low, "high": high, "verdict": verdict(low, high)}
+                )
+        counts = {v: sum(c["verdict"] == v for c in comparisons) for v in ("better", "worse", "not resolved")}
+        out[protocol] = {"methods": methods, "comparisons": comparisons, "counts": counts}
+    return out
+
+
+def answer_markdown(result: dict[str, Any]) -> str:
+    """The answer as Markdown: one table of methods and one of comparisons per protocol."""
+    parts = ["# Pendulum-v1: the TC methods against M2TD3, RARL and DR\n"]
+    for protocol, title in PROTOCOLS.items():
+        if protocol not in result:
+            continue
+        res = result[protocol]
+        parts.append(f"## {title}\n")
+        rows = [
+            [m, str(r["n"]), f"{r['mean']:.1f}", f"[{r['low']:.1f}, {r['high']:.1f}]", f"{r['iqm']:.1f}"]
+            for m, r in sorted(res["methods"].items(), key=lambda kv: -kv[1]["mean"])
+        ]
+        parts.append(markdown_table(["method", "seeds", "mean return", "95% CI of the mean", "IQM"], rows))
+        c = res["counts"]
+        parts.append(
+            f"\nTC method vs baseline (difference of mean returns, 95% bootstrap CI): {c['better']} better, "
+            f"{c['worse']} worse, {c['not resolved']} not resolved of {sum(c.values())} pairs.\n"
+        )
+        rows = [
+            [x["tc"], x["baseline"], f"{x['diff']:+.1f}", f"[{x['low']:+.1f}, {x['high']:+.1f}]", x["verdict"]]
+            for x in res["comparisons"]
+        ]
+        parts.append(markdown_table(["TC method", "baseline", "difference", "95% CI", "verdict"], rows) + "\n")
+    return "\n".join(parts)
+
+
+def plot_answer(result: dict[str, Any]):
+    """One panel per protocol: each method's mean return with its 95% interval, TC methods in one colour."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    shown = [p for p in PROTOCOLS if p in result]
+    fig, axes = plt.subplots(1, len(shown), figsize=(5 * len(shown), 4.8), sharey=True, squeeze=False)
+    order = sorted(result[shown[0]]["methods"])
+    for ax, protocol in zip(axes[0], shown):
+        methods = result[protocol]["methods"]
+        y = np.arange(len(order))
+        mean = np.array([methods[m]["mean"] if m in methods else np.nan for m in order])
+        low = np.array([methods[m]["low"] if m in methods else np.nan for m in order])
+        high = np.array([methods[m]["high"] if m in methods else np.nan for m in order])
+        colours = ["tab:red" if "TC-" in m else "tab:grey" if m in BASELINES else "tab:blue" for m in order]
+        ax.barh(y, mean, xerr=[mean - low, high - mean], color=colours, capsize=3)
+        ax.set_yticks(y, order)
+        ax.invert_yaxis()
+        ax.set_title(PROTOCOLS[protocol], fontsize=10)
+        ax.set_xlabel("mean return over seeds (95% bootstrap CI)")
+    fig.suptitle("Pendulum-v1 (red: TC methods, grey: M2TD3, RARL, DR)")
+    fig.tight_layout()
+    return fig
+
+
+def _git_commit(repo: Path) -> str:
+    try:
+        return subprocess.run(
+            ["git", "-C", str(repo), "rev-parse", "HEAD"], capture_output=True, text=True, check=True
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m paper_figures.pendulum", description=__doc__.splitlines()[0])
+    parser.add_argument("sweep", type=Path, help="the directory of 'tcmdp sweep pendulum --out DIR'")
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--command", default=None, help="the sweep's command line, recorded in run.json")
+    parser.add_argument("--commit", default=None, help="the commit the sweep ran on (default: this checkout's)")
+    parser.add_argument("--wall-seconds", type=float, default=None, help="the sweep's measured wall time")
+    parser.add_argument("--bootstrap", type=int, default=N_BOOT, help="bootstrap resamples (default 20000)")
+    args = parser.parse_args(argv)
+    state = args.sweep / "sweep.json"
+    if not state.is_file():
+        parser.exit(2, f"pendulum: error: {str(args.sweep)!r} has no sweep.json (is it a 'tcmdp sweep' output?)\n")
+    sweep = json.loads(state.read_text())
+    main_runs = sorted({t["run"] for t in sweep["tasks"].values() if t.get("run") and "=" not in t["run"]})
+    try:
+        scores, warnings = scores_by_method([args.sweep / "runs" / r for r in main_runs])
+    except ValueError as exc:
+        parser.exit(2, f"pendulum: error: {exc}\n")
+    result = answer(scores, args.bootstrap)
+    args.out.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(args.out / "answer.json", {"scores": scores, "answer": result, "warnings": warnings})
+    atomic_write_text(args.out / "answer.md", answer_markdown(result))
+    made = save_figure(plot_answer(result), args.out / "answer")
+    for report in sorted(args.sweep.glob("report*")):
+        shutil.copytree(report, args.out / report.name, dirs_exist_ok=True)
+    worker_s = sum(t.get("wall_s") or 0.0 for t in sweep["tasks"].values())
+    record = {
+        "command": args.command,
+        "commit": args.commit or _git_commit(Path(__file__).resolve().parents[1]),
+        "wall_seconds": args.wall_seconds,
+        "worker_seconds": worker_s,
+        "tasks": sweep["counts"],
+        "runs": main_runs,
+    }
+    atomic_write_json(args.out / "run.json", record)
+    for path in [args.out / "answer.md", args.out / "answer.json", *made, args.out / "run.json"]:
+        print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

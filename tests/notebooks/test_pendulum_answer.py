@@ -1,0 +1,78 @@
+"""paper_figures/pendulum.py: the TC methods against M2TD3, RARL and DR, with intervals, from a sweep directory."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from paper_figures import pendulum
+from tcmdp.io import atomic_write_json
+from tests.fake_runs import make_run
+
+
+def test_difference_interval_by_hand():
+    diff, low, high = pendulum.difference_ci([1.0, 1.0, 1.0], [0.0, 0.0], n_boot=100)
+    assert (diff, low, high) == (1.0, 1.0, 1.0)  # no spread: every resample gives the same difference
+    a, b = np.arange(5.0), np.arange(5.0) + 10
+    diff, low, high = pendulum.difference_ci(a, b, n_boot=5000)
+    assert diff == -10.0 and low < -10 < high < 0  # the resampled means of 0..4 spread by about +-1.3
+    with pytest.raises(ValueError, match="scores on both sides, got 0 and 2"):
+        pendulum.difference_ci([], [1.0, 2.0])
+    assert [pendulum.verdict(*x) for x in ((1, 2), (-2, -1), (-1, 1))] == ["better", "worse", "not resolved"]
+
+
+# A sweep where TC-M2TD3 beats M2TD3 by far under the TC worst case, loses to it in the static worst case, and
+# overlaps DR everywhere; RARL is absent (its pairs are then not made).
+VALUES = {
+    "TD3": [-900.0, -880.0, -910.0],
+    "M2TD3": [-500.0, -520.0, -480.0],
+    "DR": [-300.0, -700.0, -100.0],
+    "TC-M2TD3": [-200.0, -210.0, -190.0],
+}
+
+
+@pytest.fixture
+def sweep(tmp_path):
+    tasks = {}
+    for method, values in VALUES.items():
+        for seed, value in enumerate(values):
+            key = f"Pendulum-v1/{method}/seed-{seed}"
+            run = make_run(tmp_path / "sweep" / "runs", method, "Pendulum-v1", seed, value, name=key)
+            static = json.loads((run / "eval" / "static.json").read_text())
+            static["worst"] = value if method != "TC-M2TD3" else -2000.0 - seed
+            atomic_write_json(run / "eval" / "static.json", static)
+            tasks[f"train:{key}"] = {"run": key, "kind": "train", "state": "done", "wall_s": 10.0}
+    tasks["train:Pendulum-v1/TC-M2TD3/radius=0.1/seed-0"] = {"run": "Pendulum-v1/TC-M2TD3/radius=0.1/seed-0"}
+    atomic_write_json(tmp_path / "sweep" / "sweep.json", {"tasks": tasks, "counts": {"runs": 13}})
+    (tmp_path / "sweep" / "report").mkdir()
+    (tmp_path / "sweep" / "report" / "tables.md").write_text("# tcmdp report\n")
+    return tmp_path / "sweep"
+
+
+def test_answer_from_a_sweep(sweep, tmp_path):
+    out = tmp_path / "out"
+    assert pendulum.main([str(sweep), "--out", str(out), "--bootstrap", "2000", "--wall-seconds", "12.5"]) == 0
+    result = json.loads((out / "answer.json").read_text())["answer"]
+    pairs = {p: {(c["tc"], c["baseline"]): c for c in result[p]["comparisons"]} for p in result}
+    assert pairs["tc_worst"][("TC-M2TD3", "M2TD3")]["verdict"] == "better"
+    assert pairs["tc_worst"][("TC-M2TD3", "M2TD3")]["diff"] == pytest.approx(300.0)
+    assert pairs["tc_worst"][("TC-M2TD3", "DR")]["verdict"] == "not resolved"
+    assert pairs["static_worst"][("TC-M2TD3", "M2TD3")]["verdict"] == "worse"
+    assert set(pairs["tc_worst"]) == {("TC-M2TD3", "M2TD3"), ("TC-M2TD3", "DR")}  # no RARL runs
+    assert result["tc_worst"]["counts"] == {"better": 1, "worse": 0, "not resolved": 1}
+    m2td3 = result["tc_worst"]["methods"]["M2TD3"]
+    assert m2td3["n"] == 3 and m2td3["mean"] == pytest.approx(-500.0) and m2td3["low"] < -500 < m2td3["high"]
+    md = (out / "answer.md").read_text()
+    assert "| TC-M2TD3 | M2TD3 | +300.0 |" in md and "1 better, 0 worse, 1 not resolved of 2 pairs" in md
+    record = json.loads((out / "run.json").read_text())
+    assert record["wall_seconds"] == 12.5 and record["worker_seconds"] == 120.0
+    assert all("=" not in r for r in record["runs"]) and len(record["runs"]) == 12  # the ablation run is not main
+    assert (out / "report" / "tables.md").is_file() and (out / "answer.png").stat().st_size > 1000
+
+
+def test_not_a_sweep_is_a_clear_error(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        pendulum.main([str(tmp_path), "--out", str(tmp_path / "out")])
+    assert exc.value.code == 2 and "has no sweep.json" in capsys.readouterr().err
