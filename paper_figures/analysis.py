@@ -57,6 +57,25 @@ def notebook_settings(name: str) -> tuple[bool, Path]:
     return size == "full", out
 
 
+def pendulum_sweep_dir() -> Path:
+    """The Pendulum-v1 sweep notebook 04 reads at full size: ``$TCMDP_PENDULUM_SWEEP``, else ``runs/pendulum``
+    (where ``tcmdp sweep pendulum --out runs/pendulum`` puts it)."""
+    return Path(os.environ.get("TCMDP_PENDULUM_SWEEP") or REPO / "runs" / "pendulum")
+
+
+def sweep_runs(sweep: Path, methods: list[str], seed: int = 0, env: str = "Pendulum-v1") -> dict[str, Path]:
+    """The finished run directory of each method's ``seed`` in a sweep's first grid, or a ``FileNotFoundError``
+    that says which is missing and how to make it."""
+    runs = {m: Path(sweep) / "runs" / env / m / f"seed-{seed}" for m in methods}
+    missing = [m for m, run in runs.items() if not (run / "done.json").is_file()]
+    if missing:
+        raise FileNotFoundError(
+            f"no finished {env} run of {missing} (seed {seed}) under {sweep}: run 'tcmdp sweep pendulum --out "
+            f"{sweep}' (about 2.5 h on 2 cores), or point TCMDP_PENDULUM_SWEEP at such a sweep"
+        )
+    return runs
+
+
 def write_table(out: Path, stem: str, rows: list[dict[str, Any]], fields: list[str], digits: int = 3) -> str:
     """Write ``stem.csv`` and ``stem.md`` under ``out``; returns the Markdown (for display in the notebook)."""
     atomic_write_csv(out / f"{stem}.csv", rows, fields)

@@ -226,39 +226,87 @@ def runs_rows(
     return [row for run in run_dirs for row in rows[str(run)]]
 
 
-def plot_bridge(rows: list[dict[str, Any]], title: str = "Pendulum-v1: exact TC worst case of each agent"):
-    """Each agent's exact TC worst case against L (its training radius marked), with the TC optimum and the
-    psi-rect value."""
+def plot_bridge(rows: list[dict[str, Any]], title: str = "Pendulum-v1: exact TC worst case of the trained agents"):
+    """Per method (and training radius): the mean over seeds of the agents' exact TC worst case against L, the
+    seeds' range shaded, with the exact TC optimum and the psi-rect value."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7.5, 4.5))
-    agents = list(dict.fromkeys(r["agent"] for r in rows))
-    for name in agents:
-        mine = [r for r in rows if r["agent"] == name]
-        label = f"{mine[0].get('method', name)} seed {mine[0].get('seed', '')}".strip()
-        (line,) = ax.plot([r["L"] for r in mine], [r["agent_J"] for r in mine], marker="o", ms=3, label=label)
-        trained = mine[0].get("trained_L")
-        if trained is not None:
-            ax.axvline(trained, color=line.get_color(), ls=":", lw=1)
-    first = [r for r in rows if r["agent"] == agents[0]]
-    ax.plot([r["L"] for r in first], [r["tc_optimum_J"] for r in first], "k-", lw=2.5, label="exact TC optimum")
-    ax.axhline(first[0]["psi_rect_J"], color="grey", ls="--", lw=2, label="exact psi-rect optimum")
-    ax.set_xlabel("L (TC adversary's radius, normalised L-inf; dotted: the agent's training radius)")
+    summary = summarise(rows)
+    fig, ax = plt.subplots(figsize=(8, 5))
+    for label in dict.fromkeys(r["method"] for r in summary):
+        mine = sorted((r for r in summary if r["method"] == label), key=lambda r: r["L"])
+        L = [r["L"] for r in mine]
+        (line,) = ax.plot(L, [r["agent_J_mean"] for r in mine], marker="o", ms=3, label=label)
+        if mine[0]["seeds"] > 1:
+            lows, highs = [r["agent_J_min"] for r in mine], [r["agent_J_max"] for r in mine]
+            ax.fill_between(L, lows, highs, color=line.get_color(), alpha=0.12)
+    optimum = sorted({(r["L"], r["tc_optimum_J"]) for r in summary})
+    ax.plot(*zip(*optimum), "k-", lw=2.5, label="exact TC optimum")
+    ax.axhline(rows[0]["psi_rect_J"], color="grey", ls="--", lw=2, label="exact psi-rect optimum")
+    ax.set_xlabel("L (the exact TC adversary's radius, normalised L-inf)")
     ax.set_ylabel("worst-case value J (nature picks psi_0)")
     ax.set_title(title)
-    ax.legend(fontsize="x-small")
+    ax.legend(fontsize="x-small", ncol=2)
     fig.tight_layout()
     return fig
 
 
+def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per method and radius: the mean, lowest and highest exact TC worst case over its seeds (gym units too),
+    beside the exact TC optimum at that radius."""
+    groups: dict[tuple[str, float], list[dict[str, Any]]] = {}
+    for row in rows:
+        groups.setdefault((_label(row), float(row["L"])), []).append(row)
+    out = []
+    for (method, L), mine in sorted(groups.items(), key=lambda kv: (kv[0][1], -np.mean([r["agent_J"] for r in kv[1]]))):
+        values = np.array([r["agent_J"] for r in mine])
+        out.append(
+            {
+                "method": method,
+                "L": L,
+                "seeds": len(mine),
+                "agent_J_mean": float(values.mean()),
+                "agent_J_min": float(values.min()),
+                "agent_J_max": float(values.max()),
+                "agent_gym_mean": float(np.mean([r["agent_gym"] for r in mine])),
+                "tc_optimum_J": mine[0]["tc_optimum_J"],
+                "tc_optimum_gym": mine[0]["tc_optimum_gym"],
+            }
+        )
+    return out
+
+
+def _label(row: dict[str, Any]) -> str:
+    """A row's method, with its training radius when it has one (the radius ablation's runs are their own rows)."""
+    method = str(row.get("method", row["agent"]))
+    trained = row.get("trained_L")
+    return method if trained is None else f"{method} (trained L={trained:.2g})"
+
+
+SUMMARY_FIELDS = [
+    "method",
+    "L",
+    "seeds",
+    "agent_J_mean",
+    "agent_J_min",
+    "agent_J_max",
+    "agent_gym_mean",
+    "tc_optimum_J",
+    "tc_optimum_gym",
+]
+
+
 def write_bridge(rows: list[dict[str, Any]], out: Path, settings: dict[str, Any]) -> list[Path]:
-    """``bridge.csv``, ``bridge.md``, ``bridge.json`` (rows and settings) and the figure, under ``out``."""
+    """``bridge.csv``, ``bridge.md``, ``bridge.json`` (rows and settings), the per-method ``summary.csv`` /
+    ``summary.md`` (:func:`summarise`) and the figure, under ``out``."""
     write_table(out, "bridge", rows, FIELDS, digits=3)
+    write_table(out, "summary", summarise(rows), SUMMARY_FIELDS, digits=2)
     atomic_write_json(out / "bridge.json", {"settings": settings, "rows": rows})
-    return [out / "bridge.csv", out / "bridge.md", out / "bridge.json", *save_figure(plot_bridge(rows), out / "bridge")]
+    written = [out / f"{stem}.{ext}" for stem in ("bridge", "summary") for ext in ("csv", "md")]
+    return [*written, out / "bridge.json", *save_figure(plot_bridge(rows), out / "bridge")]
 
 
 def _radii(text: str) -> list[float]:

@@ -84,6 +84,7 @@ def test_bridge_on_a_tiny_trained_run(tmp_path, mdp, one_torch_thread):
         assert float(r["agent_J"]) <= float(r["tc_optimum_J"]) + 1e-3
     assert json.loads((out / "bridge.json").read_text())["settings"]["radii"] == [0.0, 0.5, 1.0]
     assert (out / "bridge.png").stat().st_size > 1000 and (out / "bridge.pdf").is_file()
+    assert [r["method"] for r in csv.DictReader((out / "summary.csv").open())] == ["TC-RARL (trained L=0.5)"] * 3
     # A second run with the same settings reads the cached rows; other radii are solved again, here on Ray.
     (cache,) = (out / "agents").iterdir()
     before = cache.stat().st_mtime_ns
@@ -99,3 +100,38 @@ def test_bridge_on_a_tiny_trained_run(tmp_path, mdp, one_torch_thread):
     with pytest.raises(SystemExit) as exc:
         bridge.main([str(tmp_path), "--out", str(out)])  # not a run directory
     assert exc.value.code == 2
+
+
+def test_summary_groups_seeds_by_method_and_training_radius():
+    def row(method, seed, L, J, trained=None):
+        return {
+            "agent": f"{method}/{seed}/{trained}",
+            "method": method,
+            "seed": seed,
+            "trained_L": trained,
+            "L": L,
+            "agent_J": J,
+            "agent_gym": -J,
+            "tc_optimum_J": 10.0 + L,
+            "tc_optimum_gym": -10.0,
+            "psi_rect_J": 5.0,
+        }
+
+    rows = [row("TD3", 0, 0.0, 6.0), row("TD3", 1, 0.0, 8.0), row("TD3", 0, 0.1, 4.0), row("TD3", 1, 0.1, 2.0)]
+    rows += [row("TC-RARL", 0, 0.0, 9.0, 0.001), row("TC-RARL", 0, 0.0, 6.5, 0.1)]
+    summary = {(r["method"], r["L"]): r for r in bridge.summarise(rows)}
+    assert set(summary) == {
+        ("TD3", 0.0),
+        ("TD3", 0.1),
+        ("TC-RARL (trained L=0.001)", 0.0),
+        ("TC-RARL (trained L=0.1)", 0.0),
+    }
+    td3 = summary[("TD3", 0.1)]
+    assert (td3["seeds"], td3["agent_J_mean"], td3["agent_J_min"], td3["agent_J_max"]) == (2, 3.0, 2.0, 4.0)
+    assert td3["agent_gym_mean"] == -3.0 and td3["tc_optimum_J"] == 10.1
+    # Rows by radius, then best mean first.
+    assert [r["method"] for r in bridge.summarise(rows)][:3] == [
+        "TC-RARL (trained L=0.001)",
+        "TD3",
+        "TC-RARL (trained L=0.1)",
+    ]
