@@ -23,7 +23,8 @@ Public API:
   :func:`worst_case_vanilla`, :func:`worst_case_stacked`, :func:`start_value`;
 - policy search (:mod:`tcmdp.theory.policy_search`): :func:`best_vanilla_policy`, :func:`best_stacked_policy`;
 - Lipschitz tools (Theorem 2): :func:`lipschitz_constants`, :func:`lipschitz_prime`,
-  :func:`random_lipschitz_sequence`, :func:`model_sequence`, :func:`theorem2_check`;
+  :func:`random_lipschitz_sequence`, :func:`model_sequence`, :func:`theorem2_check` (a given sequence) and
+  :func:`robust_theorem2_check` (the robust objective ``J^R``, nature's worst time-constrained sequence);
 - models: :func:`make_pendulum` (+ :class:`PendulumConfig`, :class:`PendulumGrid`, :func:`tabular_policy` to
   turn a Pendulum-v1 policy into a tabular one), :func:`random_factor_mdp`, :func:`river_swim`,
   :func:`machine_replacement`.
@@ -33,11 +34,13 @@ from tcmdp.theory.formulations import TC, PerPsi, PsiRect, SaRect, covering_l1_r
 from tcmdp.theory.inner import PaddedRows, kl_worst, l1_worst, matrix_game
 from tcmdp.theory.lipschitz import (
     MDPSequence,
+    RobustTheorem2Check,
     Theorem2Check,
     lipschitz_constants,
     lipschitz_prime,
     model_sequence,
     random_lipschitz_sequence,
+    robust_theorem2_check,
     theorem2_check,
 )
 from tcmdp.theory.mdp import ParametricMDP
@@ -78,6 +81,7 @@ __all__ = [
     "PolicySearch",
     "PsiNeighbourhood",
     "PsiRect",
+    "RobustTheorem2Check",
     "SaRect",
     "SolveResult",
     "StackedValue",
@@ -103,6 +107,7 @@ __all__ = [
     "random_factor_mdp",
     "random_lipschitz_sequence",
     "river_swim",
+    "robust_theorem2_check",
     "sa_rect",
     "safeguarded_mpi",
     "solve",

@@ -17,7 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 from tcmdp.theory.mdp import ParametricMDP
+from tcmdp.theory.neighbourhood import PsiNeighbourhood
 from tcmdp.theory.operators import as_policy
+from tcmdp.theory.solvers import evaluate_policy
 
 from tcmdp import Ball, neighbours
 
@@ -163,3 +165,185 @@ def theorem2_check(sequence: MDPSequence, policy: np.ndarray) -> Theorem2Check:
     drift = np.array([np.abs(J[k:] - J[:-k]).max() for k in gaps])
     L_prime = lipschitz_prime(sequence.gamma, sequence.L_P, sequence.L_r)
     return Theorem2Check(J, gaps, drift, L_prime * gaps, L_prime)
+
+
+@dataclass
+class RobustTheorem2Check:
+    """The robust objective ``J^R(pi, t0 + t)`` from every start psi and its drift beside Theorem 2's ``L' t``.
+
+    ``J_R[t, g0]`` is the worst value ``J(pi, M_{t0 + t})`` over the time-constrained sequences
+    ``psi_{t0} = psi_{g0}, psi_{t0+1}, ..., psi_{t0+t}`` whose steps stay in the ball (the paper's ``J^R``, see
+    :func:`robust_theorem2_check`); ``first_step[t - 1, g]`` is nature's first move on a worst sequence of ``t``
+    steps from ``g``, so :meth:`worst_sequence` rebuilds the minimising sequence itself.
+
+    Attributes
+    ----------
+    J_R : ndarray, shape ``(T + 1, G)``
+        ``J^R(pi, t0 + t)`` for the start ``psi_{t0}`` at grid point ``g0`` (column ``g0``).
+    first_step : ndarray of int, shape ``(T, G)``
+        Nature's first move on a worst ``t``-step sequence from each grid point (row ``t - 1``).
+    gaps : ndarray of int, shape ``(T,)``
+        The gaps ``t = 1, ..., T``.
+    drift : ndarray, shape ``(T,)``
+        ``max_{g0, t1} |J_R[t1, g0] - J_R[t1 + t, g0]|`` for each gap ``t``.
+    bound : ndarray, shape ``(T,)``
+        ``L' t``.
+    L_prime : float
+        The constant tested: Theorem 2's ``L'`` unless the caller gave another.
+    tol : float
+        Round-off allowance of :attr:`holds` (the exact evaluation's error is far below it).
+    """
+
+    J_R: np.ndarray
+    first_step: np.ndarray
+    gaps: np.ndarray
+    drift: np.ndarray
+    bound: np.ndarray
+    L_prime: float
+    tol: float
+
+    @property
+    def holds(self) -> bool:
+        """Whether ``drift <= L' t`` at every gap (within :attr:`tol`)."""
+        return bool(np.all(self.drift <= self.bound + self.tol))
+
+    @property
+    def ratio(self) -> np.ndarray:
+        """``drift / (L' t)`` per gap (0 where the bound is 0), shape ``(T,)``."""
+        out = np.zeros_like(self.drift)
+        np.divide(self.drift, self.bound, out=out, where=self.bound > 0)
+        return out
+
+    @property
+    def tightness(self) -> float:
+        """Largest ``drift / (L' t)`` over the gaps (1 means the bound is attained)."""
+        return float(self.ratio.max(initial=0.0))
+
+    @property
+    def tightest(self) -> tuple[int, int, int]:
+        """Where :attr:`tightness` is attained: ``(gap t, first time t1, start g0)`` (the first such, if tied)."""
+        k = int(np.argmax(self.ratio))
+        t = int(self.gaps[k])
+        diff = np.abs(self.J_R[:-t] - self.J_R[t:])
+        t1, g0 = np.unravel_index(int(np.argmax(diff)), diff.shape)
+        return t, int(t1), int(g0)
+
+    def worst_sequence(self, t: int, g0: int) -> np.ndarray:
+        """A time-constrained sequence ``g0, g1, ..., gt`` of grid points attaining ``J_R[t, g0]``.
+
+        Parameters
+        ----------
+        t : int
+            Steps, ``0 <= t <= T``.
+        g0 : int
+            The start grid point ``psi_{t0}``.
+
+        Returns
+        -------
+        ndarray of int, shape ``(t + 1,)``
+            The grid indices; each is a neighbour (in the ball) of the one before, and
+            ``J(pi, M_{gt}) = J_R[t, g0]``.
+        """
+        T, G = self.first_step.shape
+        if isinstance(t, bool) or not isinstance(t, (int, np.integer)) or not 0 <= t <= T:
+            raise ValueError(f"t must be an integer in [0, {T}], got {t!r}")
+        path = [_grid_index(g0, G, "g0")]
+        for left in range(t, 0, -1):
+            path.append(int(self.first_step[left - 1, path[-1]]))
+        return np.array(path)
+
+
+def robust_theorem2_check(
+    mdp: ParametricMDP, ball: Ball, policy: np.ndarray, horizon: int, L_prime: float | None = None
+) -> RobustTheorem2Check:
+    """Theorem 2 for the robust objective: the exact ``J^R(pi, t0 + t)`` and its drift beside ``L' t``.
+
+    The paper (Section 6; arXiv:2406.08395) lets nature choose the sequence of MDPs in the set of Eq. (1),
+
+        M^L_t = { {M_t'}_{t'=t0..t} : ||P_t'(.|s,a) - P_t'+1(.|s,a)||_1 <= L_P, |r_t'(s,a) - r_t'+1(s,a)| <= L_r },
+
+    and defines the robust objective of a policy at time ``t`` as the worst return of the stationary MDP
+    reached at ``t``, ``J^R(pi, t) = min_{m in M^L_t} E[G(pi, M_t)]``. Theorem 2 then states, for rewards in
+    [0, 1] and a vanilla (or stacked) policy,
+
+        |J^R(pi, t0) - J^R(pi, t0 + t)| <= L' t,     L' = gamma / (1 - gamma)^2 L_P + L_r / (1 - gamma),
+
+    proved by chaining the one-step bound ``|J(pi, M_t) - J(pi, M_t+1)| <= L'`` (appendix Eq. (28)) through
+    ``|min a - min b| <= sup |a - b|`` (Eq. (33)). On a parametric model the sequences are time-constrained psi
+    paths, ``psi_{t'+1}`` in the ball of ``psi_t'``, with ``L_P = L_P(L)``, ``L_r = L_r(L)`` the model's exact
+    constants (:func:`lipschitz_constants`). The first MDP is fixed, ``psi_{t0} = psi_{g0}``: were nature free to
+    pick it too, ``J^R`` would be the static worst case at every ``t`` and the statement empty. Then
+
+        J^R(pi, t0 + t)[g0] = min_{g in N^t(g0)} J(pi, M_g),
+
+    the minimum over the ``t``-step reach of nature, computed exactly: ``J(pi, M_g) = mu . v^pi_g`` at every grid
+    point by a sparse solve (:func:`tcmdp.theory.solvers.evaluate_policy`), then ``t`` min-filters of the TC
+    adversary's neighbourhood (:class:`tcmdp.theory.neighbourhood.PsiNeighbourhood`), which also record a
+    minimising sequence. The drift is checked between every pair of times ``t1 < t1 + t <= t0 + horizon`` and every
+    start; ``J^R`` is non-increasing in ``t`` (nature may stay) and reaches the static worst case
+    ``min_g J(pi, M_g)`` once ``N^t(g0)`` covers the grid.
+
+    Parameters
+    ----------
+    mdp : ParametricMDP
+        The model; its rewards must lie in [0, 1] (Theorem 2's assumption).
+    ball : Ball
+        Nature's one-step reach ``B(0, L)``.
+    policy : ndarray
+        A vanilla policy: actions ``(S,)`` or probabilities ``(S, A)``. An oracle ``pi(s, psi)`` is refused, since
+        Theorem 2 compares one policy on two MDPs.
+    horizon : int
+        The largest gap ``T >= 1``.
+    L_prime : float, optional
+        The constant to test instead of Theorem 2's ``L'``: a smaller one shows how close the bound comes to
+        being attained (the check then fails where the drift exceeds it).
+
+    Returns
+    -------
+    RobustTheorem2Check
+        ``J_R[t, g0]``, the worst sequences, the drift per gap and the bound ``L' t``.
+
+    Examples
+    --------
+    Rewards that rise by ``L_r = 0.1`` per grid step, under a kernel that does not depend on psi, attain the bound:
+    nature walks psi down one step at a time and ``J`` falls by ``L_r / (1 - gamma) = L'`` per step.
+
+    >>> import numpy as np
+    >>> from tcmdp import Ball, ParamSpace
+    >>> from tcmdp.theory import ParametricMDP, robust_theorem2_check
+    >>> space = ParamSpace(["psi"], [0.0], [1.0])
+    >>> kernel = np.full((5, 2, 1, 2), 0.5)
+    >>> reward = 0.5 + 0.1 * np.arange(5)[:, None, None] * np.ones((5, 2, 1))
+    >>> mdp = ParametricMDP.on_grid(space, 5, kernel, reward, gamma=0.5)
+    >>> check = robust_theorem2_check(mdp, Ball(0.25), np.zeros(2, dtype=int), horizon=4)
+    >>> check.holds, round(check.L_prime, 6), round(check.tightness, 6)
+    (True, 0.2, 1.0)
+    >>> check.worst_sequence(4, g0=4).tolist()
+    [4, 3, 2, 1, 0]
+    """
+    mdp.require_unit_rewards("Theorem 2")
+    if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
+        raise ValueError(f"horizon must be an integer >= 1, got {horizon!r}")
+    pi = np.asarray(policy)
+    if pi.shape not in ((mdp.S,), (mdp.S, mdp.A)):
+        raise ValueError(
+            f"Theorem 2 compares one vanilla policy on two MDPs: policy must have shape ({mdp.S},) or "
+            f"({mdp.S}, {mdp.A}), got {pi.shape}"
+        )
+    if L_prime is None:
+        L_prime = lipschitz_prime(mdp.gamma, *lipschitz_constants(mdp, ball))
+    elif not L_prime >= 0:
+        raise ValueError(f"L_prime must be >= 0, got {L_prime!r}")
+    J = evaluate_policy(mdp, pi) @ mdp.start
+    nbhd = PsiNeighbourhood(mdp, ball)
+    J_R, first_step = [J], []
+    for _ in range(horizon):
+        worse = nbhd.erode(J_R[-1])
+        first_step.append(nbhd.argmin(J_R[-1], worse))
+        J_R.append(worse)
+    J_R = np.array(J_R)
+    gaps = np.arange(1, horizon + 1)
+    drift = np.array([np.abs(J_R[:-t] - J_R[t:]).max() for t in gaps])
+    # The sparse solve is exact to round-off: allow a few ulps of the values' size.
+    tol = 1e-9 * max(1.0, float(np.abs(J).max()))
+    return RobustTheorem2Check(J_R, np.array(first_step), gaps, drift, float(L_prime) * gaps, float(L_prime), tol)
