@@ -177,7 +177,17 @@ class ParametricMDP:
         return self.csr[g * S * A : (g + 1) * S * A, g * S : (g + 1) * S]
 
     def nominal_index(self) -> int:
-        """The grid point closest (in normalised units) to ``space.nominal``."""
+        """The grid point standing for the nominal psi: the one nearest ``space.nominal`` in normalised units.
+
+        ``g_nom = argmin_g ||normalize(psi_g) - normalize(psi_nominal)||_2`` (the first, if tied). It is the
+        nominal itself only when the grid contains it: the pendulum's default 11 points per dimension give
+        ``(0.95, 0.95)`` for the nominal ``(1, 1)`` (see :mod:`tcmdp.theory.models.pendulum`).
+
+        Returns
+        -------
+        int
+            The grid index ``g_nom``.
+        """
         u = self.space.normalize(self.points)
         return int(np.argmin(np.linalg.norm(u - self.space.normalize(self.space.nominal), axis=1)))
 

@@ -107,3 +107,16 @@ def test_small_models_are_valid_and_psi_matters():
         river_swim(n_states=1)
     with pytest.raises(ValueError, match="n_torque must be >= 2"):
         make_pendulum(PendulumConfig(n_torque=1))
+
+
+@pytest.mark.parametrize(
+    ("n_psi", "nominal"), [(11, (0.95, 0.95)), (10, (1.0, 1.0)), (13, (1.0, 1.0)), (4, (1.0, 1.0))]
+)
+def test_pendulum_nominal_grid_point(n_psi, nominal):
+    # Pendulum-v1's (1, 1) lies on linspace(0.5, 2, n) only when n - 1 is a multiple of 3; otherwise the nearest
+    # grid point stands for it (with the default 11: 0.05 below in each dimension).
+    assert ((n_psi - 1) % 3 == 0) == (nominal == (1.0, 1.0))
+    mdp = make_pendulum(PendulumConfig(n_theta=3, n_thdot=3, n_torque=2, n_psi=n_psi))
+    assert np.allclose(mdp.points[mdp.nominal_index()], nominal, rtol=0, atol=1e-12)
+    assert np.allclose(mdp.space.nominal, (1.0, 1.0))
+    assert PendulumConfig().n_psi == 11  # the default the benchmarks, notebooks and sweep are measured on

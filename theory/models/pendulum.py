@@ -19,7 +19,14 @@ Discretisation (our choices, documented here and in docs/theory.md):
   (an affine map of gymnasium's reward ``-c = c_max (r - 1)``: the same optimal policies; a discounted value
   ``J`` maps back to gymnasium's discounted return ``c_max * (J - 1 / (1 - gamma)) <= 0``);
 - start distribution: uniform over grid states with ``|thdot| <= 1`` (gymnasium resets to th ~ U(-pi, pi),
-  thdot ~ U(-1, 1)).
+  thdot ~ U(-1, 1));
+- nominal psi: Pendulum-v1's ``(mass, length) = (1, 1)``. The psi grid ``linspace(0.5, 2, n_psi)`` per dimension
+  contains 1 only when ``n_psi - 1`` is a multiple of 3 (4, 7, 10, 13, ... points). Elsewhere
+  :meth:`ParametricMDP.nominal_index` (the nominal kernel of :class:`SaRect` and :func:`covering_l1_radius`, and
+  the nominal-psi policies of the notebooks) takes the grid point nearest to it: with the default 11 points
+  (spacing 0.15) that is ``(0.95, 0.95)``, 0.05 below the nominal in each dimension (a third of a grid step,
+  1/30 of the range), while deep's TD3 trains at ``(1, 1)`` itself. ``n_psi=10`` or ``13`` puts ``(1, 1)`` on
+  the grid; the default stays 11 because the benchmarks, notebooks and sweep are measured on it.
 """
 
 from __future__ import annotations
@@ -44,7 +51,8 @@ class PendulumConfig:
     n_theta: int = 41
     n_thdot: int = 41
     n_torque: int = 9
-    n_psi: int | tuple[int, int] = 11  # grid points per psi dimension (mass, length)
+    # Grid points per psi dimension (mass, length); 11 misses the nominal (1, 1), 10 or 13 contain it.
+    n_psi: int | tuple[int, int] = 11
     gamma: float = 0.99
 
 
