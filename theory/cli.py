@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 from tcmdp.theory.formulations import TC, PerPsi, PsiRect, SaRect, covering_l1_radius
 from tcmdp.theory.inner import matrix_game
+from tcmdp.theory.mdp import ParametricMDP
 from tcmdp.theory.models import MODELS, PendulumConfig, machine_replacement, make_pendulum, river_swim
 from tcmdp.theory.solvers import SOLVERS, check_tol, lower_start, solve
 from tcmdp.theory.worst_case import start_value
@@ -26,6 +27,13 @@ FIELDS = ["formulation", "L", "value", "value_mean_psi0", "iterations", "backups
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the ``solve`` action and its options to the ``tcmdp theory`` parser.
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The ``theory`` subcommand's parser.
+    """
     sub = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
     p = sub.add_parser("solve", help="robust values of a model under every formulation")
     p.add_argument("--model", choices=sorted(MODELS), default="pendulum")
@@ -67,7 +75,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=None, help="directory for theory_solve.csv and .json")
 
 
-def build_model(args: argparse.Namespace):
+def build_model(args: argparse.Namespace) -> ParametricMDP:
+    """The model the options name, at their grid sizes and gamma.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Parsed options (``--model``, the grid sizes, ``--gamma``).
+
+    Returns
+    -------
+    ParametricMDP
+        The pendulum, river swim or machine replacement.
+    """
     if args.model == "pendulum":
         cfg = PendulumConfig(args.n_theta, args.n_thdot, args.n_torque, args.n_psi, args.gamma)
         return make_pendulum(cfg)
@@ -89,7 +109,18 @@ def _l1_radius(text: str) -> float | str:
 
 
 def check_args(args: argparse.Namespace) -> None:
-    """Every option error, before any model is built."""
+    """Raise every option error before any model is built.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Parsed options.
+
+    Raises
+    ------
+    ValueError
+        Naming the first invalid option.
+    """
     for name in ("tol", "kl_radius", "max_seconds"):
         if not getattr(args, name) > 0:
             raise ValueError(f"--{name.replace('_', '-')} must be > 0, got {getattr(args, name)!r}")
@@ -104,8 +135,21 @@ def check_args(args: argparse.Namespace) -> None:
     _l1_radius(args.l1_radius)
 
 
-def estimate_s_timing(mdp, problem: TC) -> float:
-    """Seconds of one ``"s"``-timing backup: G*S matrix games, timed on a sample of them."""
+def estimate_s_timing(mdp: ParametricMDP, problem: TC) -> float:
+    """Seconds of one ``"s"``-timing backup: G*S matrix games, timed on a sample of them.
+
+    Parameters
+    ----------
+    mdp : ParametricMDP
+        The model.
+    problem : TC
+        The ``"s"``-timing formulation (its neighbourhood).
+
+    Returns
+    -------
+    float
+        The estimated seconds per backup.
+    """
     w = mdp.q_values(lower_start(problem))
     rng = np.random.default_rng(0)
     sample = rng.integers(0, mdp.G * mdp.S, size=min(20, mdp.G * mdp.S))
@@ -117,6 +161,18 @@ def estimate_s_timing(mdp, problem: TC) -> float:
 
 
 def main(args: argparse.Namespace) -> int:
+    """Run ``tcmdp theory solve``: solve every formulation, print the table, write CSV / JSON under ``--out``.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Parsed options.
+
+    Returns
+    -------
+    int
+        Exit status: 0, or 1 when a solve did not reach ``--tol`` within its iteration cap.
+    """
     check_args(args)
     t0 = time.perf_counter()
     mdp = build_model(args)

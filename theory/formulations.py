@@ -31,7 +31,19 @@ from tcmdp import Ball
 class Formulation:
     """Base class: ``backup(v) -> (T v, decision)``, ``linearise(decision) -> (r_d, P_d)``, ``lift(u)``.
 
-    ``linearise`` returns a fresh ``P_d`` (the fast solver scales it in place).
+    ``linearise`` returns a fresh ``P_d`` (the fast solver scales it in place). Subclasses override the methods
+    below; the overrides inherit these docstrings (``inspect.getdoc``).
+
+    Attributes
+    ----------
+    name : str
+        Label for tables and messages.
+    shape : tuple of int
+        Shape of the value ``v``.
+    gamma : float
+        Discount factor.
+    mdp : ParametricMDP
+        The model (set by each subclass).
     """
 
     name = "formulation"
@@ -39,11 +51,35 @@ class Formulation:
     gamma: float
 
     def backup(self, v: np.ndarray, decisions: bool = False) -> tuple[np.ndarray, Any]:
-        """``(T v, decision)``; ``decisions=True`` says the caller will use the decisions (compute them now if
-        that is cheaper than later)."""
+        """One robust backup.
+
+        Parameters
+        ----------
+        v : ndarray
+            The value, of shape ``self.shape``.
+        decisions : bool
+            Whether the caller will use the decisions (compute them now if that is cheaper than later).
+
+        Returns
+        -------
+        tuple
+            ``(T v, decision)``: the backup and the agent's and nature's choices behind it.
+        """
         raise NotImplementedError
 
     def linearise(self, decision: Any) -> tuple[np.ndarray, sp.csr_matrix]:
+        """The chain ``T^d u = r_d + gamma P_d lift(u)`` of frozen decisions (``T^d v = T v`` where they were taken).
+
+        Parameters
+        ----------
+        decision : object
+            The decisions of a :meth:`backup`.
+
+        Returns
+        -------
+        tuple
+            ``(r_d, P_d)``: rewards, one per value entry, and a fresh sparse ``P_d`` (the caller may scale it).
+        """
         raise NotImplementedError
 
     def against(self, decision: Any) -> Formulation:
@@ -51,11 +87,32 @@ class Formulation:
 
         Its backup is ``T^pi`` (nature still minimises), the robust evaluation operator of :func:`policy_iteration`.
         A formulation whose agent is already fixed (a ``policy`` was given) returns itself.
+
+        Parameters
+        ----------
+        decision : object
+            The decisions of a :meth:`backup`.
+
+        Returns
+        -------
+        Formulation
+            Nature's problem.
         """
         raise NotImplementedError
 
     def lift(self, u: np.ndarray) -> np.ndarray:
-        """The vector ``P_d`` multiplies: ``u`` flattened (overridden where ``P_d`` reads a psi-tiled value)."""
+        """The vector ``P_d`` multiplies: ``u`` flattened (overridden where ``P_d`` reads a psi-tiled value).
+
+        Parameters
+        ----------
+        u : ndarray
+            A value of shape ``self.shape``.
+
+        Returns
+        -------
+        ndarray
+            ``lift(u)``, one dimension.
+        """
         return u.ravel()
 
 
@@ -78,7 +135,17 @@ def _frozen_rows(mdp: ParametricMDP, out: np.ndarray, krow: np.ndarray, weight: 
 
 
 class PerPsi(Formulation):
-    """The nominal operator at every grid psi (independent MDPs solved together); optionally for a fixed policy."""
+    """The nominal operator at every grid psi (independent MDPs solved together); optionally for a fixed policy.
+
+    ``(T v)[g, s] = max_a W[g, s, a]``, or ``sum_a pi(a | g, s) W[g, s, a]`` with a policy; value ``v[g, s]``.
+
+    Parameters
+    ----------
+    mdp : ParametricMDP
+        The model.
+    policy : ndarray, optional
+        A fixed agent policy (:func:`tcmdp.theory.operators.as_policy`).
+    """
 
     name = "nominal"
 
@@ -105,7 +172,17 @@ class PerPsi(Formulation):
 
 
 class PsiRect(Formulation):
-    """psi-rectangular robust MDP: nature picks any grid psi at every step (``v`` independent of psi)."""
+    """psi-rectangular robust MDP: nature picks any grid psi at every step (``v`` independent of psi).
+
+    ``(T v)[s] = max_a min_g W[g, s, a]``.
+
+    Parameters
+    ----------
+    mdp : ParametricMDP
+        The model.
+    actions : ndarray of int, shape ``(S,)``, optional
+        A fixed agent action per state (``T^pi``).
+    """
 
     name = "psi-rect"
 
@@ -133,8 +210,21 @@ class PsiRect(Formulation):
 class TC(Formulation):
     """The time-constrained robust MDP on the augmented state ``(g, s)`` for one ball ``B(0, L)``.
 
-    ``policy=None`` gives the optimal (oracle) operator ``T*_B``; a policy ``pi(a | g, s)`` (or a vanilla
-    ``pi(a | s)``, broadcast over psi) gives ``T^pi_B``, the adversary's MDP against that fixed agent.
+    ``(T*_B v)[g, s] = max_a min_{g' in N(g)} W[g', s, a]`` (``"sa"`` timing; Theorem 1 of the paper), with
+    ``g`` the previous psi. ``policy=None`` gives the optimal (oracle) operator ``T*_B``; a policy
+    ``pi(a | g, s)`` (or a vanilla ``pi(a | s)``, broadcast over psi) gives ``T^pi_B``, the adversary's MDP
+    against that fixed agent.
+
+    Parameters
+    ----------
+    mdp : ParametricMDP
+        The model.
+    ball : Ball or PsiNeighbourhood
+        Nature's one-step reach ``B(0, L)`` (or its neighbourhood, already built).
+    timing : str
+        ``"sa"`` (nature sees the action) or ``"s"`` (nature commits first).
+    policy : ndarray, optional
+        A fixed agent policy.
     """
 
     name = "tc"
@@ -192,8 +282,21 @@ class TC(Formulation):
 class SaRect(Formulation):
     """Classic sa-rectangular robust MDP: an L1 or KL ball around the kernel at grid point ``g``.
 
-    ``radius`` is a scalar or one value per ``(s, a)`` (shape ``(S, A)``); ``g`` defaults to the grid point
-    nearest the nominal psi. Rewards are those of that grid point.
+    ``(T v)[s] = max_a r_g[s, a] + gamma min_{p in ball(P_g(.|s,a), radius)} p . v``. Rewards are those of
+    grid point ``g``.
+
+    Parameters
+    ----------
+    mdp : ParametricMDP
+        The model.
+    kind : str
+        ``"l1"`` or ``"kl"``.
+    radius : float or ndarray, shape ``(S, A)``
+        The ball's radius, one scalar or one per ``(s, a)``.
+    g : int, optional
+        The grid point of the nominal kernel (default: :meth:`ParametricMDP.nominal_index`).
+    actions : ndarray of int, shape ``(S,)``, optional
+        A fixed agent action per state (``T^pi``).
     """
 
     def __init__(
@@ -257,6 +360,18 @@ def covering_l1_radius(mdp: ParametricMDP, g: int | None = None) -> np.ndarray:
     not depend on psi: :class:`SaRect` uses the rewards of grid point ``g``, while psi-rect nature also picks the
     worst reward (``random_factor_mdp(default_rng(0), 3, 2, d=1, n_psi=3, gamma=0.9)`` with psi-dependent rewards:
     sa-rect L1 7.20 above psi-rect 5.68).
+
+    Parameters
+    ----------
+    mdp : ParametricMDP
+        The model.
+    g : int, optional
+        The grid point of the centre ``P_g`` (default: :meth:`ParametricMDP.nominal_index`).
+
+    Returns
+    -------
+    ndarray, shape ``(S, A)``
+        ``radius[s, a]``.
     """
     g = mdp.nominal_index() if g is None else _grid_index(g, mdp.G)
     ref = mdp.block(g)

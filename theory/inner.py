@@ -24,7 +24,20 @@ from scipy.optimize import linprog
 
 @dataclass(frozen=True)
 class PaddedRows:
-    """Rows of a stochastic matrix as ``idx[r, j]`` (column) and ``prob[r, j]``, zero-padded to a common width."""
+    """Rows of a stochastic matrix as ``idx[r, j]`` (column) and ``prob[r, j]``, zero-padded to a common width.
+
+    Row ``r`` is the distribution ``sum_j prob[r, j] e_{idx[r, j]}``; padding entries repeat a real successor with
+    probability 0, so a gather ``v[idx]`` stays rectangular and changes no sum.
+
+    Attributes
+    ----------
+    idx : ndarray of int, shape ``(R, k)``
+        Successor columns.
+    prob : ndarray, shape ``(R, k)``
+        Their probabilities (0 on padding).
+    n_cols : int
+        Number of columns of the matrix (states).
+    """
 
     idx: np.ndarray
     prob: np.ndarray
@@ -32,6 +45,18 @@ class PaddedRows:
 
     @classmethod
     def from_csr(cls, matrix: sp.csr_matrix) -> PaddedRows:
+        """The rows of a sparse matrix, padded to its widest row.
+
+        Parameters
+        ----------
+        matrix : sparse matrix, shape ``(R, n)``
+            Stochastic rows.
+
+        Returns
+        -------
+        PaddedRows
+            Width ``k = max`` non-zeros per row (at least 1); an empty row pads with column 0.
+        """
         m = sp.csr_matrix(matrix)
         counts = np.diff(m.indptr)
         width = max(1, int(counts.max(initial=1)))
@@ -45,6 +70,13 @@ class PaddedRows:
         return cls(idx, prob, m.shape[1])
 
     def to_csr(self) -> sp.csr_matrix:
+        """The rows as a CSR matrix (padding kept as explicit zeros).
+
+        Returns
+        -------
+        scipy.sparse.csr_matrix, shape ``(R, n_cols)``
+            The same distributions.
+        """
         R, k = self.idx.shape
         return sp.csr_matrix((self.prob.ravel(), self.idx.ravel(), np.arange(0, R * k + 1, k)), (R, self.n_cols))
 
@@ -52,8 +84,23 @@ class PaddedRows:
 def l1_worst(rows: PaddedRows, v: np.ndarray, radius: float | np.ndarray) -> tuple[np.ndarray, PaddedRows]:
     """Exact ``min { p . v : p in simplex(S), ||p - p0||_1 <= radius }`` for every row ``p0``.
 
-    Returns the values (one per row) and the minimising distributions (width ``k + 1``: the row's
-    successors and ``i* = argmin v``). ``radius`` is a scalar or one value per row.
+    The minimiser moves ``eps = min(radius / 2, 1 - p0[i*])`` of mass onto ``i* = argmin v``, taking it from the
+    successors with the largest ``v`` first (module docstring).
+
+    Parameters
+    ----------
+    rows : PaddedRows
+        The nominal rows ``p0``.
+    v : ndarray, shape ``(n_cols,)``
+        The value the rows average.
+    radius : float or ndarray, shape ``(R,)``
+        The L1 radius, one scalar or one per row, finite and ``>= 0``.
+
+    Returns
+    -------
+    tuple
+        ``(values, worst)``: the minima, shape ``(R,)``, and the minimising distributions as
+        :class:`PaddedRows` of width ``k + 1`` (the row's successors and ``i*``).
     """
     v = np.asarray(v, dtype=float)
     delta = np.broadcast_to(np.asarray(radius, dtype=float), (rows.idx.shape[0],))
@@ -89,8 +136,24 @@ def kl_worst(
     bisection on ``t = log beta`` over ``[log span - 40, log span + 40 + |log radius| / 2]`` (``span`` = range of
     v on the row's support; ``iters`` halvings) finds it. Solving the optimality condition rather than
     maximising the flat dual keeps ``beta`` accurate to rounding, so value and distribution agree exactly.
-    A radius at or above ``-log p0(argmin v)`` gives ``min_{supp p0} v``. Returns the values and the minimising
-    distributions.
+    A radius at or above ``-log p0(argmin v)`` gives ``min_{supp p0} v``.
+
+    Parameters
+    ----------
+    rows : PaddedRows
+        The nominal rows ``p0``.
+    v : ndarray, shape ``(n_cols,)``
+        The value the rows average.
+    radius : float or ndarray, shape ``(R,)``
+        The KL radius, one scalar or one per row, finite and ``>= 0``.
+    iters : int
+        Bisection halvings.
+
+    Returns
+    -------
+    tuple
+        ``(values, worst)``: the minima, shape ``(R,)``, and the minimising distributions ``p_beta`` as
+        :class:`PaddedRows` on the rows' own successors.
     """
     v = np.asarray(v, dtype=float)
     R = rows.idx.shape[0]
@@ -136,7 +199,23 @@ def matrix_game(payoff: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
 
     ``payoff[j, a]`` is the agent's payoff when nature plays row j and the agent column a. A pure saddle point
     is returned directly; otherwise the LP ``max t  s.t.  M x >= t 1, sum x = 1, x >= 0`` is solved by HiGHS and
-    nature's strategy is read from its duals. Returns ``(value, x, y)``.
+    nature's strategy is read from its duals.
+
+    Parameters
+    ----------
+    payoff : ndarray, shape ``(J, A)``
+        ``M[j, a]``.
+
+    Returns
+    -------
+    tuple
+        ``(value, x, y)``: the game's value, the agent's mixed strategy (shape ``(A,)``) and nature's
+        (shape ``(J,)``).
+
+    Raises
+    ------
+    RuntimeError
+        If HiGHS does not solve the LP.
     """
     M = np.asarray(payoff, dtype=float)
     J, A = M.shape

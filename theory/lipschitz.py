@@ -9,6 +9,9 @@ with ``J(pi, M) = sum_s mu(s) v^pi_M(s)`` (the paper's proof bounds this per-ste
 objective inherits it). A parametric model whose psi moves by at most L per step is such a sequence with
 ``L_P(L) = max_{g, g' in N_L(g)} max_{s,a} ||P_g(.|s,a) - P_g'(.|s,a)||_1`` and ``L_r(L)`` likewise, computed
 exactly on the grid by :func:`lipschitz_constants`.
+
+:func:`theorem2_check` tests one given sequence; :func:`robust_theorem2_check` tests the robust objective ``J^R``
+the theorem is stated for, where nature picks the worst time-constrained sequence.
 """
 
 from __future__ import annotations
@@ -25,7 +28,21 @@ from tcmdp import Ball, neighbours
 
 
 def lipschitz_prime(gamma: float, L_P: float, L_r: float) -> float:
-    """``L' = gamma / (1 - gamma)^2 * L_P + L_r / (1 - gamma)`` (Theorem 2).
+    """Theorem 2's constant ``L' = gamma / (1 - gamma)^2 * L_P + L_r / (1 - gamma)``.
+
+    Parameters
+    ----------
+    gamma : float
+        Discount factor, ``0 <= gamma < 1``.
+    L_P : float
+        Bound on the one-step L1 change of every kernel row, ``||P_t(.|s,a) - P_{t+1}(.|s,a)||_1 <= L_P``.
+    L_r : float
+        Bound on the one-step change of every reward, ``|r_t(s,a) - r_{t+1}(s,a)| <= L_r``.
+
+    Returns
+    -------
+    float
+        ``L'``, the bound on the drift of the objective per step.
 
     Examples
     --------
@@ -43,8 +60,24 @@ def lipschitz_prime(gamma: float, L_P: float, L_r: float) -> float:
 
 
 def lipschitz_constants(mdp: ParametricMDP, ball: Ball) -> tuple[float, float]:
-    """Exact ``(L_P(L), L_r(L))`` of a parametric model on its grid: the largest one-step change of a kernel
-    row (L1) and of a reward over all pairs of grid points within ``ball`` of each other."""
+    """Exact ``(L_P(L), L_r(L))`` of a parametric model on its grid.
+
+    ``L_P(L) = max_{g, g' in N_L(g)} max_{s,a} ||P_g(.|s,a) - P_g'(.|s,a)||_1`` and
+    ``L_r(L) = max_{g, g' in N_L(g)} max_{s,a} |r_g(s,a) - r_g'(s,a)|``: the largest one-step change of a kernel
+    row and of a reward over all pairs of grid points within ``ball`` of each other.
+
+    Parameters
+    ----------
+    mdp : ParametricMDP
+        The model.
+    ball : Ball
+        Nature's one-step reach ``B(0, L)``.
+
+    Returns
+    -------
+    tuple of float
+        ``(L_P, L_r)``.
+    """
     nbrs = neighbours(mdp.points, mdp.space, ball)
     blocks = [mdp.block(g) for g in range(mdp.G)]
     r = mdp.reward_full
@@ -58,10 +91,23 @@ def lipschitz_constants(mdp: ParametricMDP, ball: Ball) -> tuple[float, float]:
 
 @dataclass
 class MDPSequence:
-    """A sequence of MDPs ``M_t`` on one state-action space: ``kernels[t, s, a, s']``, ``rewards[t, s, a]``.
+    """A sequence of MDPs ``M_t = (P_t, r_t)``, ``t = 0 .. T``, on one state-action space.
 
     ``L_P`` and ``L_r`` are the constants the sequence was generated to satisfy (the bound's inputs);
     :meth:`observed_constants` measures the realised ones.
+
+    Attributes
+    ----------
+    kernels : ndarray, shape ``(T + 1, S, A, S)``
+        ``P_t(s' | s, a)``.
+    rewards : ndarray, shape ``(T + 1, S, A)``
+        ``r_t(s, a)``.
+    gamma : float
+        Discount factor.
+    start : ndarray, shape ``(S,)``
+        Start distribution ``mu``.
+    L_P, L_r : float
+        The constants the sequence satisfies by construction.
     """
 
     kernels: np.ndarray
@@ -72,6 +118,13 @@ class MDPSequence:
     L_r: float
 
     def observed_constants(self) -> tuple[float, float]:
+        """The realised constants ``max_t max_{s,a} ||P_{t+1} - P_t||_1`` and ``max_t max_{s,a} |r_{t+1} - r_t|``.
+
+        Returns
+        -------
+        tuple of float
+            ``(L_P, L_r)`` of the sequence as it is (0 for a single MDP).
+        """
         dP = np.abs(np.diff(self.kernels, axis=0)).sum(axis=3).max(initial=0.0)
         dr = np.abs(np.diff(self.rewards, axis=0)).max(initial=0.0)
         return float(dP), float(dr)
@@ -80,9 +133,32 @@ class MDPSequence:
 def random_lipschitz_sequence(
     rng: np.random.Generator, n_states: int, n_actions: int, gamma: float, L_P: float, L_r: float, horizon: int
 ) -> MDPSequence:
-    """Random ``M_0 .. M_T`` satisfying the constants: ``P_{t+1} = (1 - L_P / 2) P_t + (L_P / 2) Q_t`` with a
-    random kernel ``Q_t`` (so ``||P_{t+1} - P_t||_1 = (L_P/2) ||Q_t - P_t||_1 <= L_P``) and
-    ``r_{t+1} = clip(r_t + U(-L_r, L_r), 0, 1)``."""
+    """A random sequence ``M_0 .. M_T`` satisfying the constants ``L_P``, ``L_r``.
+
+    ``P_{t+1} = (1 - L_P / 2) P_t + (L_P / 2) Q_t`` with a random kernel ``Q_t`` (so
+    ``||P_{t+1} - P_t||_1 = (L_P/2) ||Q_t - P_t||_1 <= L_P``) and ``r_{t+1} = clip(r_t + U(-L_r, L_r), 0, 1)``;
+    ``P_0`` rows are Dirichlet(1), ``r_0`` uniform on [0, 1], the start distribution uniform.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        Randomness.
+    n_states, n_actions : int
+        ``S`` and ``A``.
+    gamma : float
+        Discount factor.
+    L_P : float
+        Kernel constant, in ``[0, 2]`` (an L1 distance of distributions).
+    L_r : float
+        Reward constant, ``>= 0``.
+    horizon : int
+        ``T``: the sequence has ``T + 1`` MDPs.
+
+    Returns
+    -------
+    MDPSequence
+        The sequence, with ``L_P`` and ``L_r`` recorded.
+    """
     if not 0 <= L_P <= 2:
         raise ValueError(f"L_P must lie in [0, 2] (an L1 distance of distributions), got {L_P!r}")
     if L_r < 0:
@@ -110,9 +186,30 @@ def _grid_index(g: object, G: int, name: str) -> int:
 def model_sequence(
     mdp: ParametricMDP, ball: Ball, horizon: int, rng: np.random.Generator, g0: int | None = None
 ) -> tuple[MDPSequence, np.ndarray]:
-    """The sequence ``M_t = (P_{g_t}, r_{g_t})`` along a random walk ``g_t`` on the psi grid whose steps stay in
-    ``ball`` (each step a uniformly random neighbour). Its constants are the model's exact ``L_P(L), L_r(L)``.
-    Returns the sequence and the path of grid indices."""
+    """The sequence ``M_t = (P_{g_t}, r_{g_t})`` along a random walk ``g_t`` on the psi grid.
+
+    Each step moves to a uniformly random neighbour of ``g_t`` within ``ball`` (itself included), so the sequence
+    satisfies the model's exact constants ``L_P(L)``, ``L_r(L)`` (:func:`lipschitz_constants`), which it records.
+
+    Parameters
+    ----------
+    mdp : ParametricMDP
+        The model; its rewards must lie in [0, 1] (Theorem 2's assumption).
+    ball : Ball
+        Nature's one-step reach ``B(0, L)``.
+    horizon : int
+        ``T``: the walk has ``T`` steps and ``T + 1`` MDPs.
+    rng : numpy.random.Generator
+        Randomness of the walk (and of ``g_0`` when not given).
+    g0 : int, optional
+        The first grid point (default: uniform on the grid).
+
+    Returns
+    -------
+    tuple
+        ``(sequence, path)``: the :class:`MDPSequence` (start distribution the model's) and the grid indices
+        ``g_0 .. g_T``, shape ``(T + 1,)``.
+    """
     mdp.require_unit_rewards("Theorem 2")
     nbrs = neighbours(mdp.points, mdp.space, ball)
     g = int(rng.integers(mdp.G)) if g0 is None else _grid_index(g0, mdp.G, "g0")
@@ -129,7 +226,21 @@ def model_sequence(
 
 @dataclass
 class Theorem2Check:
-    """Returns ``J[t]`` along a sequence, the worst observed drift for each gap ``t`` and the bound ``L' t``."""
+    """A fixed policy's objective ``J(pi, M_t)`` along a sequence, its worst drift per gap and the bound ``L' t``.
+
+    Attributes
+    ----------
+    J : ndarray, shape ``(T + 1,)``
+        ``J(pi, M_t) = mu . v^pi_{M_t}``.
+    gaps : ndarray of int, shape ``(T,)``
+        The gaps ``t = 1, ..., T``.
+    drift : ndarray, shape ``(T,)``
+        ``max_{t0} |J[t0] - J[t0 + t]|`` for each gap ``t``.
+    bound : ndarray, shape ``(T,)``
+        ``L' t``.
+    L_prime : float
+        Theorem 2's ``L'`` from the sequence's ``L_P``, ``L_r``.
+    """
 
     J: np.ndarray
     gaps: np.ndarray
@@ -139,6 +250,7 @@ class Theorem2Check:
 
     @property
     def holds(self) -> bool:
+        """Whether ``drift <= L' t`` at every gap (within 1e-9)."""
         return bool(np.all(self.drift <= self.bound + 1e-9))
 
     @property
@@ -149,7 +261,24 @@ class Theorem2Check:
 
 
 def theorem2_check(sequence: MDPSequence, policy: np.ndarray) -> Theorem2Check:
-    """Evaluate a fixed policy ``pi(s)`` exactly on every ``M_t`` and compare its drift with Theorem 2's bound."""
+    """Evaluate a fixed policy exactly on every ``M_t`` of a sequence and compare its drift with Theorem 2's bound.
+
+    ``J(pi, M_t) = mu . (I - gamma P_t^pi)^{-1} r_t^pi`` for every ``t``, then the drift
+    ``max_{t0} |J(pi, M_t0) - J(pi, M_t0+t)|`` beside ``L' t`` (Theorem 2 for one given sequence: the chain of the
+    one-step bounds ``|J(pi, M_t) - J(pi, M_t+1)| <= L'``, appendix Eq. (28) of the paper).
+
+    Parameters
+    ----------
+    sequence : MDPSequence
+        The MDPs; their rewards must lie in [0, 1].
+    policy : ndarray
+        A vanilla policy: actions ``(S,)`` or probabilities ``(S, A)``.
+
+    Returns
+    -------
+    Theorem2Check
+        ``J[t]``, the drift per gap and the bound.
+    """
     rewards = sequence.rewards
     bad = np.argwhere((rewards < 0) | (rewards > 1))
     if bad.size:

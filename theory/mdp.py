@@ -31,18 +31,29 @@ def _index(flat: int, shape: tuple[int, ...]) -> tuple[int, ...]:
 class ParametricMDP:
     """A finite parametric MDP ``(S, A, {P_psi}_{psi in grid}, r, gamma)``.
 
-    Args:
-        space: the parameter box Psi.
-        points: the psi grid, shape ``(G, d)`` in physical units. Use :meth:`on_grid` for a regular grid.
-        kernel: dense ``(G, S, A, S)`` array or sparse ``(G*S*A, G*S)`` matrix, block-diagonal in g.
-        reward: ``r[g, s, a]`` of shape ``(G, S, A)`` or ``r[s, a]`` (the same for every psi).
-        gamma: discount factor, ``0 <= gamma < 1``.
-        start: start distribution over states (default uniform).
-        grid_shape: points per psi dimension when ``points`` is the regular grid ``space.grid(grid_shape)``
-            (enables the min-filter TC adversary); ``None`` for an irregular set of points.
-        info: model-specific metadata (state grids, torque values, ...).
+    One kernel ``P_g(s' | s, a)`` and reward ``r[g, s, a]`` per grid point ``psi_g`` (module docstring for the
+    storage). Construction validates everything and raises ``ValueError`` naming the offending index; it sets
+    ``S``, ``A`` and ``G`` (states, actions, grid points).
 
-    Construction validates everything and raises ``ValueError`` naming the offending index.
+    Parameters
+    ----------
+    space : ParamSpace
+        The parameter box Psi.
+    points : ndarray, shape ``(G, d)``
+        The psi grid in physical units. Use :meth:`on_grid` for a regular grid.
+    kernel : ndarray or sparse matrix
+        Dense ``(G, S, A, S)`` array or sparse ``(G*S*A, G*S)`` matrix, block-diagonal in g.
+    reward : ndarray
+        ``r[g, s, a]`` of shape ``(G, S, A)`` or ``r[s, a]`` (the same for every psi).
+    gamma : float
+        Discount factor, ``0 <= gamma < 1``.
+    start : ndarray, shape ``(S,)``, optional
+        Start distribution ``mu`` over states (default uniform).
+    grid_shape : tuple of int, optional
+        Points per psi dimension when ``points`` is the regular grid ``space.grid(grid_shape)`` (enables the
+        min-filter TC adversary); ``None`` for an irregular set of points.
+    info : dict, optional
+        Model-specific metadata (state grids, torque values, ...).
     """
 
     space: ParamSpace
@@ -99,13 +110,31 @@ class ParametricMDP:
         gamma: float,
         **kwargs: Any,
     ) -> ParametricMDP:
-        """Build on the regular grid ``space.grid(grid_shape)`` (last dimension fastest)."""
+        """Build on the regular grid ``space.grid(grid_shape)`` (last dimension fastest).
+
+        Parameters
+        ----------
+        space : ParamSpace
+            The parameter box Psi.
+        grid_shape : int or tuple of int
+            Points per psi dimension (one int: the same in every dimension).
+        kernel, reward, gamma :
+            As for the class.
+        **kwargs
+            ``start``, ``info``.
+
+        Returns
+        -------
+        ParametricMDP
+            The model, with ``grid_shape`` set.
+        """
         shape = (int(grid_shape),) * space.d if np.isscalar(grid_shape) else tuple(grid_shape)
         return cls(space, space.grid(shape), kernel, reward, gamma, grid_shape=shape, **kwargs)
 
     # ----- kernel access -------------------------------------------------------------------------------------
     @property
     def is_sparse(self) -> bool:
+        """Whether the kernel is stored as the sparse ``(G*S*A, G*S)`` matrix (else dense ``(G, S, A, S)``)."""
         return sp.issparse(self.kernel)
 
     @property
@@ -117,7 +146,18 @@ class ParametricMDP:
         return self._csr
 
     def row_index(self, g: np.ndarray | int, s: np.ndarray | int, a: np.ndarray | int) -> np.ndarray | int:
-        """Row of ``(g, s, a)`` in the CSR kernel: ``(g*A + a)*S + s``."""
+        """Row of ``(g, s, a)`` in the CSR kernel: ``(g*A + a)*S + s``.
+
+        Parameters
+        ----------
+        g, s, a : int or ndarray of int
+            Grid point, state and action (broadcast together).
+
+        Returns
+        -------
+        int or ndarray of int
+            The rows.
+        """
         return (np.asarray(g) * self.A + np.asarray(a)) * self.S + np.asarray(s)
 
     @property
@@ -143,9 +183,17 @@ class ParametricMDP:
         return np.broadcast_to(self.reward, (self.G, self.S, self.A))
 
     def expected_next(self, v: np.ndarray) -> np.ndarray:
-        """``(P_g v_g)[s, a] = sum_s' P_g(s'|s, a) v[g, s']`` for every g at once, shape ``(G, S, A)``.
+        """``(P_g v_g)[s, a] = sum_s' P_g(s'|s, a) v[g, s']`` for every g at once.
 
-        ``v`` has shape ``(G, S)``; pass ``np.broadcast_to(v, (G, S))`` for a psi-independent value.
+        Parameters
+        ----------
+        v : ndarray, shape ``(G, S)``
+            A value per grid point; pass ``np.broadcast_to(v, (G, S))`` for a psi-independent one.
+
+        Returns
+        -------
+        ndarray, shape ``(G, S, A)``
+            The expected next values.
         """
         v = np.asarray(v, dtype=float)
         if v.shape != (self.G, self.S):
@@ -159,20 +207,52 @@ class ParametricMDP:
         """``W[g, s, a] = r[g, s, a] + gamma * (P_g v_g)[s, a]``: the one-step backup for every psi.
 
         gamma multiplies ``v`` (G*S numbers) rather than the result (G*S*A): one pass fewer over W.
+
+        Parameters
+        ----------
+        v : ndarray, shape ``(G, S)``
+            The next value.
+
+        Returns
+        -------
+        ndarray, shape ``(G, S, A)``
+            ``W``.
         """
         w = self.expected_next(self.gamma * np.asarray(v, dtype=float))
         w += self.reward
         return w
 
     def kernel_at(self, g: int) -> np.ndarray:
-        """The dense kernel ``P_g[s, a, s']`` of one grid point (small models, tests, Lipschitz tools)."""
+        """The dense kernel ``P_g[s, a, s']`` of one grid point (small models, tests, Lipschitz tools).
+
+        Parameters
+        ----------
+        g : int
+            Grid point.
+
+        Returns
+        -------
+        ndarray, shape ``(S, A, S)``
+            ``P_g(s' | s, a)``.
+        """
         if self.is_sparse:
             S, A = self.S, self.A
             return self.block(g).toarray().reshape(A, S, S).transpose(1, 0, 2)
         return np.asarray(self.kernel[g])
 
     def block(self, g: int) -> sp.csr_matrix:
-        """The CSR block of grid point g: rows ``a*S + s``, columns ``s'`` (shape ``(A*S, S)``)."""
+        """The CSR block of one grid point: row ``a*S + s`` is ``P_g(. | s, a)``.
+
+        Parameters
+        ----------
+        g : int
+            Grid point.
+
+        Returns
+        -------
+        scipy.sparse.csr_matrix, shape ``(A*S, S)``
+            The block (a slice of :attr:`csr`).
+        """
         S, A = self.S, self.A
         return self.csr[g * S * A : (g + 1) * S * A, g * S : (g + 1) * S]
 
@@ -192,14 +272,31 @@ class ParametricMDP:
         return int(np.argmin(np.linalg.norm(u - self.space.normalize(self.space.nominal), axis=1)))
 
     def kernel_nbytes(self) -> int:
-        """Memory held by the kernel's arrays, in bytes."""
+        """Memory held by the kernel's arrays.
+
+        Returns
+        -------
+        int
+            Bytes (data, indices and row pointers of a sparse kernel).
+        """
         if self.is_sparse:
             k = self.kernel
             return int(k.data.nbytes + k.indices.nbytes + k.indptr.nbytes)
         return int(np.asarray(self.kernel).nbytes)
 
     def require_unit_rewards(self, context: str) -> None:
-        """Raise ``ValueError`` naming the first ``r[g, s, a]`` outside ``[0, 1]`` (Theorem 2 assumes it)."""
+        """Raise ``ValueError`` naming the first ``r[g, s, a]`` outside ``[0, 1]`` (Theorem 2 assumes it).
+
+        Parameters
+        ----------
+        context : str
+            What needs it, for the message.
+
+        Raises
+        ------
+        ValueError
+            If a reward lies outside [0, 1].
+        """
         r = self.reward_full
         bad = np.flatnonzero((r < 0) | (r > 1))
         if bad.size:
@@ -220,6 +317,11 @@ def require_memory(nbytes: int, what: str) -> None:
         Estimated peak bytes.
     what : str
         What would be built, for the message.
+
+    Raises
+    ------
+    ValueError
+        If ``nbytes`` exceeds the available memory.
     """
     free = available_memory()
     if free is not None and nbytes > free:
@@ -230,7 +332,13 @@ def require_memory(nbytes: int, what: str) -> None:
 
 
 def available_memory() -> int | None:
-    """Bytes of memory available to a new allocation (Linux ``MemAvailable``), or None where unknown."""
+    """Memory available to a new allocation (Linux ``MemAvailable``).
+
+    Returns
+    -------
+    int or None
+        Bytes, or None where unknown.
+    """
     try:
         with open("/proc/meminfo") as fh:
             for line in fh:

@@ -28,7 +28,19 @@ _TOL = 1e-9  # the same relative tolerance as tcmdp.neighbours: points exactly L
 
 
 class PsiNeighbourhood:
-    """The sets ``N(g)`` of one ball on one MDP's psi grid, with a fast ``erode`` (min over ``N(g)``)."""
+    """The sets ``N(g) = {g' : ||psi_g' - psi_g|| <= L}`` of one ball on one MDP's psi grid, with a fast ``erode``.
+
+    ``erode(w)[g] = min_{g' in N(g)} w[g']`` is the TC adversary's inner problem (module docstring for the three
+    modes). ``shifted[j, g]`` is the j-th member of ``N(g)`` (rows padded by repetition), so ``w[shifted[j]]`` is
+    one candidate for every g at once.
+
+    Parameters
+    ----------
+    mdp : ParametricMDP
+        The model (its psi grid and, when regular, ``grid_shape``).
+    ball : Ball
+        Nature's one-step reach ``B(0, L)``.
+    """
 
     def __init__(self, mdp: ParametricMDP, ball: Ball) -> None:
         self.ball = ball
@@ -58,9 +70,23 @@ class PsiNeighbourhood:
             self.shifted = np.array([np.resize(n, width) for n in self.lists]).T
 
     def erode_max(self, w: np.ndarray, arg: bool | str = False):
-        """``max_a erode(w)[g, s, a]`` for ``w`` of shape ``(G, S, A)`` (its ``argmax`` when ``arg=True``, both
-        when ``arg="both"``), without writing the erosion to memory (regular L-inf grids; other cases reduce
-        :meth:`erode`)."""
+        """``max_a min_{g' in N(g)} w[g', s, a]`` without writing the erosion to memory.
+
+        Regular L-inf grids with windows of up to 3 steps erode slab by slab and reduce at once; other cases reduce
+        :meth:`erode`.
+
+        Parameters
+        ----------
+        w : ndarray, shape ``(G, S, A)``
+            One-step backups ``W[g', s, a]``.
+        arg : bool or str
+            ``False``: the max; ``True``: its ``argmax`` over ``a``; ``"both"``: both.
+
+        Returns
+        -------
+        ndarray or tuple of ndarray
+            Shape ``(G, S)``: the max, the argmax, or ``(max, argmax)``.
+        """
         k = tuple(int(i) for i in getattr(self, "half_width", ()))
         if self.mode != "separable" or not any(k) or max(k) > 3:
             e = self.erode(w)
@@ -83,11 +109,22 @@ class PsiNeighbourhood:
 
     @property
     def size(self) -> int:
-        """Largest neighbourhood size (number of g' per g)."""
+        """Largest neighbourhood size: the number of rows of ``shifted`` (g' per g, padding included)."""
         return self.shifted.shape[0]
 
     def erode(self, w: np.ndarray) -> np.ndarray:
-        """``E[g, ...] = min_{g' in N(g)} w[g', ...]`` for an array whose first axis is g (shape ``(G, ...)``)."""
+        """The erosion ``E[g, ...] = min_{g' in N(g)} w[g', ...]`` over the first axis.
+
+        Parameters
+        ----------
+        w : ndarray, shape ``(G, ...)``
+            Any array whose first axis is g.
+
+        Returns
+        -------
+        ndarray, shape of ``w``
+            ``E``.
+        """
         if w.shape[0] != self.G:
             raise ValueError(f"array to erode must have first axis G={self.G}, got shape {w.shape}")
         if self.mode == "separable":
@@ -140,6 +177,20 @@ class PsiNeighbourhood:
         Without ``action``, ``target = erode(w)`` and the result has ``w``'s shape. With ``action`` (shape
         ``(G, S)``, one action per augmented state) ``w`` is ``W[g', s, a]`` and the result is, for each
         ``(g, s)``, a g' with ``W[g', s, action[g, s]] == target[g, s]``. Ties go to the first offset.
+
+        Parameters
+        ----------
+        w : ndarray, shape ``(G, ...)``
+            The eroded array (``W[g', s, a]`` with ``action``).
+        target : ndarray, shape ``(G, ...)``
+            The minima to attain: ``erode(w)``, or the min at ``action``.
+        action : ndarray of int, shape ``(G, S)``, optional
+            The agent's action at each augmented state.
+
+        Returns
+        -------
+        ndarray of int, shape of ``target``
+            A minimising g' per entry (-1 where none attains it).
         """
         best = np.full(target.shape, -1, dtype=np.int64)
         if action is not None:  # gather W[g', s, action[g, s]] from W's (g, a, s) memory with one flat index

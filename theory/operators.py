@@ -34,6 +34,19 @@ class Greedy:
 
     ``actions[g, s] = argmax_a E[g, s, a]``; for a TC backup (``E = erode(W)``) ``nature[g, s]`` is a g' in
     ``N(g)`` with ``W[g', s, actions[g, s]] = (T v)[g, s]``. Value iteration never asks, so it pays for neither.
+
+    Parameters
+    ----------
+    e : ndarray, shape ``(G, S, A)``, or None
+        The array maximised over ``a``; None for a TC backup whose ``E = erode(w)`` was never stored.
+    tv : ndarray, shape ``(G, S)``
+        ``T v``.
+    w : ndarray, shape ``(G, S, A)``, optional
+        The one-step backup ``W`` (TC backups: nature's choice is read from it).
+    nbhd : PsiNeighbourhood, optional
+        The TC neighbourhood (TC backups).
+    actions : ndarray of int, shape ``(G, S)``, optional
+        The agent's actions when already computed.
     """
 
     def __init__(
@@ -50,6 +63,7 @@ class Greedy:
 
     @property
     def actions(self) -> np.ndarray:
+        """The agent's greedy actions ``a*[g, s] = argmax_a E[g, s, a]``, shape ``(G, S)`` (computed once)."""
         if self._actions is None:
             e = self._e
             self._actions = self._nbhd.erode_max(self._w, arg=True) if e is None else e.argmax(axis=-1)
@@ -57,6 +71,7 @@ class Greedy:
 
     @property
     def nature(self) -> np.ndarray:
+        """Nature's choice ``g'*[g, s]`` in ``N(g)`` at the agent's action, shape ``(G, S)`` (TC backups only)."""
         if self._nature is None:
             self._nature = self._nbhd.argmin(self._w, self._tv, action=self.actions)
         return self._nature
@@ -65,8 +80,24 @@ class Greedy:
 def as_policy(policy: np.ndarray, G: int, S: int, A: int) -> np.ndarray:
     """Normalise an agent policy to probabilities ``pi[g, s, a]`` of shape ``(G, S, A)``.
 
-    Accepts deterministic actions ``(S,)`` or ``(G, S)`` (integers) and probabilities ``(S, A)`` or ``(G, S, A)``.
     A policy without a g axis is a vanilla policy ``pi(s)`` and is broadcast over psi.
+
+    Parameters
+    ----------
+    policy : ndarray
+        Deterministic actions ``(S,)`` or ``(G, S)`` (integers) or probabilities ``(S, A)`` or ``(G, S, A)``.
+    G, S, A : int
+        Grid points, states and actions of the model.
+
+    Returns
+    -------
+    ndarray, shape ``(G, S, A)``
+        ``pi(a | g, s)`` (a read-only broadcast view where the input had no g axis).
+
+    Raises
+    ------
+    ValueError
+        On a shape mismatch, an action outside ``[0, A)`` or a row that is not a distribution.
     """
     pi = np.asarray(policy)
     if pi.shape in ((S,), (G, S)) and np.issubdtype(pi.dtype, np.integer):
@@ -88,7 +119,17 @@ def as_policy(policy: np.ndarray, G: int, S: int, A: int) -> np.ndarray:
 def bellman(mdp: ParametricMDP, v: np.ndarray) -> tuple[np.ndarray, Greedy]:
     """Nominal Bellman optimality operator at every psi: ``(T v)[g, s] = max_a W[g, s, a]``.
 
-    Returns ``T v`` (shape ``(G, S)``) and its :class:`Greedy` decisions (``.actions``).
+    Parameters
+    ----------
+    mdp : ParametricMDP
+        The model.
+    v : ndarray, shape ``(G, S)``
+        The value.
+
+    Returns
+    -------
+    tuple
+        ``(T v, greedy)``: ``T v`` of shape ``(G, S)`` and its :class:`Greedy` decisions (``.actions``).
     """
     w = mdp.q_values(v)
     tv = w.max(axis=2)
@@ -96,7 +137,22 @@ def bellman(mdp: ParametricMDP, v: np.ndarray) -> tuple[np.ndarray, Greedy]:
 
 
 def policy_bellman(mdp: ParametricMDP, v: np.ndarray, policy: np.ndarray) -> np.ndarray:
-    """``(T^pi v)[g, s] = sum_a pi(a | g, s) W[g, s, a]`` at every psi."""
+    """Nominal policy evaluation operator at every psi: ``(T^pi v)[g, s] = sum_a pi(a | g, s) W[g, s, a]``.
+
+    Parameters
+    ----------
+    mdp : ParametricMDP
+        The model.
+    v : ndarray, shape ``(G, S)``
+        The value.
+    policy : ndarray
+        Any policy :func:`as_policy` accepts.
+
+    Returns
+    -------
+    ndarray, shape ``(G, S)``
+        ``T^pi v``.
+    """
     pi = as_policy(policy, mdp.G, mdp.S, mdp.A)
     return np.einsum("gsa,gsa->gs", pi, mdp.q_values(v))
 
@@ -136,7 +192,25 @@ def tc(
     decisions (``.actions`` a*[g, s], ``.nature`` g'*[g, s]).
     ``"s"``: ``(T v)[g, s] = max_{x} min_{g' in N(g)} sum_a x_a W[g', s, a]`` (one LP per (g, s); small models);
     returns ``T v`` and ``(x[g, s, a], y[g, s, j])``, ``y`` nature's mix over ``nbhd.shifted[:, g]``.
-    ``greedy_now`` computes the agent's actions in the same pass as ``T v`` (for callers that will use them).
+
+    Parameters
+    ----------
+    mdp : ParametricMDP
+        The model.
+    v : ndarray, shape ``(G, S)``
+        The value, ``g`` the previous psi.
+    nbhd : PsiNeighbourhood
+        Nature's one-step reach ``N(g)``.
+    timing : str
+        ``"sa"`` (nature sees the action) or ``"s"`` (nature commits first).
+    greedy_now : bool
+        Compute the agent's actions in the same pass as ``T v`` (for callers that will use them).
+
+    Returns
+    -------
+    tuple
+        ``(T v, decisions)``: ``T v`` of shape ``(G, S)``, and a :class:`Greedy` (``"sa"``) or the mixed
+        strategies ``(x, y)`` (``"s"``).
     """
     if timing not in TIMINGS:
         raise ValueError(f"timing must be one of {list(TIMINGS)}, got {timing!r}")
@@ -167,6 +241,24 @@ def tc_policy(
     ``"sa"``: ``(T v)[g, s] = sum_a pi(a|g,s) min_{g' in N(g)} W[g', s, a]``, nature's choice ``g'[g, s, a]``;
     ``"s"``: ``(T v)[g, s] = min_{g' in N(g)} sum_a pi(a|g,s) W[g', s, a]``, nature's choice ``g'[g, s]``.
     For a deterministic policy the two coincide.
+
+    Parameters
+    ----------
+    mdp : ParametricMDP
+        The model.
+    v : ndarray, shape ``(G, S)``
+        The value, ``g`` the previous psi.
+    nbhd : PsiNeighbourhood
+        Nature's one-step reach ``N(g)``.
+    policy : ndarray
+        An oracle ``pi(a | g, s)`` or vanilla ``pi(a | s)`` policy (:func:`as_policy`).
+    timing : str
+        ``"sa"`` or ``"s"``.
+
+    Returns
+    -------
+    tuple of ndarray
+        ``(T^pi_B v, nature's choice)``: shapes ``(G, S)`` and ``(G, S, A)`` (``"sa"``) or ``(G, S)`` (``"s"``).
     """
     if timing not in TIMINGS:
         raise ValueError(f"timing must be one of {list(TIMINGS)}, got {timing!r}")
@@ -194,12 +286,33 @@ def sa_rect(
     kind: str = "l1",
     actions: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, PaddedRows]:
-    """sa-rectangular robust operator around nominal rows ``p0(s, a)`` (row ``a*S + s`` of ``rows``, the order
-    of :meth:`ParametricMDP.block`; a per-row ``radius`` uses the same order).
+    """sa-rectangular robust operator around nominal rows ``p0(s, a)``.
 
     ``(T v)[s] = max_a r[s, a] + gamma * min_{p in ball(p0(s,a), radius)} p . v`` with an L1 (exact, sort-based)
-    or KL (1-D dual) ball. Returns ``(T v, a*(s), the worst rows)``. With ``actions`` (one per state) the agent
-    is fixed: ``(T^pi v)[s] = r[s, a(s)] + gamma min_p p . v``.
+    or KL (1-D dual) ball. With ``actions`` (one per state) the agent is fixed:
+    ``(T^pi v)[s] = r[s, a(s)] + gamma min_p p . v``.
+
+    Parameters
+    ----------
+    rows : PaddedRows
+        The nominal rows, row ``a*S + s`` for ``(s, a)`` (the order of :meth:`ParametricMDP.block`).
+    reward : ndarray, shape ``(S, A)``
+        ``r[s, a]``.
+    gamma : float
+        Discount factor.
+    v : ndarray, shape ``(S,)``
+        The value.
+    radius : float or ndarray, shape ``(A*S,)``
+        The ball's radius, one scalar or one per row (in the rows' order).
+    kind : str
+        ``"l1"`` or ``"kl"``.
+    actions : ndarray of int, shape ``(S,)``, optional
+        A fixed agent action per state.
+
+    Returns
+    -------
+    tuple
+        ``(T v, a*(s), worst)``: shapes ``(S,)``, ``(S,)`` and the minimising rows as :class:`PaddedRows`.
     """
     if kind not in BALL_KINDS:
         raise ValueError(f"kind must be one of {list(BALL_KINDS)}, got {kind!r}")

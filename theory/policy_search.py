@@ -25,12 +25,24 @@ from tcmdp import Ball
 
 @dataclass
 class PolicySearch:
-    """The best policy a search found, its worst-case objective, and how it was found."""
+    """The best policy a search found, its worst-case objective, and how it was found.
+
+    Attributes
+    ----------
+    policy : ndarray of int
+        Deterministic actions: ``(S,)`` (vanilla) or ``(S, S, A)`` (stacked).
+    value : float
+        Its worst-case objective ``J = start_value(mdp, v^pi_B, start_psi)`` against the optimal TC adversary.
+    method : str
+        ``"brute force"`` or ``"heuristic"``.
+    evaluated : int
+        Number of policies evaluated exactly.
+    """
 
     policy: np.ndarray
     value: float
-    method: str  # "brute force" or "heuristic"
-    evaluated: int  # number of policies evaluated exactly
+    method: str
+    evaluated: int
 
 
 def best_vanilla_policy(
@@ -43,8 +55,29 @@ def best_vanilla_policy(
 ) -> PolicySearch:
     """Best deterministic vanilla policy ``pi(s)`` against the optimal TC adversary (``"sa"`` timing).
 
-    Brute force when ``A^S <= max_policies``, else occupancy-weighted improvement from the psi-rectangular
-    robust policy (module docstring; no convergence guarantee).
+    Maximises ``J(pi) = agg_g sum_s mu(s) v^pi_B[g, s]`` over ``pi``: brute force when ``A^S <= max_policies``,
+    else occupancy-weighted improvement from the psi-rectangular robust policy (module docstring; no convergence
+    guarantee).
+
+    Parameters
+    ----------
+    mdp : ParametricMDP
+        The model.
+    ball : Ball
+        Nature's one-step reach ``B(0, L)``.
+    start_psi : str or ndarray
+        How the initial psi is aggregated (:func:`tcmdp.theory.worst_case.start_value`).
+    max_policies : int
+        Largest number of policies searched by brute force.
+    iters : int
+        Improvement steps of the heuristic.
+    tol : float
+        Guaranteed sup-norm error of each evaluation.
+
+    Returns
+    -------
+    PolicySearch
+        The best policy found, ``(S,)`` actions, and its objective.
     """
     S, A = mdp.S, mdp.A
     nbhd = PsiNeighbourhood(mdp, ball)
@@ -125,6 +158,18 @@ def best_stacked_policy(
     Brute force when ``A^(S*S*A) <= max_policies``; else occupancy-weighted improvement (module docstring)
     on the observation ``(s, s_prev, a_prev)``, started from the best vanilla policy found by
     :func:`best_vanilla_policy` (so the result is never worse than it). No convergence guarantee.
+
+    Parameters
+    ----------
+    mdp, ball, start_psi, max_policies, iters, tol :
+        As for :func:`best_vanilla_policy`.
+    first_action : int
+        ``a_prev`` at t = 0.
+
+    Returns
+    -------
+    PolicySearch
+        The best policy found, ``(S, S, A)`` actions, and its objective.
     """
     S, A, G = mdp.S, mdp.A, mdp.G
 

@@ -26,30 +26,70 @@ from tqdm.auto import tqdm
 
 @dataclass
 class MPIConfig:
-    """Hyper-parameters of :func:`safeguarded_mpi`."""
+    """Hyper-parameters of :func:`safeguarded_mpi`.
 
-    max_inner: int = 128  # most frozen-decision sweeps between two full backups
-    start_inner: int = 4  # sweeps of the first candidate; doubled after an accepted one
-    shrink: int = 4  # divides the sweeps after a rejected candidate
-    inner_rtol: float = 1e-3  # stop the sweeps when a sweep moves u by less than inner_rtol * ||T v - v||
-    max_outer: int | None = None  # default: iteration_cap at the safeguard's rate
+    Parameters
+    ----------
+    max_inner : int
+        Most frozen-decision sweeps between two full backups.
+    start_inner : int
+        Sweeps of the first candidate; doubled after an accepted one.
+    shrink : int
+        Divides the sweeps after a rejected candidate.
+    inner_rtol : float
+        Stop the sweeps when a sweep moves ``u`` by less than ``inner_rtol * ||T v - v||``.
+    max_outer : int, optional
+        Outer iterations allowed; default :func:`iteration_cap` at the safeguard's rate.
+    """
+
+    max_inner: int = 128
+    start_inner: int = 4
+    shrink: int = 4
+    inner_rtol: float = 1e-3
+    max_outer: int | None = None
 
 
 @dataclass
 class SolveResult:
-    """A solver's answer: ``v`` with ``||v - v*||_inf <= error_bound`` (when ``converged``)."""
+    """A solver's answer: ``v`` with ``||v - v*||_inf <= error_bound`` (when ``converged``).
+
+    Attributes
+    ----------
+    v : ndarray
+        The value, of the formulation's ``shape``.
+    decision : object
+        The decisions of the last backup (the formulation's type: :class:`tcmdp.theory.operators.Greedy`, ...).
+    iterations : int
+        Outer iterations (value iteration: backups).
+    backups : int
+        Full robust backups computed.
+    inner_sweeps : int
+        Frozen-decision sweeps (fast solver only), each much cheaper than a backup.
+    residual : float
+        ``||T v_prev - v_prev||_inf`` at the last check.
+    error_bound : float
+        ``gamma / (1 - gamma) * residual``.
+    seconds : float
+        Wall-clock time.
+    converged : bool
+        Whether the stopping test passed before the iteration cap.
+    evaluations : int
+        Chain solves (policy iteration only).
+    factorisations : int
+        Sparse LU factorisations among them (the rest reuse the last one).
+    """
 
     v: np.ndarray
     decision: Any
-    iterations: int  # outer iterations (value iteration: backups)
-    backups: int  # full robust backups computed
-    inner_sweeps: int  # frozen-decision sweeps (fast solver only), each much cheaper than a backup
-    residual: float  # ||T v_prev - v_prev||_inf at the last check
-    error_bound: float  # gamma / (1 - gamma) * residual
+    iterations: int
+    backups: int
+    inner_sweeps: int
+    residual: float
+    error_bound: float
     seconds: float
     converged: bool
-    evaluations: int = 0  # chain solves (policy iteration only)
-    factorisations: int = 0  # sparse LU factorisations among them (the rest reuse the last one)
+    evaluations: int = 0
+    factorisations: int = 0
 
 
 def _sup(x: np.ndarray) -> float:
@@ -85,7 +125,20 @@ def _value_scale(problem: Formulation) -> float:
 
 
 def check_tol(problem: Formulation, tol: float) -> None:
-    """Raise ``ValueError`` for a ``tol`` that is not a number above :func:`tol_floor` (with the reason)."""
+    """Raise ``ValueError`` for a ``tol`` that is not a number above :func:`tol_floor` (with the reason).
+
+    Parameters
+    ----------
+    problem : Formulation
+        The formulation to be solved.
+    tol : float
+        The requested sup-norm error.
+
+    Raises
+    ------
+    ValueError
+        If ``tol`` is not a number, not positive, or below ``tol_floor(problem)``.
+    """
     try:
         tol = float(tol)
     except (TypeError, ValueError) as exc:
@@ -134,7 +187,18 @@ def iteration_cap(gamma: float, tol: float, residual: float, rate: float | None 
 
 
 def lower_start(problem: Formulation) -> np.ndarray:
-    """``v_0 = min r / (1 - gamma)`` everywhere: a lower solution (``T v_0 >= v_0``) of every operator here."""
+    """``v_0 = min r / (1 - gamma)`` everywhere: a lower solution (``T v_0 >= v_0``) of every operator here.
+
+    Parameters
+    ----------
+    problem : Formulation
+        The formulation.
+
+    Returns
+    -------
+    ndarray
+        ``v_0``, of the formulation's ``shape``.
+    """
     return np.full(problem.shape, float(np.min(problem.mdp.reward)) / (1.0 - problem.gamma))
 
 
@@ -350,10 +414,18 @@ def safeguarded_mpi(
 
 @dataclass
 class PIConfig:
-    """Hyper-parameters of :func:`policy_iteration`."""
+    """Hyper-parameters of :func:`policy_iteration`.
 
-    max_nature: int = 50  # most policy-iteration steps of nature per robust evaluation
-    max_outer: int | None = None  # default: iteration_cap at the safeguard's rate
+    Parameters
+    ----------
+    max_nature : int
+        Most policy-iteration steps of nature per robust evaluation.
+    max_outer : int, optional
+        Outer iterations allowed; default :func:`iteration_cap` at the safeguard's rate.
+    """
+
+    max_nature: int = 50
+    max_outer: int | None = None
 
 
 class _RobustEvaluation(_Candidates):
@@ -488,7 +560,17 @@ class ChainSolver:
     refinement ``x <- x + LU^{-1} (r - (I - gamma P) x)`` converges at the rate of ``I - LU^{-1} (I - gamma P)``,
     which is small while the frozen decisions differ from the factorised ones in few states. When a step
     contracts by less than ``refactor_rate`` (or after ``max_refine`` steps) the current matrix is factorised.
-    Parameters: ``gamma`` the discount, ``n`` the unknowns (``P``'s columns may be a psi-tiled multiple of ``n``).
+
+    Parameters
+    ----------
+    gamma : float
+        Discount factor.
+    n : int
+        Unknowns (``P``'s columns may be a psi-tiled multiple of ``n``).
+    refactor_rate : float
+        A refinement step contracting the residual by less than this triggers a fresh factorisation.
+    max_refine : int
+        Most refinement steps per solve.
     """
 
     def __init__(self, gamma: float, n: int, refactor_rate: float = 0.3, max_refine: int = 20) -> None:
@@ -497,13 +579,42 @@ class ChainSolver:
         self.work = {"evaluations": 0, "factorisations": 0, "refinements": 0}
 
     def matrix(self, P_d: sp.spmatrix) -> sp.csr_matrix:
+        """The chain's matrix ``I - gamma P`` on the ``n`` unknowns.
+
+        Parameters
+        ----------
+        P_d : sparse matrix, shape ``(n, n)`` or ``(n, G n)``
+            Transition rows; a psi-tiled ``P_d`` has its column blocks folded onto the ``n`` unknowns.
+
+        Returns
+        -------
+        scipy.sparse.csr_matrix, shape ``(n, n)``
+            ``I - gamma P``.
+        """
         P = sp.csr_matrix(P_d)
         if P.shape[1] != self.n:  # the columns of a tiled value: fold block g of columns onto the same n unknowns
             P = sp.csr_matrix((P.data, P.indices % self.n, P.indptr), shape=(P.shape[0], self.n))
         return sp.identity(self.n, format="csr") - self.gamma * P
 
     def solve(self, r_d: np.ndarray, P_d: sp.spmatrix, x0: np.ndarray, atol: float) -> np.ndarray:
-        """``x`` with ``||(I - gamma P) x - r||_inf <= atol`` (or as exact as a fresh LU gives), from ``x0``."""
+        """``x`` with ``||(I - gamma P) x - r||_inf <= atol`` (or as exact as a fresh LU gives), from ``x0``.
+
+        Parameters
+        ----------
+        r_d : ndarray, shape ``(n,)``
+            Rewards of the chain.
+        P_d : sparse matrix
+            Transition rows (as for :meth:`matrix`).
+        x0 : ndarray, shape ``(n,)``
+            Start of the refinement (the last solution, typically).
+        atol : float
+            Residual at which refinement stops.
+
+        Returns
+        -------
+        ndarray, shape ``(n,)``
+            ``x``.
+        """
         M, r = self.matrix(P_d), np.asarray(r_d, dtype=float)
         self.work["evaluations"] += 1
         if self.lu is not None:
@@ -549,10 +660,21 @@ def evaluate_chain(r_d: np.ndarray, P_d: sp.spmatrix, gamma: float, n: int | Non
 
 
 def evaluate_policy(mdp: ParametricMDP, policy: np.ndarray) -> np.ndarray:
-    """Exact ``v^pi_g = (I - gamma P_g^pi)^{-1} r_g^pi`` at every grid psi, shape ``(G, S)``.
+    """Exact ``v^pi_g = (I - gamma P_g^pi)^{-1} r_g^pi`` at every grid psi (psi fixed for the whole episode).
 
-    ``policy`` is a vanilla ``pi(s)`` or a psi-dependent ``pi(g, s)`` (see :func:`tcmdp.theory.operators.as_policy`).
     The system is block-diagonal in g, so one sparse LU solves all psi at once.
+
+    Parameters
+    ----------
+    mdp : ParametricMDP
+        The model.
+    policy : ndarray
+        A vanilla ``pi(s)`` or a psi-dependent ``pi(g, s)`` (see :func:`tcmdp.theory.operators.as_policy`).
+
+    Returns
+    -------
+    ndarray, shape ``(G, S)``
+        ``v^pi_g(s)``.
     """
     pi = as_policy(policy, mdp.G, mdp.S, mdp.A)
     G, S, A = mdp.G, mdp.S, mdp.A

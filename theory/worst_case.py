@@ -123,7 +123,25 @@ def worst_case_vanilla(
 
 
 def as_stacked_policy(policy: np.ndarray, S: int, A: int) -> np.ndarray:
-    """Normalise a stacked policy to ``pi[s, s_prev, a_prev, a]`` probabilities (accepts ``(S, S, A)`` actions)."""
+    """Normalise a stacked policy to probabilities ``pi[s, s_prev, a_prev, a]``.
+
+    Parameters
+    ----------
+    policy : ndarray
+        Actions ``(S, S, A)`` (integers) or probabilities ``(S, S, A, A)``.
+    S, A : int
+        States and actions of the model.
+
+    Returns
+    -------
+    ndarray, shape ``(S, S, A, A)``
+        ``pi(a | s, s_prev, a_prev)``.
+
+    Raises
+    ------
+    ValueError
+        On a shape mismatch, an action outside ``[0, A)`` or a row that is not a distribution.
+    """
     pi = np.asarray(policy)
     if pi.shape == (S, S, A) and np.issubdtype(pi.dtype, np.integer):
         if np.any((pi < 0) | (pi >= A)):
@@ -135,7 +153,19 @@ def as_stacked_policy(policy: np.ndarray, S: int, A: int) -> np.ndarray:
 
 
 class StackedWorstCase(Formulation):
-    """Nature's MDP against a stacked policy, on ``V[g, s, s_prev, a_prev]`` (module docstring)."""
+    """Nature's MDP against a stacked policy, on ``V[g, s, s_prev, a_prev]`` (module docstring for the backup).
+
+    Parameters
+    ----------
+    mdp : ParametricMDP
+        The model.
+    ball : Ball
+        Nature's one-step reach ``B(0, L)``.
+    policy : ndarray
+        The stacked policy (:func:`as_stacked_policy`).
+    timing : str
+        ``"sa"`` (nature sees the action) or ``"s"``.
+    """
 
     name = "stacked worst case"
 
@@ -157,7 +187,18 @@ class StackedWorstCase(Formulation):
         )
 
     def q_values(self, v: np.ndarray) -> np.ndarray:
-        """``W[g', s, a] = r + gamma sum_s' P_g'(s'|s, a) V[g', s', s, a]``, shape ``(G, S, A)``."""
+        """``W[g', s, a] = r[g', s, a] + gamma sum_s' P_g'(s'|s, a) V[g', s', s, a]``.
+
+        Parameters
+        ----------
+        v : ndarray, shape ``(G, S, S, A)``
+            ``V[g, s, s_prev, a_prev]``.
+
+        Returns
+        -------
+        ndarray, shape ``(G, S, A)``
+            ``W``.
+        """
         m = self.mdp
         u = (self.next_value @ (self.gamma * v.ravel())).reshape(m.G, m.A, m.S).transpose(0, 2, 1)
         return u + m.reward
@@ -176,7 +217,17 @@ class StackedWorstCase(Formulation):
 
 @dataclass
 class StackedValue:
-    """Worst-case value of a stacked policy: ``v[g, s, s_prev, a_prev]`` and ``start[g, s] = v[g, s, s, a0]``."""
+    """Worst-case value of a stacked policy.
+
+    Attributes
+    ----------
+    v : ndarray, shape ``(G, S, S, A)``
+        ``v[g, s, s_prev, a_prev]``, g the previous psi.
+    start : ndarray, shape ``(G, S)``
+        The value at ``t = 0``: ``start[g, s] = v[g, s, s, a0]`` (``s_prev = s_0``, ``a_prev = first_action``).
+    result : SolveResult
+        The value iteration's answer.
+    """
 
     v: np.ndarray
     start: np.ndarray

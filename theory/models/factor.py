@@ -17,7 +17,18 @@ from tcmdp import ParamSpace
 
 
 def vertex_weights(u: np.ndarray) -> np.ndarray:
-    """Multilinear weights ``w_i(u) = prod_k (u_k if bit_k(i) else 1 - u_k)``, shape ``(n, 2^d)``; rows sum to 1."""
+    """Multilinear weights ``w_i(u) = prod_k (u_k if bit_k(i) else 1 - u_k)`` of the unit cube's vertices.
+
+    Parameters
+    ----------
+    u : ndarray, shape ``(n, d)`` or ``(d,)``
+        Points of ``[0, 1]^d``.
+
+    Returns
+    -------
+    ndarray, shape ``(n, 2^d)``
+        The weights; each row sums to 1 and vertex i's row is ``e_i``.
+    """
     u = np.atleast_2d(u)
     bits = np.array(list(itertools.product((0, 1), repeat=u.shape[1])))
     return np.prod(np.where(bits[None, :, :] == 1, u[:, None, :], 1 - u[:, None, :]), axis=2)
@@ -35,7 +46,29 @@ def random_factor_mdp(
 ) -> ParametricMDP:
     """A random dense parametric MDP on ``[0, 1]^d`` with factor kernels (see the module docstring).
 
-    ``density`` is the probability that a successor is in a factor row's support (at least one always is).
+    ``P_psi(. | s, a) = sum_i w_i(psi) F_i(. | s, a)`` with :func:`vertex_weights` ``w``.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        Randomness.
+    n_states, n_actions : int
+        ``S`` and ``A``.
+    d : int
+        Dimension of psi.
+    n_psi : int or tuple of int
+        Grid points per psi dimension.
+    gamma : float
+        Discount factor.
+    density : float
+        Probability that a successor is in a factor row's support (at least one always is).
+    psi_reward : bool
+        Mix per-vertex random rewards over psi like the kernels (else one reward ``r[s, a]`` for every psi).
+
+    Returns
+    -------
+    ParametricMDP
+        The model, dense kernel, rewards in [0, 1], uniform start.
     """
     space = ParamSpace([f"psi{k}" for k in range(d)], [0.0] * d, [1.0] * d)
     shape = (int(n_psi),) * d if np.isscalar(n_psi) else tuple(n_psi)

@@ -26,7 +26,28 @@ def machine_replacement(
     fail: tuple[float, float] = (0.0, 0.4),
     replace_cost: float = 0.6,
 ) -> ParametricMDP:
-    """Build the model on the psi grid ``n_psi`` over ``wear x fail``."""
+    """Build machine replacement (module docstring) on the psi grid ``n_psi`` over ``wear x fail``.
+
+    Parameters
+    ----------
+    n_states : int
+        Wear levels ``n >= 3`` (the last one broken).
+    n_psi : int or tuple of int
+        Grid points per psi dimension (wear rate, repair failure probability).
+    gamma : float
+        Discount factor.
+    wear : tuple of float
+        Range of the wear rate.
+    fail : tuple of float
+        Range of the repair failure probability.
+    replace_cost : float
+        Cost of a replacement, before the rewards are rescaled into [0, 1].
+
+    Returns
+    -------
+    ParametricMDP
+        The model (dense kernel, rewards independent of psi, start at a new machine).
+    """
     if n_states < 3:
         raise ValueError(f"n_states must be >= 3, got {n_states}")
     space = ParamSpace(["wear_rate", "repair_failure"], [wear[0], fail[0]], [wear[1], fail[1]])

@@ -46,19 +46,45 @@ MAX_COST = np.pi**2 + 0.1 * MAX_SPEED**2 + 0.001 * MAX_TORQUE**2
 
 @dataclass
 class PendulumConfig:
-    """Grid sizes of the discretised pendulum (the benchmark's setting by default)."""
+    """Grid sizes of the discretised pendulum (the benchmark's setting by default).
+
+    Parameters
+    ----------
+    n_theta : int
+        Angles (periodic grid).
+    n_thdot : int
+        Speeds, ``linspace(-8, 8, n_thdot)``.
+    n_torque : int
+        Torques (actions), ``linspace(-2, 2, n_torque)``.
+    n_psi : int or tuple of int
+        Grid points per psi dimension (mass, length), ``linspace(0.5, 2, n_psi)``. The default 11 misses the
+        nominal ``(1, 1)`` (its nearest grid point is ``(0.95, 0.95)``); 10 or 13 contain it.
+    gamma : float
+        Discount factor.
+    """
 
     n_theta: int = 41
     n_thdot: int = 41
     n_torque: int = 9
-    # Grid points per psi dimension (mass, length); 11 misses the nominal (1, 1), 10 or 13 contain it.
     n_psi: int | tuple[int, int] = 11
     gamma: float = 0.99
 
 
 @dataclass(frozen=True)
 class PendulumGrid:
-    """The state and torque grids, and the maps between grid states and ``(th, thdot)`` / observations."""
+    """The state and torque grids, and the maps between grid states and ``(th, thdot)`` / observations.
+
+    State ``s = j * n_thdot + i`` is ``(theta[j], thdot[i])``.
+
+    Attributes
+    ----------
+    theta : ndarray, shape ``(n_theta,)``
+        Angles ``-pi + 2 pi j / n_theta``.
+    thdot : ndarray, shape ``(n_thdot,)``
+        Speeds.
+    torque : ndarray, shape ``(n_torque,)``
+        Torques, one per action.
+    """
 
     theta: np.ndarray
     thdot: np.ndarray
@@ -66,16 +92,39 @@ class PendulumGrid:
 
     @property
     def n_states(self) -> int:
+        """``S = n_theta * n_thdot``."""
         return len(self.theta) * len(self.thdot)
 
     def coords(self, s: np.ndarray | int | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """``(th, thdot)`` of grid states ``s`` (all states when ``s`` is None)."""
+        """``(th, thdot)`` of grid states.
+
+        Parameters
+        ----------
+        s : int or ndarray of int, optional
+            States (default: all, in order).
+
+        Returns
+        -------
+        tuple of ndarray
+            ``(th, thdot)``, each of the shape of ``s``.
+        """
         s = np.arange(self.n_states) if s is None else np.asarray(s)
         j, i = np.divmod(s, len(self.thdot))
         return self.theta[j], self.thdot[i]
 
     def state_index(self, th: np.ndarray | float, thdot: np.ndarray | float) -> np.ndarray:
-        """The nearest grid state of ``(th, thdot)`` (th wraps, thdot is clipped to [-8, 8])."""
+        """The nearest grid state of ``(th, thdot)`` (th wraps, thdot is clipped to [-8, 8]).
+
+        Parameters
+        ----------
+        th, thdot : float or ndarray
+            Angle and speed (broadcast together).
+
+        Returns
+        -------
+        ndarray of int
+            States ``s``.
+        """
         dth = 2 * np.pi / len(self.theta)
         j = np.rint((np.mod(np.asarray(th) + np.pi, 2 * np.pi)) / dth).astype(int) % len(self.theta)
         dw = (self.thdot[-1] - self.thdot[0]) / (len(self.thdot) - 1)
@@ -83,24 +132,74 @@ class PendulumGrid:
         return j * len(self.thdot) + i
 
     def observations(self) -> np.ndarray:
-        """Pendulum-v1 observations ``[cos th, sin th, thdot]`` of every grid state, shape ``(S, 3)``."""
+        """Pendulum-v1 observations of every grid state.
+
+        Returns
+        -------
+        ndarray, shape ``(S, 3)``
+            ``[cos th, sin th, thdot]`` per state.
+        """
         th, w = self.coords()
         return np.stack([np.cos(th), np.sin(th), w], axis=1)
 
 
 def pendulum_step(th, thdot, u, mass, length):
-    """One gymnasium Pendulum-v1 step (arrays broadcast): returns ``(th', thdot')``."""
+    """One gymnasium Pendulum-v1 step (module docstring for the equations).
+
+    Parameters
+    ----------
+    th, thdot : float or ndarray
+        Angle and speed.
+    u : float or ndarray
+        Torque.
+    mass, length : float or ndarray
+        psi.
+
+    Returns
+    -------
+    tuple
+        ``(th', thdot')`` (arrays broadcast; th' is not wrapped).
+    """
     new_thdot = thdot + (3 * GRAVITY / (2 * length) * np.sin(th) + 3.0 / (mass * length**2) * u) * DT
     new_thdot = np.clip(new_thdot, -MAX_SPEED, MAX_SPEED)
     return th + new_thdot * DT, new_thdot
 
 
 def angle_normalize(x):
+    """Gymnasium's angle wrap ``((x + pi) mod 2 pi) - pi``.
+
+    Parameters
+    ----------
+    x : float or ndarray
+        Angles.
+
+    Returns
+    -------
+    float or ndarray
+        The angles in ``[-pi, pi)``.
+    """
     return ((x + np.pi) % (2 * np.pi)) - np.pi
 
 
 def make_pendulum(config: PendulumConfig | None = None) -> ParametricMDP:
-    """Build the discretised pendulum as a sparse :class:`ParametricMDP` (``info["grid"]`` is its grid)."""
+    """Build the discretised pendulum as a sparse :class:`ParametricMDP` (module docstring for the model).
+
+    Parameters
+    ----------
+    config : PendulumConfig, optional
+        Grid sizes and gamma (default: ``PendulumConfig()``, 41x41 states, 9 torques, 11x11 psi).
+
+    Returns
+    -------
+    ParametricMDP
+        The model on ``param_space("Pendulum-v1")``; ``info["grid"]`` is its :class:`PendulumGrid` and
+        ``info["config"]`` the config.
+
+    Raises
+    ------
+    ValueError
+        If a grid size is below 2 or the model would not fit in the available memory.
+    """
     cfg = config or PendulumConfig()
     for name in ("n_theta", "n_thdot", "n_torque"):
         if int(getattr(cfg, name)) < 2:
@@ -206,7 +305,22 @@ def tabular_policy(
     the normalised psi ``u = (mass, length)`` appended when ``oracle``, deep's Oracle observation), and returns
     ``N`` torques. ``mode="nearest"`` puts all mass on the nearest grid torque; ``"interpolate"`` splits it
     between the two neighbouring grid torques so that the mean torque is the policy's (clipped to [-2, 2]).
-    Returns ``pi[s, a]`` of shape ``(S, A)``, or ``pi[g, s, a]`` of shape ``(G, S, A)`` when ``oracle``.
+
+    Parameters
+    ----------
+    mdp : ParametricMDP
+        A pendulum from :func:`make_pendulum`.
+    policy : callable
+        ``policy(obs) -> torques`` on a batch of observations.
+    oracle : bool
+        Append the normalised psi to the observations and return a psi-dependent policy.
+    mode : str
+        ``"interpolate"`` or ``"nearest"``.
+
+    Returns
+    -------
+    ndarray
+        ``pi[s, a]`` of shape ``(S, A)``, or ``pi[g, s, a]`` of shape ``(G, S, A)`` when ``oracle``.
     """
     if mode not in ("nearest", "interpolate"):
         raise ValueError(f"mode must be 'nearest' or 'interpolate', got {mode!r}")

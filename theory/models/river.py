@@ -17,8 +17,27 @@ from tcmdp import ParamSpace
 LEFT, RIGHT = 0, 1
 
 
-def river_swim(n_states: int = 6, n_psi: int = 11, gamma: float = 0.95, current: tuple[float, float] = (0.0, 1.0)):
-    """Build river swim on a grid of ``n_psi`` current strengths in ``current`` (nominal 0.5 when in range)."""
+def river_swim(
+    n_states: int = 6, n_psi: int = 11, gamma: float = 0.95, current: tuple[float, float] = (0.0, 1.0)
+) -> ParametricMDP:
+    """Build river swim (module docstring) on a grid of ``n_psi`` current strengths.
+
+    Parameters
+    ----------
+    n_states : int
+        River sections ``n >= 2``.
+    n_psi : int
+        Grid points of the current.
+    gamma : float
+        Discount factor.
+    current : tuple of float
+        Range of the current ``c`` (nominal 0.5 when in range, else the nearer end).
+
+    Returns
+    -------
+    ParametricMDP
+        The model (dense kernel, rewards independent of psi, start uniform on the two downstream sections).
+    """
     if n_states < 2:
         raise ValueError(f"n_states must be >= 2, got {n_states}")
     lo, hi = current
