@@ -350,7 +350,10 @@ class RobustTheorem2Check:
 
     @property
     def tightest(self) -> tuple[int, int, int]:
-        """Where :attr:`tightness` is attained: ``(gap t, first time t1, start g0)`` (the first such, if tied)."""
+        """Where :attr:`tightness` is attained: ``(gap t, first time t1, start g0)``.
+
+        The first such triple if tied; ``(1, 0, 0)`` when nothing drifts (nature cannot move, or ``J`` is flat).
+        """
         k = int(np.argmax(self.ratio))
         t = int(self.gaps[k])
         diff = np.abs(self.J_R[:-t] - self.J_R[t:])
