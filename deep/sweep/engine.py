@@ -73,10 +73,14 @@ def fingerprint(*parts: Any) -> str:
 
 
 def build_tasks(spec: SweepSpec, out: Path, device: str) -> list[Task]:
-    """Every task of the sweep, each run's training first, then its protocols."""
+    """Every task of the sweep, each run's training first, then its protocols.
+
+    Runs come in waves of seeds (every run's first seed, then every run's second, ...; the spec's order within a
+    wave), and trainings start in this order: a sweep stopped early has every method at the same number of seeds.
+    """
     options = spec.evaluation()
     result: list[Task] = []
-    for run in spec.unique_runs():
+    for run in sorted(spec.unique_runs(), key=lambda r: r.config["seed"]):
         config = {**run.config, "device": device}
         result.append(Task(f"train:{run.key}", "train", dataclasses.replace(run, config=config)))
         result[-1].fingerprint = fingerprint(config)

@@ -160,3 +160,23 @@ def test_resume_between_episodes_replays_the_uninterrupted_run(tmp_path):
     assert _rows(tmp_path / "cut" / "metrics.jsonl") == _rows(tmp_path / "whole" / "metrics.jsonl")
     for a, b in zip(whole.agent.core.actor.parameters(), resumed.agent.core.actor.parameters()):
         assert torch.equal(a, b)
+
+
+def test_trainings_come_in_waves_of_seeds(tmp_path):
+    spec = SweepSpec(
+        "waves",
+        (
+            Grid("a", ("Pendulum-v1",), ("TD3", "DR"), (0, 1, 2), train={"steps": 10}),
+            Grid("b", ("Pendulum-v1",), ("M2TD3",), (0,), train={"steps": 10}),
+        ),
+    )
+    trains = [t.run.key for t in build_tasks(spec, tmp_path, "cpu") if t.kind == "train"]
+    assert trains == [
+        "Pendulum-v1/TD3/seed-0",
+        "Pendulum-v1/DR/seed-0",
+        "Pendulum-v1/M2TD3/seed-0",
+        "Pendulum-v1/TD3/seed-1",
+        "Pendulum-v1/DR/seed-1",
+        "Pendulum-v1/TD3/seed-2",
+        "Pendulum-v1/DR/seed-2",
+    ]
