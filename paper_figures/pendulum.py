@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 from tcmdp.deep.report.runs import collect_runs
 from tcmdp.deep.report.scores import iqm, stratified_bootstrap_ci
+from tcmdp.deep.train.rundir import DONE
 
 from tcmdp.io import atomic_write_json, atomic_write_text
 from tcmdp.markdown import markdown_table
@@ -188,11 +189,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not state.is_file():
         parser.exit(2, f"pendulum: error: {str(args.sweep)!r} has no sweep.json (is it a 'tcmdp sweep' output?)\n")
     sweep = json.loads(state.read_text())
-    main_runs = sorted({t["run"] for t in sweep["tasks"].values() if t.get("run") and "=" not in t["run"]})
+    keys = sorted({t["run"] for t in sweep["tasks"].values() if t.get("run") and "=" not in t["run"]})
+    # A sweep stopped early: the runs it had not trained are named and left out.
+    main_runs = [r for r in keys if (args.sweep / "runs" / r / DONE).is_file()]
     try:
         scores, warnings = scores_by_method([args.sweep / "runs" / r for r in main_runs])
     except ValueError as exc:
         parser.exit(2, f"pendulum: error: {exc}\n")
+    if len(main_runs) < len(keys):
+        warnings.append(f"not trained, left out: {', '.join(r for r in keys if r not in main_runs)}")
     result = answer(scores, args.bootstrap)
     args.out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(args.out / "answer.json", {"scores": scores, "answer": result, "warnings": warnings})
@@ -208,6 +213,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "worker_seconds": worker_s,
         "tasks": sweep["counts"],
         "runs": main_runs,
+        "warnings": warnings,
     }
     atomic_write_json(args.out / "run.json", record)
     for path in [args.out / "answer.md", args.out / "answer.json", *made, args.out / "run.json"]:

@@ -43,7 +43,9 @@ def sweep(tmp_path):
             static = json.loads((run / "eval" / "static.json").read_text())
             static["worst"] = value if method != "TC-M2TD3" else -2000.0 - seed
             atomic_write_json(run / "eval" / "static.json", static)
+            (run / "done.json").write_text("{}")
             tasks[f"train:{key}"] = {"run": key, "kind": "train", "state": "done", "wall_s": 10.0}
+    tasks["train:Pendulum-v1/RARL/seed-0"] = {"run": "Pendulum-v1/RARL/seed-0", "state": "pending"}  # not started
     tasks["train:Pendulum-v1/TC-M2TD3/radius=0.1/seed-0"] = {"run": "Pendulum-v1/TC-M2TD3/radius=0.1/seed-0"}
     atomic_write_json(tmp_path / "sweep" / "sweep.json", {"tasks": tasks, "counts": {"runs": 13}})
     (tmp_path / "sweep" / "report").mkdir()
@@ -69,6 +71,7 @@ def test_answer_from_a_sweep(sweep, tmp_path):
     record = json.loads((out / "run.json").read_text())
     assert record["wall_seconds"] == 12.5 and record["worker_seconds"] == 120.0
     assert all("=" not in r for r in record["runs"]) and len(record["runs"]) == 12  # the ablation run is not main
+    assert record["warnings"] == ["not trained, left out: Pendulum-v1/RARL/seed-0"]
     assert (out / "report" / "tables.md").is_file() and (out / "answer.png").stat().st_size > 1000
 
 
