@@ -4,10 +4,11 @@
 grid: 12 methods x seeds at the paper's training radius) and writes, under ``DIR``:
 
 - ``answer.md`` / ``answer.json``: per protocol (TC worst case, static worst case, static average: the paper's
-  Tables 1-3), each method's mean return over seeds with a 95% bootstrap interval of the mean, its IQM, and
-  every TC method against each of M2TD3, RARL and DR: the difference of mean returns with a 95% bootstrap
-  interval (the seeds of the two methods resampled independently), read as ``better`` or ``worse`` when the
-  interval excludes 0 and ``not resolved`` otherwise;
+  Tables 1-3), each method's mean return over seeds with a 95% Student t interval of the mean, its IQM, and
+  every TC method against each of M2TD3, RARL and DR: the difference of mean returns with a 95% Welch interval,
+  read as ``better`` or ``worse`` when the interval excludes 0, ``not resolved`` when it holds 0 and ``too few
+  seeds`` when a side has one seed (t intervals, not a bootstrap: at 3-5 seeds a percentile bootstrap is too
+  narrow);
 - ``answer.png`` / ``answer.pdf``: the means and intervals, one panel per protocol;
 - ``report/`` and ``report-<grid>/``: copies of the sweep's reports (Markdown and LaTeX tables with the paper's
   normalised scores and their IQM, figures);
@@ -30,8 +31,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy import stats
 from tcmdp.deep.report.runs import collect_runs
-from tcmdp.deep.report.scores import iqm, stratified_bootstrap_ci
+from tcmdp.deep.report.scores import iqm
 from tcmdp.deep.train.rundir import DONE
 
 from tcmdp.io import atomic_write_json, atomic_write_text
@@ -44,42 +46,74 @@ PROTOCOLS = {
     "static_average": "static average (Table 3)",
 }
 BASELINES = ("M2TD3", "RARL", "DR")
-N_BOOT = 20_000
+VERDICTS = ("better", "worse", "not resolved", "too few seeds")
 
 
-def difference_ci(
-    a: Sequence[float], b: Sequence[float], n_boot: int = N_BOOT, confidence: float = 0.95, seed: int = 0
-) -> tuple[float, float, float]:
-    """``mean(a) - mean(b)`` and its percentile bootstrap interval, resampling ``a`` and ``b`` independently.
+def mean_ci(values: Sequence[float], confidence: float = 0.95) -> tuple[float, float, float]:
+    """The mean of per-seed scores and its Student t interval, ``mean +- t_{n-1} s / sqrt(n)``.
+
+    With 3 to 5 seeds a percentile bootstrap of the mean is too narrow (it cannot see beyond the seeds' own
+    range); the t interval is the one that keeps its coverage at such sizes, for roughly normal seeds.
 
     Parameters
     ----------
-    a, b : sequence of float
-        Per-seed scores of two methods (independent runs; the counts may differ).
-    n_boot : int
-        Bootstrap resamples.
+    values : sequence of float
+        Per-seed scores.
     confidence : float
         Coverage of the interval.
-    seed : int
-        Seed of the resampling.
 
     Returns
     -------
     tuple of float
-        ``(estimate, low, high)`` with ``estimate = mean(a) - mean(b)``.
+        ``(mean, low, high)``; the bounds are NaN for a single seed.
+    """
+    x = np.asarray(values, dtype=float)
+    if x.size == 0:
+        raise ValueError("mean_ci needs at least one score, got none")
+    if x.size < 2:
+        return float(x.mean()), float("nan"), float("nan")
+    half = stats.t.ppf(0.5 + confidence / 2, x.size - 1) * x.std(ddof=1) / np.sqrt(x.size)
+    return float(x.mean()), float(x.mean() - half), float(x.mean() + half)
+
+
+def difference_ci(a: Sequence[float], b: Sequence[float], confidence: float = 0.95) -> tuple[float, float, float]:
+    """``mean(a) - mean(b)`` and its Welch interval (independent runs, unequal variances).
+
+    ``d +- t_nu se`` with ``se^2 = s_a^2 / n_a + s_b^2 / n_b`` and the Welch-Satterthwaite degrees of freedom
+    ``nu = se^4 / ((s_a^2 / n_a)^2 / (n_a - 1) + (s_b^2 / n_b)^2 / (n_b - 1))``.
+
+    Parameters
+    ----------
+    a, b : sequence of float
+        Per-seed scores of two methods (the counts may differ).
+    confidence : float
+        Coverage of the interval.
+
+    Returns
+    -------
+    tuple of float
+        ``(estimate, low, high)``; the bounds are NaN when a side has fewer than 2 seeds.
     """
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     if a.size == 0 or b.size == 0:
         raise ValueError(f"difference_ci needs scores on both sides, got {a.size} and {b.size}")
-    rng = np.random.default_rng(seed)
-    boot = a[rng.integers(0, a.size, (n_boot, a.size))].mean(1) - b[rng.integers(0, b.size, (n_boot, b.size))].mean(1)
-    tail = 100 * (1 - confidence) / 2
-    low, high = np.percentile(boot, [tail, 100 - tail])
-    return float(a.mean() - b.mean()), float(low), float(high)
+    diff = float(a.mean() - b.mean())
+    if a.size < 2 or b.size < 2:
+        return diff, float("nan"), float("nan")
+    va, vb = a.var(ddof=1) / a.size, b.var(ddof=1) / b.size
+    se = np.sqrt(va + vb)
+    if se == 0:
+        return diff, diff, diff
+    nu = se**4 / (va**2 / (a.size - 1) + vb**2 / (b.size - 1))
+    half = float(stats.t.ppf(0.5 + confidence / 2, nu) * se)
+    return diff, diff - half, diff + half
 
 
 def verdict(low: float, high: float) -> str:
-    """``better`` / ``worse`` when the interval of a difference excludes 0, else ``not resolved``."""
+    """``better`` / ``worse`` when the interval of a difference excludes 0, ``not resolved`` when it holds 0,
+    ``too few seeds`` when there is none."""
+    if np.isnan(low) or np.isnan(high):
+        return "too few seeds"
     return "better" if low > 0 else "worse" if high < 0 else "not resolved"
 
 
@@ -94,22 +128,22 @@ def scores_by_method(run_dirs: Sequence[Path]) -> tuple[dict[str, dict[str, list
     return scores, warnings
 
 
-def answer(scores: dict[str, dict[str, list[float]]], n_boot: int = N_BOOT) -> dict[str, Any]:
+def answer(scores: dict[str, dict[str, list[float]]]) -> dict[str, Any]:
     """Per protocol: each method's mean, interval and IQM, and each TC method against each baseline."""
     out: dict[str, Any] = {}
     for protocol, by_method in scores.items():
         methods = {}
         for method, values in by_method.items():
-            mean, low, high = stratified_bootstrap_ci([np.array(values)], np.mean, n_boot=n_boot)
+            mean, low, high = mean_ci(values)
             methods[method] = {"n": len(values), "mean": mean, "low": low, "high": high, "iqm": float(iqm(values))}
         comparisons = []
         for tc in (m for m in by_method if "TC-" in m):
             for base in (b for b in BASELINES if b in by_method):
-                diff, low, high = difference_ci(by_method[tc], by_method[base], n_boot)
+                diff, low, high = difference_ci(by_method[tc], by_method[base])
                 comparisons.append(
                     {"tc": tc, "baseline": base, "diff": diff, "low": low, "high": high, "verdict": verdict(low, high)}
                 )
-        counts = {v: sum(c["verdict"] == v for c in comparisons) for v in ("better", "worse", "not resolved")}
+        counts = {v: sum(c["verdict"] == v for c in comparisons) for v in VERDICTS}
         out[protocol] = {"methods": methods, "comparisons": comparisons, "counts": counts}
     return out
 
@@ -126,11 +160,12 @@ def answer_markdown(result: dict[str, Any]) -> str:
             [m, str(r["n"]), f"{r['mean']:.1f}", f"[{r['low']:.1f}, {r['high']:.1f}]", f"{r['iqm']:.1f}"]
             for m, r in sorted(res["methods"].items(), key=lambda kv: -kv[1]["mean"])
         ]
-        parts.append(markdown_table(["method", "seeds", "mean return", "95% CI of the mean", "IQM"], rows))
+        parts.append(markdown_table(["method", "seeds", "mean return", "95% t CI of the mean", "IQM"], rows))
         c = res["counts"]
+        counted = ", ".join(f"{c[v]} {v}" for v in VERDICTS if c[v] or v != "too few seeds")
         parts.append(
-            f"\nTC method vs baseline (difference of mean returns, 95% bootstrap CI): {c['better']} better, "
-            f"{c['worse']} worse, {c['not resolved']} not resolved of {sum(c.values())} pairs.\n"
+            f"\nTC method vs baseline (difference of mean returns, 95% Welch CI): {counted} of {sum(c.values())} "
+            "pairs.\n"
         )
         rows = [
             [x["tc"], x["baseline"], f"{x['diff']:+.1f}", f"[{x['low']:+.1f}, {x['high']:+.1f}]", x["verdict"]]
@@ -161,8 +196,8 @@ def plot_answer(result: dict[str, Any]):
         ax.set_yticks(y, order)
         ax.invert_yaxis()
         ax.set_title(PROTOCOLS[protocol], fontsize=10)
-        ax.set_xlabel("mean return over seeds (95% bootstrap CI)")
-    fig.suptitle("Pendulum-v1 (red: TC methods, grey: M2TD3, RARL, DR)")
+        ax.set_xlabel("mean return over seeds")
+    fig.suptitle("Pendulum-v1 (red: TC methods, grey: M2TD3, RARL, DR; 95% t intervals)")
     fig.tight_layout()
     return fig
 
@@ -183,7 +218,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--command", default=None, help="the sweep's command line, recorded in run.json")
     parser.add_argument("--commit", default=None, help="the commit the sweep ran on (default: this checkout's)")
     parser.add_argument("--wall-seconds", type=float, default=None, help="the sweep's measured wall time")
-    parser.add_argument("--bootstrap", type=int, default=N_BOOT, help="bootstrap resamples (default 20000)")
     args = parser.parse_args(argv)
     state = args.sweep / "sweep.json"
     if not state.is_file():
@@ -198,7 +232,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.exit(2, f"pendulum: error: {exc}\n")
     if len(main_runs) < len(keys):
         warnings.append(f"not trained, left out: {', '.join(r for r in keys if r not in main_runs)}")
-    result = answer(scores, args.bootstrap)
+    result = answer(scores)
     args.out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(args.out / "answer.json", {"scores": scores, "answer": result, "warnings": warnings})
     atomic_write_text(args.out / "answer.md", answer_markdown(result))

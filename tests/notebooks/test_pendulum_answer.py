@@ -12,15 +12,19 @@ from tcmdp.io import atomic_write_json
 from tests.fake_runs import make_run
 
 
-def test_difference_interval_by_hand():
-    diff, low, high = pendulum.difference_ci([1.0, 1.0, 1.0], [0.0, 0.0], n_boot=100)
-    assert (diff, low, high) == (1.0, 1.0, 1.0)  # no spread: every resample gives the same difference
-    a, b = np.arange(5.0), np.arange(5.0) + 10
-    diff, low, high = pendulum.difference_ci(a, b, n_boot=5000)
-    assert diff == -10.0 and low < -10 < high < 0  # the resampled means of 0..4 spread by about +-1.3
+def test_intervals_by_hand():
+    # Welch: s^2 = 2.5 on both sides, se = sqrt(0.5 + 0.5) = 1, nu = 1 / (2 * 0.5^2 / 4) = 8, t_{0.975, 8} = 2.306.
+    diff, low, high = pendulum.difference_ci(np.arange(5.0), np.arange(5.0) + 10)
+    assert diff == -10.0 and (low, high) == pytest.approx((-10 - 2.306004, -10 + 2.306004))
+    assert pendulum.difference_ci([1.0, 1.0, 1.0], [0.0, 0.0]) == (1.0, 1.0, 1.0)  # no spread
+    assert np.isnan(pendulum.difference_ci([1.0], [0.0, 2.0])[1])  # one seed: no interval
+    # Student t: mean 2, s = 1, n = 3, t_{0.975, 2} = 4.303.
+    mean, low, high = pendulum.mean_ci([1.0, 2.0, 3.0])
+    assert mean == 2.0 and (low, high) == pytest.approx((2 - 4.302653 / np.sqrt(3), 2 + 4.302653 / np.sqrt(3)))
     with pytest.raises(ValueError, match="scores on both sides, got 0 and 2"):
         pendulum.difference_ci([], [1.0, 2.0])
-    assert [pendulum.verdict(*x) for x in ((1, 2), (-2, -1), (-1, 1))] == ["better", "worse", "not resolved"]
+    verdicts = [pendulum.verdict(*x) for x in ((1, 2), (-2, -1), (-1, 1), (np.nan, np.nan))]
+    assert verdicts == ["better", "worse", "not resolved", "too few seeds"]
 
 
 # A sweep where TC-M2TD3 beats M2TD3 by far under the TC worst case, loses to it in the static worst case, and
@@ -55,7 +59,7 @@ def sweep(tmp_path):
 
 def test_answer_from_a_sweep(sweep, tmp_path):
     out = tmp_path / "out"
-    assert pendulum.main([str(sweep), "--out", str(out), "--bootstrap", "2000", "--wall-seconds", "12.5"]) == 0
+    assert pendulum.main([str(sweep), "--out", str(out), "--wall-seconds", "12.5"]) == 0
     result = json.loads((out / "answer.json").read_text())["answer"]
     pairs = {p: {(c["tc"], c["baseline"]): c for c in result[p]["comparisons"]} for p in result}
     assert pairs["tc_worst"][("TC-M2TD3", "M2TD3")]["verdict"] == "better"
@@ -63,7 +67,7 @@ def test_answer_from_a_sweep(sweep, tmp_path):
     assert pairs["tc_worst"][("TC-M2TD3", "DR")]["verdict"] == "not resolved"
     assert pairs["static_worst"][("TC-M2TD3", "M2TD3")]["verdict"] == "worse"
     assert set(pairs["tc_worst"]) == {("TC-M2TD3", "M2TD3"), ("TC-M2TD3", "DR")}  # no RARL runs
-    assert result["tc_worst"]["counts"] == {"better": 1, "worse": 0, "not resolved": 1}
+    assert result["tc_worst"]["counts"] == {"better": 1, "worse": 0, "not resolved": 1, "too few seeds": 0}
     m2td3 = result["tc_worst"]["methods"]["M2TD3"]
     assert m2td3["n"] == 3 and m2td3["mean"] == pytest.approx(-500.0) and m2td3["low"] < -500 < m2td3["high"]
     md = (out / "answer.md").read_text()
