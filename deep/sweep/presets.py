@@ -72,12 +72,16 @@ PAPER = SweepSpec(
 # - TC worst-case adversary (L = 0.001) against a TD3 agent: the agent's return in windows of 2000 steps was
 #   -326, -444, -446, -279, -350, flat after the first window or two. 2000 steps.
 # - static grid 10 x 10 x 5 episodes (in shards of 20 points), the five fixed adversaries x 10 episodes.
-# Wall time: through the local sweep (2 Ray workers, torch on 1 thread each) a 10k-step TD3 run takes 150 s
-# (about 70 env-steps/s per worker); the TC-RARL family costs about twice TD3 per step and the M2TD3 family
-# about 1.2x (bench_td3). 12 x 5 runs at 8k steps, 8 ablation runs and 68 adversaries of 2000 steps come to
-# about 1.9 h. Cut to fit in 2 hours: training 8k steps and the adversary 2000 steps (the paper: 5M each; the
-# curves above are flat by then), and the radius ablation to one seed (seed 0) at the two extra radii; the
-# three protocols keep the paper's sizes.
+# Wall time, measured through the local sweep (2 Ray workers, torch on 1 thread each, the machine shared with
+# low-priority jobs part of the time): worker-seconds per run, training and its three protocols together, TD3 187,
+# DR 209, M2TD3 176, Oracle-M2TD3 173, RARL 454, Oracle-RARL 385, TC-RARL 360, Stacked-TC-RARL 325,
+# Oracle-TC-RARL 372, TC-M2TD3 282, Stacked-TC-M2TD3 221, Oracle-TC-M2TD3 238: 3380 per seed of the 12 methods,
+# so about 2.7 hours for the whole preset on 2 cores (5 seeds and the 8 ablation runs), over the 2-hour goal.
+# The estimate before the run (1.4 h) took TD3's speed on an idle machine alone (128 env-steps/s); two workers
+# side by side learn at about 60 env-steps/s each. Cut to fit: training 8k steps and the adversary 2000 steps (the
+# paper: 5M each; the curves above are flat by then), the radius ablation to one seed (seed 0) at the two extra
+# radii; the three protocols keep the paper's sizes. Trainings run in waves of seeds, so a sweep stopped early
+# has every method at the same number of seeds.
 PENDULUM = SweepSpec(
     name="pendulum",
     grids=(
