@@ -193,8 +193,9 @@ def runs_rows(
     todo, rows = [], {}
     for run in run_dirs:
         cache = _cache_path(out, run)
-        if cache.is_file() and json.loads(cache.read_text()).get("settings") == settings:
-            rows[str(run)] = json.loads(cache.read_text())["rows"]
+        kept = json.loads(cache.read_text()) if cache.is_file() else {}
+        if kept.get("settings") == settings:
+            rows[str(run)] = kept["rows"]
         else:
             todo.append(str(run))
     bar = tqdm(total=len(run_dirs), initial=len(rows), desc="agents' TC worst case", unit="agent", disable=not progress)
@@ -212,7 +213,8 @@ def runs_rows(
         else:
             import ray
 
-            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+            # A local instance of its own, as the sweep starts: never a stale cluster that /tmp/ray still names.
+            ray.init(address="local", num_cpus=workers, include_dashboard=False, log_to_driver=False)
             try:
                 task = ray.remote(num_cpus=1)(_run_rows)
                 shared = ray.put(mdp)
