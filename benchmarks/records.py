@@ -16,12 +16,11 @@ from __future__ import annotations
 import datetime
 import os
 import platform
-import subprocess
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from tcmdp.io import atomic_write_json
+from tcmdp.io import atomic_write_json, git_commit
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
@@ -31,14 +30,7 @@ FORMATS = ("percent", "ratio", "number")
 
 def commit() -> dict[str, object]:
     """The checkout's commit and whether tracked files differ from it (``"unknown"`` outside a git checkout)."""
-    try:
-        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True)
-        status = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT, capture_output=True, text=True
-        )
-    except (OSError, subprocess.CalledProcessError):
-        return {"commit": "unknown", "dirty": None}
-    return {"commit": head.stdout.strip(), "dirty": bool(status.stdout.strip())}
+    return git_commit(ROOT)
 
 
 def _cpu_model() -> str:

@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-import subprocess
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -36,7 +35,7 @@ from tcmdp.deep.report.runs import collect_runs
 from tcmdp.deep.report.scores import iqm
 from tcmdp.deep.train.rundir import DONE
 
-from tcmdp.io import atomic_write_json, atomic_write_text
+from tcmdp.io import atomic_write_json, atomic_write_text, git_commit
 from tcmdp.markdown import markdown_table
 from tcmdp.plotting import save_figure
 
@@ -202,15 +201,6 @@ def plot_answer(result: dict[str, Any]):
     return fig
 
 
-def _git_commit(repo: Path) -> str:
-    try:
-        return subprocess.run(
-            ["git", "-C", str(repo), "rev-parse", "HEAD"], capture_output=True, text=True, check=True
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m paper_figures.pendulum", description=__doc__.splitlines()[0])
     parser.add_argument("sweep", type=Path, help="the directory of 'tcmdp sweep pendulum --out DIR'")
@@ -242,7 +232,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     worker_s = sum(t.get("wall_s") or 0.0 for t in sweep["tasks"].values())
     record = {
         "command": args.command,
-        "commit": args.commit or _git_commit(Path(__file__).resolve().parents[1]),
+        "commit": args.commit or git_commit(Path(__file__).resolve().parents[1])["commit"],
         "wall_seconds": args.wall_seconds,
         "worker_seconds": worker_s,
         "tasks": sweep["counts"],

@@ -23,6 +23,7 @@ import io
 import json
 import os
 import re
+import subprocess
 import tempfile
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
@@ -311,3 +312,27 @@ def verify_sealed(source: str | os.PathLike | bytes, name: str | os.PathLike | N
     if digest.hexdigest() != stored:
         raise CorruptFile(f"{name}: checksum mismatch (the file changed after it was written)")
     return stored
+
+
+def git_commit(repo: str | os.PathLike) -> dict[str, object]:
+    """The commit checked out at ``repo`` and whether tracked files differ from it, for provenance records.
+
+    Parameters
+    ----------
+    repo : path
+        Any folder inside a git checkout.
+
+    Returns
+    -------
+    dict
+        ``{"commit": sha, "dirty": bool}``, or ``{"commit": "unknown", "dirty": None}`` outside a checkout or
+        without git.
+    """
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True, check=True)
+        status = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"], cwd=repo, capture_output=True, text=True
+        )
+    except (OSError, subprocess.CalledProcessError):
+        return {"commit": "unknown", "dirty": None}
+    return {"commit": head.stdout.strip(), "dirty": bool(status.stdout.strip())}

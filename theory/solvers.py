@@ -75,8 +75,10 @@ class SolveResult:
         Whether the stopping test passed before the iteration cap.
     evaluations : int
         Chain solves (policy iteration only).
+    krylov_iterations : int
+        BiCGSTAB iterations of those solves (policy iteration on large models).
     factorisations : int
-        Sparse LU factorisations among them (the rest reuse the last one).
+        Chain solves done by a sparse LU instead (small models, or where BiCGSTAB stalled).
     """
 
     v: np.ndarray
@@ -89,6 +91,7 @@ class SolveResult:
     seconds: float
     converged: bool
     evaluations: int = 0
+    krylov_iterations: int = 0
     factorisations: int = 0
 
 
@@ -331,6 +334,7 @@ def _safeguarded(
         time.perf_counter() - start,
         bound <= tol,
         candidates.work.get("evaluations", 0),
+        candidates.work.get("krylov_iterations", 0),
         candidates.work.get("factorisations", 0),
     )
 
@@ -422,25 +426,28 @@ class PIConfig:
         Most policy-iteration steps of nature per robust evaluation.
     max_outer : int, optional
         Outer iterations allowed; default :func:`iteration_cap` at the safeguard's rate.
+    direct_below : int
+        Chains with fewer unknowns are evaluated by a sparse LU, larger ones by BiCGSTAB (:class:`ChainSolver`).
     """
 
     max_nature: int = 50
     max_outer: int | None = None
+    direct_below: int = 20_000
 
 
 class _RobustEvaluation(_Candidates):
     """Robust policy iteration's candidate: the agent's greedy decisions frozen, nature's MDP solved against it.
 
     Nature's problem against a fixed agent is an ordinary (minimising) MDP, :meth:`Formulation.against`; it is
-    solved by its own policy iteration: evaluate the chain of (agent, nature) exactly by a sparse LU
-    (:func:`evaluate_chain`), let nature improve (one backup of ``T^pi``), repeat until nature's residual
+    solved by its own policy iteration: evaluate the chain of (agent, nature) by :class:`ChainSolver` (a sparse
+    LU, or BiCGSTAB on large chains), let nature improve (one backup of ``T^pi``), repeat until nature's residual
     ``||T^pi u - u||`` is below the monotone test's slack ``SLACK (1 - gamma) ||T v - v||``, or nature's choice
     repeats. Each nature step can only lower the value (nature minimises an MDP: Howard's policy iteration).
     """
 
     def __init__(self, problem: Formulation, cfg: PIConfig) -> None:
         self.problem, self.cfg = problem, cfg
-        self.chain = ChainSolver(problem.gamma, int(np.prod(problem.shape)))
+        self.chain = ChainSolver(problem.gamma, int(np.prod(problem.shape)), direct_below=cfg.direct_below)
         self.work = self.chain.work
 
     def propose(self, tv, decision, residual):
@@ -449,8 +456,11 @@ class _RobustEvaluation(_Candidates):
         r_d, P_d = outer.linearise(decision)
         u = tv.ravel()
         for _ in range(self.cfg.max_nature):
-            # Solved to a tenth of the accuracy nature's test below needs (the error of x is <= residual / (1 - g)).
-            u = self.chain.solve(r_d, P_d, u, atol=0.1 * SLACK * (1.0 - gamma) ** 2 * residual)
+            # The chain's residual ||T^d u - u|| to a tenth of what nature's test below allows. Not (1 - gamma) times
+            # less, which would make u's error (<= residual / (1 - gamma)) fit the monotone test's slack too: that
+            # cost 7x more Krylov steps at 41x41x9 x 11x11 (gamma 0.99) for the same outer iterations, and a
+            # candidate short of the monotone test still passes the residual test (the guarantee is unchanged).
+            u = self.chain.solve(r_d, P_d, u, atol=0.1 * SLACK * (1.0 - gamma) * residual)
             tu, d = nature.backup(u.reshape(nature.shape), decisions=True)
             # T u >= T^pi u >= u - ||T^pi u - u||: accurate enough for the monotone test's slack.
             if _sup(tu - u.reshape(nature.shape)) <= SLACK * (1.0 - gamma) * residual:
@@ -472,8 +482,9 @@ def policy_iteration(
     """Robust policy iteration (Iyengar 2005; inexact as in Ho, Petrik & Wiesemann's partial policy iteration).
 
     Each outer iteration takes the agent's greedy decisions ``pi`` of ``T v`` and evaluates them robustly: nature's
-    MDP against ``pi`` (:meth:`Formulation.against`) is solved by nature's own policy iteration with exact sparse
-    LU evaluations (:class:`_RobustEvaluation`), to an accuracy tied to the outer residual. The candidate ``u``
+    MDP against ``pi`` (:meth:`Formulation.against`) is solved by nature's own policy iteration, each chain
+    evaluated by :class:`ChainSolver` (sparse LU on small chains, BiCGSTAB on large ones) to an accuracy tied to the
+    outer residual (:class:`_RobustEvaluation`). The candidate ``u``
     (about ``v^pi``, the worst-case value of ``pi``) then goes through the safeguard of :func:`safeguarded_mpi`.
 
     Why it converges, and fast:
@@ -489,8 +500,11 @@ def policy_iteration(
       nature's residual ``||T^pi u - u||`` below the test's slack, ``T u >= T^pi u >= u - slack`` and
       ``u >= v^pi >= T v``: the candidate passes with the slack (see :func:`_safeguarded` for the rate).
 
-    Cost: a sparse LU of the G*S (or S) chain per nature step instead of hundreds of backups; independent of
-    gamma, so the gain over value iteration grows as gamma -> 1.
+    Cost: one chain solve and one backup of ``T^pi`` per nature step, and few outer iterations (11 on the
+    41x41x9-state pendulum with 11x11 psi at gamma 0.99, where value iteration takes about 1750 backups). A sparse
+    LU's cost does not depend on gamma, but at that size it fills in to 21.7M entries and one factorisation
+    costs about 860 backups (measured in one process); BiCGSTAB's iterations grow as gamma -> 1 (see
+    :func:`solve` for which solver wins where).
 
     Parameters
     ----------
@@ -508,7 +522,8 @@ def policy_iteration(
     Returns
     -------
     SolveResult
-        ``v`` with ``||v - v*||_inf <= error_bound <= tol`` when ``converged``; ``evaluations`` counts the LU solves.
+        ``v`` with ``||v - v*||_inf <= error_bound <= tol`` when ``converged``; ``evaluations`` counts the chain
+        solves, ``krylov_iterations`` and ``factorisations`` how they were done.
     """
     cfg = config or PIConfig()
     return _safeguarded(problem, tol, v0, _RobustEvaluation(problem, cfg), cfg.max_outer, "PI", progress)
@@ -556,10 +571,13 @@ def solve(problem: Formulation, tol: float = 1e-6, method: str = "auto", **kwarg
 class ChainSolver:
     """Solves ``(I - gamma P) x = r`` for a sequence of chains that change little from one to the next.
 
-    The sparse LU of one chain's matrix is kept and reused as the preconditioner of the next ones: iterative
-    refinement ``x <- x + LU^{-1} (r - (I - gamma P) x)`` converges at the rate of ``I - LU^{-1} (I - gamma P)``,
-    which is small while the frozen decisions differ from the factorised ones in few states. When a step
-    contracts by less than ``refactor_rate`` (or after ``max_refine`` steps) the current matrix is factorised.
+    Each solve runs BiCGSTAB (scipy) from the caller's start, typically the last solution, until the sup-norm
+    residual ``||(I - gamma P) x - r||_inf`` is at most ``atol``: a residual of the frozen chain is exactly
+    ``||T^d x - x||``, the quantity the robust solvers test, so nothing more exact is needed. A Krylov step costs
+    two mat-vecs with the chain's G*S rows (about a sixth of a TC backup at 41x41x9 with 11x11 psi), where a
+    sparse LU of the same chain fills in to about 100x its non-zeros (measured: 21.7M for 0.8M, two minutes).
+    A small system, or one where BiCGSTAB stalls (it can break down on a non-symmetric matrix), is solved by a
+    sparse LU instead.
 
     Parameters
     ----------
@@ -567,16 +585,20 @@ class ChainSolver:
         Discount factor.
     n : int
         Unknowns (``P``'s columns may be a psi-tiled multiple of ``n``).
-    refactor_rate : float
-        A refinement step contracting the residual by less than this triggers a fresh factorisation.
-    max_refine : int
-        Most refinement steps per solve.
+    direct_below : int
+        Systems with fewer unknowns are solved by a sparse LU (exact, and cheap at that size).
+    max_iter : int
+        BiCGSTAB iterations per attempt; after ``max_rounds`` attempts short of ``atol`` the LU is used.
+    max_rounds : int
+        Attempts, each with a 10x smaller 2-norm target (scipy's stopping test is in the 2-norm).
     """
 
-    def __init__(self, gamma: float, n: int, refactor_rate: float = 0.3, max_refine: int = 20) -> None:
-        self.gamma, self.n, self.refactor_rate, self.max_refine = gamma, n, refactor_rate, max_refine
-        self.lu = None
-        self.work = {"evaluations": 0, "factorisations": 0, "refinements": 0}
+    def __init__(
+        self, gamma: float, n: int, direct_below: int = 20_000, max_iter: int = 2000, max_rounds: int = 4
+    ) -> None:
+        self.gamma, self.n = gamma, n
+        self.direct_below, self.max_iter, self.max_rounds = direct_below, max_iter, max_rounds
+        self.work = {"evaluations": 0, "krylov_iterations": 0, "factorisations": 0}
 
     def matrix(self, P_d: sp.spmatrix) -> sp.csr_matrix:
         """The chain's matrix ``I - gamma P`` on the ``n`` unknowns.
@@ -597,7 +619,7 @@ class ChainSolver:
         return sp.identity(self.n, format="csr") - self.gamma * P
 
     def solve(self, r_d: np.ndarray, P_d: sp.spmatrix, x0: np.ndarray, atol: float) -> np.ndarray:
-        """``x`` with ``||(I - gamma P) x - r||_inf <= atol`` (or as exact as a fresh LU gives), from ``x0``.
+        """``x`` with ``||(I - gamma P) x - r||_inf <= atol`` (or as exact as a sparse LU gives), from ``x0``.
 
         Parameters
         ----------
@@ -606,9 +628,9 @@ class ChainSolver:
         P_d : sparse matrix
             Transition rows (as for :meth:`matrix`).
         x0 : ndarray, shape ``(n,)``
-            Start of the refinement (the last solution, typically).
+            Start of the iteration (the last solution, typically).
         atol : float
-            Residual at which refinement stops.
+            Sup-norm residual at which the iteration stops.
 
         Returns
         -------
@@ -617,23 +639,27 @@ class ChainSolver:
         """
         M, r = self.matrix(P_d), np.asarray(r_d, dtype=float)
         self.work["evaluations"] += 1
-        if self.lu is not None:
+        if self.n >= self.direct_below:
             x = np.array(x0, dtype=float).ravel()
-            res = r - M @ x
-            prev = _sup(res)
-            for _ in range(self.max_refine):
-                if prev <= atol:
+            target = atol * np.sqrt(self.n)  # ||.||_2 <= sqrt(n) ||.||_inf: a first try, checked in the sup norm
+            steps = [0]
+
+            def count(_):
+                steps[0] += 1
+
+            for _ in range(self.max_rounds):
+                if _sup(r - M @ x) <= atol:
+                    self.work["krylov_iterations"] += steps[0]
                     return x
-                x += self.lu.solve(res)
-                self.work["refinements"] += 1
-                res = r - M @ x
-                now = _sup(res)
-                if now > self.refactor_rate * prev:
+                x, _info = spla.bicgstab(M, r, x0=x, rtol=0.0, atol=target, maxiter=self.max_iter, callback=count)
+                if not np.all(np.isfinite(x)):  # a breakdown: the LU below
                     break
-                prev = now
-        self.lu = spla.splu(M.tocsc(), permc_spec="COLAMD")
+                target /= 10.0
+            self.work["krylov_iterations"] += steps[0]
+            if np.all(np.isfinite(x)) and _sup(r - M @ x) <= atol:
+                return x
         self.work["factorisations"] += 1
-        return self.lu.solve(r)
+        return spla.spsolve(M.tocsc(), r)
 
 
 def evaluate_chain(r_d: np.ndarray, P_d: sp.spmatrix, gamma: float, n: int | None = None) -> np.ndarray:

@@ -7,10 +7,11 @@ import stat
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
-from tcmdp.io import RunLock, RunLocked, atomic_write, atomic_write_text, make_dir
+from tcmdp.io import RunLock, RunLocked, atomic_write, atomic_write_text, git_commit, make_dir
 
 HOLD = """
 import sys, time
@@ -105,3 +106,9 @@ def test_run_lock_names_the_holders_pid_and_dies_with_a_killed_holder(tmp_path):
             assert time.monotonic() < deadline, "the lock outlived its killed holder"
             time.sleep(0.05)
     assert (run / ".lock").exists()
+
+
+def test_git_commit_names_the_checkout_and_says_unknown_outside_one(tmp_path):
+    here = git_commit(Path(__file__).parent)
+    assert len(here["commit"]) == 40 and int(here["commit"], 16) >= 0 and isinstance(here["dirty"], bool)
+    assert git_commit(tmp_path) == {"commit": "unknown", "dirty": None}

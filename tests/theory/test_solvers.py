@@ -4,11 +4,15 @@ import itertools
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from tcmdp.theory.formulations import TC, PerPsi, PsiRect, SaRect
 from tcmdp.theory.models import random_factor_mdp
 from tcmdp.theory.solvers import (
+    ChainSolver,
+    PIConfig,
     iteration_cap,
     policy_iteration,
     safeguarded_mpi,
@@ -114,3 +118,41 @@ def test_sa_rect_covering_bound_needs_psi_independent_rewards():
     sa = mdp.start @ solve(SaRect(mdp, "l1", covering_l1_radius(mdp)), tol=1e-9).v
     rect = mdp.start @ solve(PsiRect(mdp), tol=1e-9).v
     assert sa > rect + 1  # psi-dependent rewards: the documented exception (7.20 against 5.68)
+
+
+def _random_chain(n, seed=0):
+    rng = np.random.default_rng(seed)
+    cols = rng.integers(0, n, size=(n, 4))
+    P = sp.csr_matrix((rng.dirichlet(np.ones(4), size=n).ravel(), cols.ravel(), np.arange(0, 4 * n + 1, 4)), (n, n))
+    return rng.normal(size=n), P
+
+
+def test_chain_solver_krylov_meets_its_sup_norm_residual_and_agrees_with_a_direct_solve():
+    r, P = _random_chain(3000)
+    chain = ChainSolver(0.99, 3000, direct_below=0)
+    x = chain.solve(r, P, np.zeros(3000), atol=1e-9)
+    M = chain.matrix(P)
+    assert _sup(M @ x - r) <= 1e-9
+    assert _sup(x - spla.spsolve(M.tocsc(), r)) <= 1e-9 / (1 - 0.99)
+    assert chain.work["krylov_iterations"] > 0 and chain.work["factorisations"] == 0
+    # A warm start at the answer costs no iteration.
+    before = chain.work["krylov_iterations"]
+    chain.solve(r, P, x, atol=1e-9)
+    assert chain.work["krylov_iterations"] == before and chain.work["evaluations"] == 2
+
+
+def test_chain_solver_falls_back_to_a_sparse_lu_when_bicgstab_falls_short():
+    r, P = _random_chain(3000, seed=1)
+    chain = ChainSolver(0.99, 3000, direct_below=0, max_iter=1, max_rounds=1)
+    x = chain.solve(r, P, np.zeros(3000), atol=1e-12)
+    assert chain.work["factorisations"] == 1
+    assert _sup(chain.matrix(P) @ x - r) <= 1e-10
+
+
+def test_policy_iteration_with_krylov_evaluations_meets_its_tolerance():
+    mdp = random_factor_mdp(np.random.default_rng(2), 40, 3, 2, 4, gamma=0.99, density=0.3)
+    problem = TC(mdp, Ball(0.34))
+    exact = value_iteration(problem, tol=1e-10).v
+    res = policy_iteration(problem, tol=1e-6, config=PIConfig(direct_below=0))
+    assert res.converged and res.krylov_iterations > 0
+    assert _sup(res.v - exact) <= 1e-6
