@@ -532,17 +532,39 @@ def policy_iteration(
 SOLVERS = {"vi": value_iteration, "mpi": safeguarded_mpi, "pi": policy_iteration}
 
 
-AUTO_PI_GAMMA = 0.995  # solve's "auto" uses policy iteration from this discount on (see solve)
+AUTO_PI_GAMMA = 0.995  # solve's "auto" uses policy iteration from this discount on, on chains an LU solves (see solve)
+
+
+def auto_method(problem: Formulation) -> str:
+    """The solver ``solve(method="auto")`` uses: ``"pi"`` at ``gamma >= AUTO_PI_GAMMA`` on an LU-sized chain, else
+    ``"mpi"``.
+
+    Parameters
+    ----------
+    problem : Formulation
+        The robust formulation.
+
+    Returns
+    -------
+    str
+        A key of ``SOLVERS``.
+    """
+    small = int(np.prod(problem.shape)) < PIConfig.direct_below
+    return "pi" if problem.gamma >= AUTO_PI_GAMMA and small else "mpi"
 
 
 def solve(problem: Formulation, tol: float = 1e-6, method: str = "auto", **kwargs: Any) -> SolveResult:
     """Solve a formulation with the solver ``method`` of ``SOLVERS``, or the faster one for it (``"auto"``).
 
-    ``"auto"`` picks :func:`policy_iteration` when ``gamma >= AUTO_PI_GAMMA`` and :func:`safeguarded_mpi` below:
-    a policy-iteration step costs a sparse LU of the chain whatever gamma, while the number of sweeps and backups
-    of the other two grows like ``1 / (1 - gamma)``. Measured on the pendulum (21x21 states, 9 torques, 5x5 psi,
-    TC L = 0.1, tol 1e-6): at gamma 0.999 policy iteration is 7-8x faster than MPI, at gamma 0.99 MPI is 1.4x
-    faster (benchmarks/bench_theory.py measures both at the full sizes).
+    ``"auto"`` (:func:`auto_method`) picks :func:`policy_iteration` when ``gamma >= AUTO_PI_GAMMA`` and the chain
+    has fewer unknowns than ``PIConfig.direct_below`` (each evaluation is then a sparse LU), and
+    :func:`safeguarded_mpi` otherwise.
+    An LU's cost does not depend on gamma, while the sweeps and backups of the other two grow like
+    ``1 / (1 - gamma)``; on large chains the LU fills in and BiCGSTAB's iterations grow with ``1 / (1 - gamma)``
+    too. Measured on the pendulum (9 torques, TC L = 0.1, tol 1e-6, one thread): on 21x21 states with 5x5 psi
+    at gamma 0.999 policy iteration is 7-8x faster than MPI, at gamma 0.99 MPI is 1.4x faster; on 41x41 states
+    with 11x11 psi (203,401 unknowns) MPI takes 17.5 s at gamma 0.99 and 129 s at 0.999, policy iteration with
+    BiCGSTAB 66 s and more than 5 minutes (benchmarks/bench_theory.py measures the default against VI).
 
     Parameters
     ----------
@@ -562,7 +584,7 @@ def solve(problem: Formulation, tol: float = 1e-6, method: str = "auto", **kwarg
         The solver's answer.
     """
     if method == "auto":
-        method = "pi" if problem.gamma >= AUTO_PI_GAMMA else "mpi"
+        method = auto_method(problem)
     if method not in SOLVERS:
         raise ValueError(f"method must be 'auto' or one of {sorted(SOLVERS)}, got {method!r}")
     return SOLVERS[method](problem, tol=tol, **kwargs)

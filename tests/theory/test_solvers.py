@@ -9,10 +9,11 @@ import scipy.sparse.linalg as spla
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from tcmdp.theory.formulations import TC, PerPsi, PsiRect, SaRect
-from tcmdp.theory.models import random_factor_mdp
+from tcmdp.theory.models import PendulumConfig, make_pendulum, random_factor_mdp
 from tcmdp.theory.solvers import (
     ChainSolver,
     PIConfig,
+    auto_method,
     iteration_cap,
     policy_iteration,
     safeguarded_mpi,
@@ -70,6 +71,10 @@ def test_solve_picks_policy_iteration_at_a_high_discount_and_mpi_below():
     low = random_factor_mdp(np.random.default_rng(1), 4, 2, 1, 3, gamma=0.9)
     res = solve(TC(low, Ball(0.5)), tol=1e-8)
     assert res.evaluations == 0 and res.inner_sweeps > 0
+    # A chain too large for a sparse LU goes to MPI whatever gamma (BiCGSTAB's iterations grow with 1/(1-gamma)).
+    big = make_pendulum(PendulumConfig(21, 21, 3, 7, gamma=0.999))
+    assert big.G * big.S >= PIConfig.direct_below
+    assert auto_method(TC(big, Ball(0.5))) == "mpi" and auto_method(TC(high, Ball(0.5))) == "pi"
 
 
 def test_a_tolerance_below_what_float64_certifies_is_refused_with_the_reason():

@@ -252,8 +252,8 @@ def pendulum_bytes(config: PendulumConfig) -> int:
 
     The kernel holds 4 successors per (psi, s, a) row at 12 bytes each (float64 + int32) plus an int64 row
     pointer; the solvers add about six float64 arrays of one entry per row (the backup ``W`` and its erosion
-    and transposes) and, for policy iteration, the sparse LU of the G*S chain (measured about 24 entries per
-    state, 16 bytes each).
+    and transposes) and, for policy iteration, the chain's matrix ``I - gamma P_d`` (5 entries per G*S row, 12
+    bytes each, and a row pointer) and BiCGSTAB's ten vectors on the G*S unknowns.
 
     Parameters
     ----------
@@ -268,7 +268,7 @@ def pendulum_bytes(config: PendulumConfig) -> int:
     n_psi = (config.n_psi,) * 2 if np.isscalar(config.n_psi) else tuple(config.n_psi)
     G, S, A = int(np.prod(n_psi)), int(config.n_theta) * int(config.n_thdot), int(config.n_torque)
     rows = G * S * A
-    return rows * (4 * 12 + 8) + 6 * 8 * rows + 24 * 16 * G * S
+    return rows * (4 * 12 + 8) + 6 * 8 * rows + (5 * 12 + 8 + 10 * 8) * G * S
 
 
 def _bilinear(grid: PendulumGrid, cfg: PendulumConfig, points: np.ndarray, offset: int):
