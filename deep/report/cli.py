@@ -15,6 +15,7 @@ IQM tables, and a normalised column whose references the seeds do not tell apart
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from dataclasses import asdict
 from pathlib import Path
@@ -54,7 +55,7 @@ def build_report(run_dirs: list[Path], out: Path, n_boot: int = 2000, figures_to
     md += [f"> warning: {w}\n" for w in warnings]
     tex: list[str] = []
     summary: dict = {
-        "runs": [str(r.path) for r in runs],
+        "runs": [_relative(r.path, out) for r in runs],
         "raw": {},
         "normalized": {},
         "flagged": {},
@@ -98,11 +99,16 @@ def build_report(run_dirs: list[Path], out: Path, n_boot: int = 2000, figures_to
         md.append(to_markdown(table, caption, digits=0))
         tex.append(to_latex(table, caption, f"tab:raw_{metric}", digits=0))
     made = draw_figures(runs, out / "figures") if figures_too else []
-    summary["figures"] = [str(p) for p in made]
+    summary["figures"] = [_relative(p, out) for p in made]
     atomic_write_text(out / "tables.md", "\n".join(md))
     atomic_write_text(out / "tables.tex", "\n".join(tex))
     atomic_write_json(out / "summary.json", summary)
     return summary
+
+
+def _relative(path: Path, out: Path) -> str:
+    """``path`` relative to the report folder, so a report copied with its runs still names them."""
+    return os.path.relpath(Path(path).resolve(), Path(out).resolve())
 
 
 def draw_figures(runs: list, fig_dir: Path) -> list[Path]:

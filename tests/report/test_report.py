@@ -53,6 +53,11 @@ def test_report_renders_tables_and_figures(fixture_runs, tmp_path):
     assert iqm_tc["low"] <= iqm_tc["iqm"] <= iqm_tc["high"]
     assert json.loads((out / "summary.json").read_text())["normalized"]["tc_worst"]["TD3"]["Hopper-v5"]["mean"] == 0
     names = {p.rsplit("/", 1)[-1] for p in summary["figures"]}
+    # Paths relative to the report folder: a report copied together with its runs still names them.
+    assert all(p.startswith("figures/") for p in summary["figures"])
+    assert summary["runs"] and all(
+        not p.startswith("/") and (out / p / "config.json").is_file() for p in summary["runs"]
+    )
     for stem in (
         "training_curves",
         "fixed_adversaries",
