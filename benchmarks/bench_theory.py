@@ -13,6 +13,7 @@ the two runs of one round, back to back, in alternating order):
    and scaled to all S*A rows (target: >= 1000x).
 
 A JSON record (commit, machine, threads, every round's raw numbers) goes to ``benchmarks/results/bench_theory.json``.
+``--memory-only`` measures only [1]'s build peaks (record ``benchmarks/results/bench_theory_memory.json``).
 Run: ``python benchmarks/bench_theory.py`` (value iteration at gamma 0.999 and 81x81 states takes hours on two
 cores: pick configurations with ``--configs 41x11@0.99 41x11@0.999``); ``--small`` for a quick smoke run.
 """
@@ -21,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import multiprocessing
-import resource
 import time
 
 import numpy as np
@@ -74,16 +74,20 @@ def _config(text: str, n_torque: int) -> PendulumConfig:
         raise SystemExit(f"--configs entries look like 41x11@0.99, got {text!r}") from exc
 
 
-def _rss() -> int:
+def _status_bytes(field: str) -> int:
     with open("/proc/self/status") as fh:
-        return int(fh.read().split("VmRSS:")[1].split()[0]) * 1024
+        return int(fh.read().split(f"{field}:")[1].split()[0]) * 1024
 
 
 def _build_peak(cfg: PendulumConfig, out) -> None:
-    """In a fresh process: peak resident memory added by building the model, and the kernel's bytes."""
-    before = _rss()
+    """In a fresh process: peak resident memory added by building the model, and the kernel's bytes.
+
+    The peak is VmHWM, this process's own high-water mark. Not ``ru_maxrss``: Linux carries it across exec from
+    the parent that forked the child, so it read the parent's size (1.97x at 81x81 after the 41x21 model).
+    """
+    before = _status_bytes("VmRSS")
     mdp = make_pendulum(cfg)
-    out.put((resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 - before, mdp.kernel_nbytes()))
+    out.put((_status_bytes("VmHWM") - before, mdp.kernel_nbytes()))
 
 
 def build_memory(cfg: PendulumConfig) -> tuple[int, int]:
@@ -126,9 +130,15 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=15, help="backup timing repeats (default 15)")
     parser.add_argument("--solver-repeats", type=int, default=1, help="(VI, default solver) rounds (default 1)")
     parser.add_argument("--lp-sample", type=int, default=30, help="L1 rows solved by HiGHS (default 30)")
+    parser.add_argument(
+        "--memory-only", action="store_true", help="only the build's peak memory (record bench_theory_memory.json)"
+    )
     args = parser.parse_args()
     n_torque = 5 if args.small else 9
     configs = args.configs or (SMALL if args.small else CONFIGS)
+    if args.memory_only:
+        memory_record(args, configs, n_torque)
+        return
     rounds, targets, memory = {}, [], {}
     print(f"[1] pendulum, {n_torque} torques, TC L = 0.1, tol 1e-6: value iteration vs solve's default")
     print(
@@ -153,16 +163,7 @@ def main() -> None:
                 f"VI / default solver, pendulum {text}", measured=ratio, per_round=raw["ratio"], goal=10.0, op=">="
             )
         )
-        targets.append(
-            records.target(
-                f"build peak / kernel bytes, pendulum {text}",
-                measured=peak / kernel,
-                per_round=[peak / kernel],
-                goal=1.5,
-                op="<=",
-                fmt="ratio",
-            )
-        )
+        targets.append(_peak_target(text, peak, kernel))
     backups = backup_ratios(args, n_torque)
     rounds["backups"] = backups["rounds"]
     targets += backups["targets"]
@@ -174,6 +175,37 @@ def main() -> None:
         targets=targets,
         unit="seconds",
         extra={"memory": memory},
+    )
+
+
+def _peak_target(text: str, peak: int, kernel: int) -> dict:
+    return records.target(
+        f"build peak / kernel bytes, pendulum {text}",
+        measured=peak / kernel,
+        per_round=[peak / kernel],
+        goal=1.5,
+        op="<=",
+        fmt="ratio",
+    )
+
+
+def memory_record(args: argparse.Namespace, configs: list[str], n_torque: int) -> None:
+    """``--memory-only``: each configuration's build peak in a fresh process, as its own record."""
+    print(f"pendulum, {n_torque} torques: peak resident memory added by building the model, in a fresh process")
+    print(f"{'config':<14} {'build peak MiB':>14} {'kernel MiB':>10} {'peak / kernel':>13}")
+    memory, targets = {}, []
+    for text in configs:
+        peak, kernel = build_memory(_config(text, n_torque))
+        memory[text] = {"build_peak_bytes": peak, "kernel_bytes": kernel, "peak_over_kernel": peak / kernel}
+        targets.append(_peak_target(text, peak, kernel))
+        print(f"{text:<14} {peak / 2**20:>14.0f} {kernel / 2**20:>10.0f} {peak / kernel:>12.2f}x", flush=True)
+    records.write_record(
+        "bench_theory_memory",
+        args=vars(args),
+        threads={"numpy": 1},
+        rounds=memory,
+        targets=targets,
+        unit="bytes",
     )
 
 

@@ -136,3 +136,15 @@ def test_bench_theory_smoke(tmp_path):
     assert record["rounds"]["11x3@0.999"]["fast_method"] == "policy iteration"
     assert all(gap <= 2e-6 for c in ("11x3@0.99", "11x3@0.999") for gap in record["rounds"][c]["gap"])
     assert record["extra"]["memory"]["11x3@0.99"]["kernel_bytes"] > 0
+
+
+def test_bench_theory_memory_only_measures_the_childs_own_peak(tmp_path):
+    proc = run("bench_theory.py", "--memory-only", "--configs", "11x3@0.99", "21x5@0.99", records=tmp_path)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    record = read_record(tmp_path / "bench_theory_memory.json")
+    assert not (tmp_path / "bench_theory.json").exists()
+    names = [t["name"] for t in record["targets"]]
+    assert names == [f"build peak / kernel bytes, pendulum {c}" for c in ("11x3@0.99", "21x5@0.99")]
+    small = record["rounds"]["21x5@0.99"]
+    # The child's own high-water mark: a few kernels' worth (5 MiB each), not its parent's (pytest's) size.
+    assert 0 < small["build_peak_bytes"] < 10 * small["kernel_bytes"] < 2**26
