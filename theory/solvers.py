@@ -205,6 +205,31 @@ def lower_start(problem: Formulation) -> np.ndarray:
     return np.full(problem.shape, float(np.min(problem.mdp.reward)) / (1.0 - problem.gamma))
 
 
+def lower_solution(problem: Formulation, v0: np.ndarray) -> np.ndarray:
+    """``v0`` shifted down until it is a lower solution (``T v >= v``), to start the fast solvers' monotone phase.
+
+    Every operator here is translation-equivariant, ``T(v - c) = T v - gamma c`` for a constant ``c``, so
+    ``T(v0 - c) - (v0 - c) = T v0 - v0 + (1 - gamma) c >= 0`` for ``c = max(v0 - T v0)^+ / (1 - gamma)``. A good
+    guess (a coarser grid's solution, interpolated) stays a good start: the shift is a constant, which the
+    solvers' first candidates remove.
+
+    Parameters
+    ----------
+    problem : Formulation
+        The formulation.
+    v0 : ndarray
+        A guess of ``v*``, of the formulation's ``shape``.
+
+    Returns
+    -------
+    ndarray
+        ``v0 - c``.
+    """
+    v0 = np.asarray(v0, dtype=float).reshape(problem.shape)
+    tv0, _ = problem.backup(v0)
+    return v0 - max(float(np.max(v0 - tv0)), 0.0) / (1.0 - problem.gamma)
+
+
 def value_iteration(
     problem: Formulation,
     tol: float = 1e-6,

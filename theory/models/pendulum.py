@@ -231,6 +231,8 @@ def make_pendulum(config: PendulumConfig | None = None) -> ParametricMDP:
     cost = angle_normalize(th)[:, None] ** 2 + 0.1 * w[:, None] ** 2 + 0.001 * grid.torque[None, :] ** 2
     reward = 1.0 - cost / MAX_COST
     start = (np.abs(w) <= 1.0 + 1e-12).astype(float)
+    if not start.any():  # Pendulum-v1 starts at |thdot| <= 1
+        raise ValueError(f"n_thdot={cfg.n_thdot} puts no speed grid point in [-1, 1] for the start distribution")
     start /= start.sum()
     return ParametricMDP(
         space,

@@ -1,0 +1,43 @@
+"""Grid refinement: a lower solution from any guess, and a refined solve that meets the same tolerance."""
+
+import numpy as np
+import pytest
+from tcmdp.theory.formulations import TC
+from tcmdp.theory.models import PendulumConfig, make_pendulum, random_factor_mdp
+from tcmdp.theory.refine import solve_refined, upsample_value
+from tcmdp.theory.solvers import lower_solution, solve
+
+from tcmdp import Ball
+
+
+def test_lower_solution_is_below_its_backup_whatever_the_guess():
+    mdp = random_factor_mdp(np.random.default_rng(0), 6, 3, 2, 3, gamma=0.95)
+    problem = TC(mdp, Ball(0.5))
+    guess = np.random.default_rng(1).normal(scale=10.0, size=problem.shape)
+    v = lower_solution(problem, guess)
+    tv, _ = problem.backup(v)
+    assert np.all(tv >= v - 1e-9)
+    assert np.ptp(guess - v) < 1e-12  # a constant shift
+
+
+def test_refined_solve_meets_the_tolerance_of_a_direct_solve_in_fewer_backups():
+    config = PendulumConfig(21, 21, 5, 3, gamma=0.99)
+    direct = solve(TC(make_pendulum(config), Ball(0.5)), tol=1e-6)
+    mdp, refined = solve_refined(config, Ball(0.5), levels=1, tol=1e-6)
+    assert refined.converged and mdp.S == 21 * 21
+    assert np.abs(refined.v - direct.v).max() <= 2e-6
+    assert refined.backups < direct.backups
+
+
+def test_upsampling_keeps_a_value_that_is_bilinear_in_speed_and_refuses_another_psi_grid():
+    coarse, fine = make_pendulum(PendulumConfig(5, 5, 3, 3)), make_pendulum(PendulumConfig(9, 9, 3, 3))
+    speed = coarse.info["grid"].thdot
+    v = np.broadcast_to(np.tile(speed, 5), (coarse.G, coarse.S))  # v(theta, thdot) = thdot
+    up = upsample_value(coarse, v, fine)
+    np.testing.assert_allclose(up, np.broadcast_to(np.tile(fine.info["grid"].thdot, 9), up.shape), atol=1e-12)
+    with pytest.raises(ValueError, match="share their psi grid"):
+        upsample_value(coarse, v, make_pendulum(PendulumConfig(9, 9, 3, 5)))
+    with pytest.raises(ValueError, match="levels=2 needs at least 5 points per state axis at every level, got 3x3"):
+        solve_refined(PendulumConfig(9, 9, 3, 3), Ball(0.5), levels=2)
+    with pytest.raises(ValueError, match="n_thdot=6 puts no speed grid point in"):
+        make_pendulum(PendulumConfig(7, 6, 3, 3))
