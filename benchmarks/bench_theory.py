@@ -147,10 +147,10 @@ def main() -> None:
     )
     for text in configs:
         cfg = _config(text, n_torque)
-        peak, kernel = build_memory(cfg)
+        memory[text], peak_target = measure_build(text, cfg)
+        peak, kernel = memory[text]["build_peak_bytes"], memory[text]["kernel_bytes"]
         raw = solver_rounds(cfg, args.solver_repeats, 1e-6)
         rounds[text] = raw
-        memory[text] = {"build_peak_bytes": peak, "kernel_bytes": kernel, "peak_over_kernel": peak / kernel}
         ratio = float(np.median(raw["ratio"]))
         print(
             f"{text:<14} {np.median(raw['vi_s']):>8.1f} {int(np.median(raw['vi_backups'])):>10d} "
@@ -163,7 +163,7 @@ def main() -> None:
                 f"VI / default solver, pendulum {text}", measured=ratio, per_round=raw["ratio"], goal=10.0, op=">="
             )
         )
-        targets.append(_peak_target(text, peak, kernel))
+        targets.append(peak_target)
     backups = backup_ratios(args, n_torque)
     rounds["backups"] = backups["rounds"]
     targets += backups["targets"]
@@ -178,8 +178,11 @@ def main() -> None:
     )
 
 
-def _peak_target(text: str, peak: int, kernel: int) -> dict:
-    return records.target(
+def measure_build(text: str, cfg: PendulumConfig) -> tuple[dict, dict]:
+    """The build's peak memory in a fresh process: its record entry and its target (<= 1.5x the kernel)."""
+    peak, kernel = build_memory(cfg)
+    entry = {"build_peak_bytes": peak, "kernel_bytes": kernel, "peak_over_kernel": peak / kernel}
+    target = records.target(
         f"build peak / kernel bytes, pendulum {text}",
         measured=peak / kernel,
         per_round=[peak / kernel],
@@ -187,6 +190,7 @@ def _peak_target(text: str, peak: int, kernel: int) -> dict:
         op="<=",
         fmt="ratio",
     )
+    return entry, target
 
 
 def memory_record(args: argparse.Namespace, configs: list[str], n_torque: int) -> None:
@@ -195,9 +199,9 @@ def memory_record(args: argparse.Namespace, configs: list[str], n_torque: int) -
     print(f"{'config':<14} {'build peak MiB':>14} {'kernel MiB':>10} {'peak / kernel':>13}")
     memory, targets = {}, []
     for text in configs:
-        peak, kernel = build_memory(_config(text, n_torque))
-        memory[text] = {"build_peak_bytes": peak, "kernel_bytes": kernel, "peak_over_kernel": peak / kernel}
-        targets.append(_peak_target(text, peak, kernel))
+        memory[text], target = measure_build(text, _config(text, n_torque))
+        targets.append(target)
+        peak, kernel = memory[text]["build_peak_bytes"], memory[text]["kernel_bytes"]
         print(f"{text:<14} {peak / 2**20:>14.0f} {kernel / 2**20:>10.0f} {peak / kernel:>12.2f}x", flush=True)
     records.write_record(
         "bench_theory_memory",
