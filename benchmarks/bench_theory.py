@@ -5,7 +5,8 @@ Prints, each as a ratio against a baseline timed in the same process (the CPUs a
 the two runs of one round, back to back, in alternating order):
 
 1. for each size (41x41 states with an 11x11 psi grid, with 21x21 psi, and 81x81 states with 11x11 psi) and each
-   gamma in {0.99, 0.999}: seconds and backups of value iteration and of ``solve``'s default solver to tol 1e-6,
+   gamma in {0.99, 0.999}: seconds and backups of value iteration and of ``solve``'s default solver to tol 1e-6
+   (grid refinement: its seconds count the coarser grids' builds and solves, its backups the fine grid's),
    their ratio (target: >= 10x) and the largest difference of their values; the peak resident memory of building
    the kernel (in a fresh process) beside the kernel's own bytes (target: <= 1.5x at 81x81);
 2. one TC backup vs one nominal backup over all psi on the 41x41 model (target: <= 1.5x);
@@ -118,7 +119,17 @@ def solver_rounds(cfg: PendulumConfig, rounds: int, tol: float) -> dict[str, lis
         raw["ratio"].append(vi.seconds / fast.seconds)
         raw["gap"].append(float(np.abs(vi.v - fast.v).max()))
     raw["fast_method"] = "policy iteration" if fast.evaluations else "safeguarded MPI"
+    if fast.levels:
+        sizes = " -> ".join(f"{_states(level)}" for level in fast.levels)
+        raw["fast_method"] = f"grid refinement from {sizes} states, then {raw['fast_method']}"
+        raw["coarse_backups"] = [level.backups for level in fast.levels]
     return raw
+
+
+def _states(level) -> str:
+    """``"21x21"``: a coarser level's state grid, from its value's length (square pendulum grids)."""
+    n = round(np.sqrt(level.v.shape[-1]))
+    return f"{n}x{n}"
 
 
 def main() -> None:

@@ -1,27 +1,52 @@
-"""Solving a fine pendulum grid from a coarser one's answer (grid refinement, a cascadic multigrid).
+"""Coarser pendulum grids and the map of their values onto finer ones, for grid refinement (cascadic multigrid).
 
 The TC value of the discretised pendulum changes little from one state grid to a finer one, so the solution on
 ``n x n`` states, interpolated onto ``2n - 1`` (bilinear in angle and speed, periodic in angle, per psi), is a
-start close to the fine grid's ``v*``. Shifted down to a lower solution (:func:`tcmdp.theory.solvers.
-lower_solution`), it starts the safeguarded solvers' monotone phase, so their guarantee and stopping rule are
-those of a start from ``min r / (1 - gamma)``; only the number of backups changes. Measured (TC L = 0.1, 9
-torques, 11x11 psi, gamma 0.99, tol 1e-6, one thread): on 41x41 states MPI needs 45 backups from the 21x21
-answer against 169 from the lower start, on 81x81 states 24 backups from the 41x41 answer.
+start close to the fine grid's ``v*``. :func:`tcmdp.theory.solvers.solve_refined` shifts it down to a lower
+solution (:func:`tcmdp.theory.solvers.lower_solution`), which starts the safeguarded solvers' monotone phase: their
+guarantee and stopping rule are those of a start from ``min r / (1 - gamma)``, only the number of backups and
+sweeps changes. This module holds the geometry: which coarser problem to solve (:func:`coarser`) and how its
+answer reaches the finer grid (:func:`upsample_value`).
 """
 
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import Any
 
 import numpy as np
 from scipy.interpolate import RegularGridInterpolator
-from tcmdp.theory.formulations import TC
+from tcmdp.theory.formulations import TC, Formulation
 from tcmdp.theory.mdp import ParametricMDP
-from tcmdp.theory.models.pendulum import PendulumConfig, make_pendulum
-from tcmdp.theory.solvers import SolveResult, lower_solution, solve
+from tcmdp.theory.models.pendulum import make_pendulum
 
-from tcmdp import Ball
+MIN_POINTS = 11  # the coarsest grid per state axis: 11x11 states already resolve the swing-up's value to ~1e-1
+
+
+def coarser(problem: Formulation) -> TC | None:
+    """The same TC problem on the pendulum with ``(n - 1) // 2 + 1`` points per state axis, or None.
+
+    Refinement applies to the optimal TC operator (``policy=None``, either timing) on a model of
+    :func:`tcmdp.theory.models.make_pendulum` whose coarser grid keeps at least ``MIN_POINTS`` points per axis;
+    the torques, the psi grid (hence nature's neighbourhood) and gamma stay. Other formulations and models give None:
+    their values have no grid geometry to interpolate on, or (a fixed policy) one that does not carry over.
+
+    Parameters
+    ----------
+    problem : Formulation
+        The problem to refine.
+
+    Returns
+    -------
+    TC or None
+        The coarser problem.
+    """
+    if not isinstance(problem, TC) or problem.policy is not None or problem.mdp.info.get("model") != "pendulum":
+        return None
+    config = problem.mdp.info["config"]
+    a, b = ((int(n) - 1) // 2 + 1 for n in (config.n_theta, config.n_thdot))
+    if min(a, b) < MIN_POINTS:
+        return None
+    return TC(make_pendulum(replace(config, n_theta=a, n_thdot=b)), problem.nbhd, problem.timing)
 
 
 def upsample_value(coarse: ParametricMDP, v: np.ndarray, fine: ParametricMDP) -> np.ndarray:
@@ -49,46 +74,3 @@ def upsample_value(coarse: ParametricMDP, v: np.ndarray, fine: ParametricMDP) ->
     th, w = np.meshgrid(gf.theta, gf.thdot, indexing="ij")
     points = np.stack([th.ravel(), w.ravel()], axis=1)
     return np.stack([RegularGridInterpolator((theta, gc.thdot), np.concatenate([vg, vg[:1]]))(points) for vg in v])
-
-
-def solve_refined(
-    config: PendulumConfig, ball: Ball, levels: int = 2, tol: float = 1e-6, **kwargs: Any
-) -> tuple[ParametricMDP, SolveResult]:
-    """The TC pendulum of ``config`` solved from a cascade of coarser state grids.
-
-    Grid ``k`` has ``(n - 1) / 2^k + 1`` points per state axis (``n`` that of ``config``; the same torques, psi grid
-    and gamma). The coarsest is solved from the lower start, each finer one from the coarser answer
-    (:func:`upsample_value`) shifted to a lower solution; every solve meets ``tol``.
-
-    Parameters
-    ----------
-    config : PendulumConfig
-        The fine grid.
-    ball : Ball
-        Nature's one-step reach.
-    levels : int
-        Coarser grids below ``config`` (0: a plain solve).
-    tol : float
-        Guaranteed sup-norm error of the fine value.
-    **kwargs
-        Passed to :func:`tcmdp.theory.solvers.solve`.
-
-    Returns
-    -------
-    tuple
-        ``(mdp, result)``: the fine model and its solve (``result.seconds`` counts the fine solve only).
-    """
-    sizes = [(int(config.n_theta), int(config.n_thdot))]
-    for _ in range(levels):
-        a, b = ((n - 1) // 2 + 1 for n in sizes[-1])
-        if a < 5 or b < 5:
-            raise ValueError(f"levels={levels} needs at least 5 points per state axis at every level, got {a}x{b}")
-        sizes.append((a, b))
-    previous = v = result = mdp = None
-    for a, b in reversed(sizes):
-        mdp = make_pendulum(replace(config, n_theta=a, n_thdot=b))
-        problem = TC(mdp, ball)
-        v0 = None if previous is None else lower_solution(problem, upsample_value(previous, v, mdp))
-        result = solve(problem, tol=tol, v0=v0, **kwargs)
-        previous, v = mdp, result.v
-    return mdp, result

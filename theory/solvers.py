@@ -12,7 +12,7 @@ this is the rule ``||v_{k+1} - v_k|| <= tol (1 - gamma) / gamma`` of value itera
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -21,6 +21,7 @@ import scipy.sparse.linalg as spla
 from tcmdp.theory.formulations import Formulation
 from tcmdp.theory.mdp import ParametricMDP
 from tcmdp.theory.operators import as_policy
+from tcmdp.theory.refine import coarser, upsample_value
 from tqdm.auto import tqdm
 
 
@@ -79,6 +80,8 @@ class SolveResult:
         BiCGSTAB iterations of those solves (policy iteration on large models).
     factorisations : int
         Chain solves done by a sparse LU instead (small models, or where BiCGSTAB stalled).
+    levels : list of SolveResult
+        The coarser grids' solves, coarsest first (:func:`solve_refined` only).
     """
 
     v: np.ndarray
@@ -93,6 +96,7 @@ class SolveResult:
     evaluations: int = 0
     krylov_iterations: int = 0
     factorisations: int = 0
+    levels: list[SolveResult] = field(default_factory=list)
 
 
 def _sup(x: np.ndarray) -> float:
@@ -558,11 +562,16 @@ SOLVERS = {"vi": value_iteration, "mpi": safeguarded_mpi, "pi": policy_iteration
 
 
 AUTO_PI_GAMMA = 0.995  # solve's "auto" uses policy iteration from this discount on, on chains an LU solves (see solve)
+AUTO_PI_MAX_G = 25  # ... and psi grids this small: nature's moves couple the psi layers, which fills the LU in
 
 
 def auto_method(problem: Formulation) -> str:
-    """The solver ``solve(method="auto")`` uses: ``"pi"`` at ``gamma >= AUTO_PI_GAMMA`` on an LU-sized chain, else
-    ``"mpi"``.
+    """The solver ``solve(method="auto")`` uses on one grid: ``"pi"`` at ``gamma >= AUTO_PI_GAMMA`` on an LU-sized
+    chain over at most ``AUTO_PI_MAX_G`` psi points, else ``"mpi"``.
+
+    The psi bound is measured: at gamma 0.999 on 21x21x9 states with 5x5 psi (11,025 unknowns) policy iteration
+    takes 0.51 s against MPI's 4.0 s, while on 11x11x9 states with 11x11 psi (14,641 unknowns) its 37 LUs take
+    66 s against MPI's 5.8 s (nature's moves couple the 121 psi layers and the factors fill in).
 
     Parameters
     ----------
@@ -574,22 +583,106 @@ def auto_method(problem: Formulation) -> str:
     str
         A key of ``SOLVERS``.
     """
-    small = int(np.prod(problem.shape)) < PIConfig.direct_below
+    small = int(np.prod(problem.shape)) < PIConfig.direct_below and problem.mdp.G <= AUTO_PI_MAX_G
     return "pi" if problem.gamma >= AUTO_PI_GAMMA and small else "mpi"
+
+
+def refined_mpi_config(gamma: float) -> MPIConfig:
+    """MPI's settings from a refined start: 32 first sweeps, at most ``max(128, 2.56 / (1 - gamma))``.
+
+    Near ``v*`` the decisions hardly change, so candidates may sweep far from the first outer iteration (the
+    default's 4 sweeps waste outer iterations), and the sweeps a solve needs grow like ``1 / (1 - gamma)``. Measured
+    on the 41x41x9 pendulum with 11x11 psi from the 21x21 answer (TC L = 0.1, tol 1e-6): at gamma 0.99, 32 first
+    sweeps and a cap of 256 took 27 backups (5.6 s) against 45 (7.1 s) with the default 4 and 128; at gamma 0.999
+    a cap of 2048 took 77 backups (54 s) against 268 (65 s) with 128, for about the same 22,000 sweeps.
+
+    Parameters
+    ----------
+    gamma : float
+        Discount factor.
+
+    Returns
+    -------
+    MPIConfig
+        The settings.
+    """
+    return MPIConfig(start_inner=32, max_inner=max(128, round(2.56 / (1.0 - gamma))))
+
+
+COARSE_TOL = 1e-3  # the coarser grids' tolerance in solve_refined: their values differ from the fine one by more
+
+
+def solve_refined(
+    problem: Formulation, tol: float = 1e-6, coarse_tol: float = COARSE_TOL, progress: bool = False, **kwargs: Any
+) -> SolveResult:
+    """Solve ``problem`` from the answers of a cascade of coarser state grids (grid refinement).
+
+    The chain ``problem, coarser(problem), coarser(coarser(problem)), ...`` (:func:`tcmdp.theory.refine.coarser`,
+    each grid with about half the points per axis) is solved coarsest first, each level to ``max(tol,
+    coarse_tol)`` and the fine one to ``tol``, by :func:`auto_method`'s solver. Each finer level starts from the
+    coarser answer interpolated onto its grid (:func:`tcmdp.theory.refine.upsample_value`) and shifted down to a
+    lower solution (:func:`lower_solution`), so its solve keeps the guarantee ``||v - v*||_inf <= tol`` of a start
+    from :func:`lower_start`, and its monotone phase. What changes is the work: a start within the grids'
+    discretisation difference of ``v*`` (about 1e-2 on the pendulum) instead of ``O(1 / (1 - gamma))``.
+    Measured on the 41x41x9 pendulum with 11x11 psi (TC L = 0.1, gamma 0.99, tol 1e-6, one thread): the fine
+    solve takes 32 backups from the refined start against 169 from the lower start (benchmarks/bench_theory.py
+    measures the whole cascade against value iteration). A problem without a coarser grid is solved directly.
+
+    Parameters
+    ----------
+    problem : Formulation
+        The fine problem.
+    tol : float
+        Guaranteed sup-norm error of the fine value.
+    coarse_tol : float
+        Tolerance of the coarser levels (only their speed depends on it).
+    progress : bool
+        Show a tqdm bar for the fine solve.
+    **kwargs
+        Passed to every level's solver.
+
+    Returns
+    -------
+    SolveResult
+        The fine solve's answer; ``seconds`` counts the whole cascade, coarse models' builds included, and
+        ``levels`` lists the coarser solves.
+    """
+    start = time.perf_counter()
+    chain = [problem]
+    while (c := coarser(chain[-1])) is not None:
+        chain.append(c)
+    results: list[SolveResult] = []
+    for k in range(len(chain) - 1, -1, -1):
+        level, options = chain[k], dict(kwargs)
+        if k == len(chain) - 1:
+            v0 = None
+        else:
+            v0 = lower_solution(level, upsample_value(chain[k + 1].mdp, results[-1].v, level.mdp))
+        method = auto_method(level)
+        if method == "mpi" and v0 is not None:
+            options.setdefault("config", refined_mpi_config(level.gamma))
+        options["progress"] = progress and k == 0
+        results.append(SOLVERS[method](level, tol=tol if k == 0 else max(tol, coarse_tol), v0=v0, **options))
+    result = results[-1]
+    result.seconds = time.perf_counter() - start
+    result.levels = results[:-1]
+    return result
 
 
 def solve(problem: Formulation, tol: float = 1e-6, method: str = "auto", **kwargs: Any) -> SolveResult:
     """Solve a formulation with the solver ``method`` of ``SOLVERS``, or the faster one for it (``"auto"``).
 
-    ``"auto"`` (:func:`auto_method`) picks :func:`policy_iteration` when ``gamma >= AUTO_PI_GAMMA`` and the chain
-    has fewer unknowns than ``PIConfig.direct_below`` (each evaluation is then a sparse LU), and
-    :func:`safeguarded_mpi` otherwise.
-    An LU's cost does not depend on gamma, while the sweeps and backups of the other two grow like
+    ``"auto"`` solves the optimal TC operator on a pendulum of at least 21x21 states by grid refinement
+    (:func:`solve_refined`: coarser grids first, each answer the next one's start), unless a start ``v0`` is
+    given; every grid, and every other problem, gets :func:`auto_method`'s solver: :func:`policy_iteration` when
+    ``gamma >= AUTO_PI_GAMMA`` on a small chain (each evaluation is then a sparse LU), :func:`safeguarded_mpi`
+    otherwise. An LU's cost does not depend on gamma, while the sweeps and backups of the other two grow like
     ``1 / (1 - gamma)``; on large chains the LU fills in and BiCGSTAB's iterations grow with ``1 / (1 - gamma)``
     too. Measured on the pendulum (9 torques, TC L = 0.1, tol 1e-6, one thread): on 21x21 states with 5x5 psi
     at gamma 0.999 policy iteration is 7-8x faster than MPI, at gamma 0.99 MPI is 1.4x faster; on 41x41 states
-    with 11x11 psi (203,401 unknowns) MPI takes 17.5 s at gamma 0.99 and 129 s at 0.999, policy iteration with
-    BiCGSTAB 66 s and more than 5 minutes (benchmarks/bench_theory.py measures the default against VI).
+    with 11x11 psi (203,401 unknowns) MPI from the lower start takes 17.5 s at gamma 0.99 and 129 s at 0.999,
+    policy iteration with BiCGSTAB 66 s and more than 5 minutes. ``benchmarks/bench_theory.py`` measures the
+    default against value iteration.
 
     Parameters
     ----------
@@ -609,6 +702,8 @@ def solve(problem: Formulation, tol: float = 1e-6, method: str = "auto", **kwarg
         The solver's answer.
     """
     if method == "auto":
+        if kwargs.get("v0") is None and coarser(problem) is not None:
+            return solve_refined(problem, tol=tol, **kwargs)
         method = auto_method(problem)
     if method not in SOLVERS:
         raise ValueError(f"method must be 'auto' or one of {sorted(SOLVERS)}, got {method!r}")

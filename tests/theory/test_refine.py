@@ -2,10 +2,10 @@
 
 import numpy as np
 import pytest
-from tcmdp.theory.formulations import TC
+from tcmdp.theory.formulations import TC, PsiRect
 from tcmdp.theory.models import PendulumConfig, make_pendulum, random_factor_mdp
-from tcmdp.theory.refine import solve_refined, upsample_value
-from tcmdp.theory.solvers import lower_solution, solve
+from tcmdp.theory.refine import coarser, upsample_value
+from tcmdp.theory.solvers import lower_solution, safeguarded_mpi, solve
 
 from tcmdp import Ball
 
@@ -20,13 +20,28 @@ def test_lower_solution_is_below_its_backup_whatever_the_guess():
     assert np.ptp(guess - v) < 1e-12  # a constant shift
 
 
-def test_refined_solve_meets_the_tolerance_of_a_direct_solve_in_fewer_backups():
-    config = PendulumConfig(21, 21, 5, 3, gamma=0.99)
-    direct = solve(TC(make_pendulum(config), Ball(0.5)), tol=1e-6)
-    mdp, refined = solve_refined(config, Ball(0.5), levels=1, tol=1e-6)
-    assert refined.converged and mdp.S == 21 * 21
+def test_solve_refines_a_pendulum_and_meets_the_tolerance_of_a_direct_solve_in_fewer_backups():
+    problem = TC(make_pendulum(PendulumConfig(21, 21, 5, 3, gamma=0.99)), Ball(0.5))
+    direct = safeguarded_mpi(problem, tol=1e-6)
+    refined = solve(problem, tol=1e-6)
+    assert refined.converged and refined.error_bound <= 1e-6
+    assert [level.v.shape for level in refined.levels] == [(9, 11 * 11)]
     assert np.abs(refined.v - direct.v).max() <= 2e-6
     assert refined.backups < direct.backups
+    assert solve(problem, tol=1e-6, v0=direct.v).levels == []  # a start of the caller's: no cascade
+
+
+def test_coarser_halves_the_pendulum_grid_down_to_eleven_points_and_only_for_the_optimal_tc_operator():
+    mdp = make_pendulum(PendulumConfig(41, 21, 3, 3, gamma=0.9))
+    problem = TC(mdp, Ball(0.5), timing="s")
+    coarse = coarser(problem)
+    assert coarse.mdp.info["config"] == PendulumConfig(21, 11, 3, 3, gamma=0.9)
+    assert coarse.nbhd is problem.nbhd and coarse.timing == "s"
+    assert coarser(coarse) is None  # 11 speeds would become 6
+    assert coarser(PsiRect(mdp)) is None
+    assert coarser(TC(mdp, Ball(0.5), policy=np.zeros(mdp.S, dtype=int))) is None
+    factor = random_factor_mdp(np.random.default_rng(0), 6, 3, 2, 3, gamma=0.9)
+    assert coarser(TC(factor, Ball(0.5))) is None
 
 
 def test_upsampling_keeps_a_value_that_is_bilinear_in_speed_and_refuses_another_psi_grid():
@@ -37,7 +52,5 @@ def test_upsampling_keeps_a_value_that_is_bilinear_in_speed_and_refuses_another_
     np.testing.assert_allclose(up, np.broadcast_to(np.tile(fine.info["grid"].thdot, 9), up.shape), atol=1e-12)
     with pytest.raises(ValueError, match="share their psi grid"):
         upsample_value(coarse, v, make_pendulum(PendulumConfig(9, 9, 3, 5)))
-    with pytest.raises(ValueError, match="levels=2 needs at least 5 points per state axis at every level, got 3x3"):
-        solve_refined(PendulumConfig(9, 9, 3, 3), Ball(0.5), levels=2)
     with pytest.raises(ValueError, match="n_thdot=6 puts no speed grid point in"):
         make_pendulum(PendulumConfig(7, 6, 3, 3))
