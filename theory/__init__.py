@@ -17,8 +17,9 @@ Public API:
   :func:`l1_worst`, :func:`kl_worst`, :func:`matrix_game` and :class:`PsiNeighbourhood` (the min-filter);
 - formulations for the solvers: :class:`PerPsi` (nominal at every psi; "static" is its min over psi),
   :class:`PsiRect`, :class:`TC`, :class:`SaRect`, and :func:`covering_l1_radius`;
-- solvers: :func:`value_iteration`, :func:`policy_iteration` (robust policy iteration, the default of
-  :func:`solve`), :func:`safeguarded_mpi`, :func:`evaluate_policy` (exact, per psi), :func:`evaluate_chain`;
+- solvers: :func:`solve` (grid refinement on the pendulum, :func:`solve_refined`, then per grid
+  :func:`safeguarded_mpi` or, on small chains at gamma >= 0.995, :func:`policy_iteration`), :func:`value_iteration`,
+  :func:`evaluate_policy` (exact, per psi), :func:`evaluate_chain`;
 - worst-case values of the paper's agents (:mod:`tcmdp.theory.worst_case`): :func:`worst_case_oracle`,
   :func:`worst_case_vanilla`, :func:`worst_case_stacked`, :func:`start_value`;
 - policy search (:mod:`tcmdp.theory.policy_search`): :func:`best_vanilla_policy`, :func:`best_stacked_policy`;
@@ -65,6 +66,7 @@ from tcmdp.theory.solvers import (
     policy_iteration,
     safeguarded_mpi,
     solve,
+    solve_refined,
     value_iteration,
 )
 from tcmdp.theory.worst_case import StackedValue, start_value, worst_case_oracle, worst_case_stacked, worst_case_vanilla
@@ -111,6 +113,7 @@ __all__ = [
     "sa_rect",
     "safeguarded_mpi",
     "solve",
+    "solve_refined",
     "start_value",
     "tabular_policy",
     "tc",

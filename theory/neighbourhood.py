@@ -197,10 +197,16 @@ class PsiNeighbourhood:
             G, S, A = w.shape
             flat = np.ascontiguousarray(w.transpose(0, 2, 1)).ravel()
             base = action * S + np.arange(S)[None, :]
-        for idx in self.shifted:
-            cand = w[idx] if action is None else flat.take(idx[:, None] * (A * S) + base)
-            hit = (best < 0) & (cand <= target)
-            best[hit] = np.broadcast_to(idx.reshape((-1,) + (1,) * (target.ndim - 1)), target.shape)[hit]
+            where, cand, hit = np.empty_like(base), np.empty(target.shape), np.empty(target.shape, dtype=bool)
+        # Last offset first, each hit overwriting: the first offset attaining the min wins, with no mask of the found.
+        for idx in self.shifted[::-1]:
+            if action is None:
+                hit = w[idx] <= target
+            else:
+                np.add(base, (idx * (A * S))[:, None], out=where)
+                # mode="clip" (the indices are in range): "raise" with out= buffers the gather, at twice the time
+                np.less_equal(flat.take(where, out=cand, mode="clip"), target, out=hit)
+            np.copyto(best, idx.reshape((-1,) + (1,) * (target.ndim - 1)), where=hit)
         return best
 
 

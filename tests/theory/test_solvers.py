@@ -12,6 +12,7 @@ from tcmdp.theory.formulations import TC, PerPsi, PsiRect, SaRect
 from tcmdp.theory.models import PendulumConfig, make_pendulum, random_factor_mdp
 from tcmdp.theory.solvers import (
     ChainSolver,
+    MPIConfig,
     PIConfig,
     auto_method,
     iteration_cap,
@@ -75,6 +76,10 @@ def test_solve_picks_policy_iteration_at_a_high_discount_and_mpi_below():
     big = make_pendulum(PendulumConfig(21, 21, 3, 7, gamma=0.999))
     assert big.G * big.S >= PIConfig.direct_below
     assert auto_method(TC(big, Ball(0.5))) == "mpi" and auto_method(TC(high, Ball(0.5))) == "pi"
+    # A small chain over many psi points too: nature's moves couple the psi layers and its LU fills in.
+    many_psi = make_pendulum(PendulumConfig(11, 11, 3, 11, gamma=0.999))
+    assert many_psi.G * many_psi.S < PIConfig.direct_below and many_psi.G > 25
+    assert auto_method(TC(many_psi, Ball(0.1))) == "mpi"
 
 
 def test_a_tolerance_below_what_float64_certifies_is_refused_with_the_reason():
@@ -152,6 +157,25 @@ def test_chain_solver_falls_back_to_a_sparse_lu_when_bicgstab_falls_short():
     x = chain.solve(r, P, np.zeros(3000), atol=1e-12)
     assert chain.work["factorisations"] == 1
     assert _sup(chain.matrix(P) @ x - r) <= 1e-10
+
+
+def test_chain_solver_without_its_fallback_returns_bicgstabs_last_iterate():
+    r, P = _random_chain(3000, seed=1)
+    chain = ChainSolver(0.99, 3000, direct_below=0, max_iter=3, max_rounds=1, direct_fallback=False)
+    x = chain.solve(r, P, np.zeros(3000), atol=1e-12)
+    assert chain.work["factorisations"] == 0 and chain.work["krylov_iterations"] == 3
+    assert np.all(np.isfinite(x)) and _sup(chain.matrix(P) @ x - r) < _sup(r)
+
+
+def test_mpi_solves_the_settled_chain_by_krylov_and_keeps_its_tolerance():
+    problem = TC(make_pendulum(PendulumConfig(15, 15, 5, 3, gamma=0.99)), Ball(0.5))
+    exact = value_iteration(problem, tol=1e-9).v
+    tail = safeguarded_mpi(problem, tol=1e-6)
+    sweeps_only = safeguarded_mpi(problem, tol=1e-6, config=MPIConfig(krylov_after=None))
+    assert tail.krylov_iterations > 0 and tail.evaluations > 0 and sweeps_only.krylov_iterations == 0
+    assert tail.inner_sweeps < sweeps_only.inner_sweeps
+    for res in (tail, sweeps_only):
+        assert res.converged and _sup(res.v - exact) <= 1e-6
 
 
 def test_policy_iteration_with_krylov_evaluations_meets_its_tolerance():
