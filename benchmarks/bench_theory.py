@@ -32,6 +32,7 @@ from scipy.optimize import linprog
 from tcmdp.theory import TC, PendulumConfig, SaRect, make_pendulum, solve, value_iteration
 from tcmdp.theory.inner import PaddedRows, l1_worst
 from tcmdp.theory.operators import bellman, tc
+from tcmdp.theory.solvers import auto_method
 
 from tcmdp import Ball
 
@@ -118,7 +119,7 @@ def solver_rounds(cfg: PendulumConfig, rounds: int, tol: float) -> dict[str, lis
         raw["fast_backups"].append(fast.backups)
         raw["ratio"].append(vi.seconds / fast.seconds)
         raw["gap"].append(float(np.abs(vi.v - fast.v).max()))
-    raw["fast_method"] = "policy iteration" if fast.evaluations else "safeguarded MPI"
+    raw["fast_method"] = {"pi": "policy iteration", "mpi": "safeguarded MPI"}[auto_method(problem)]
     if fast.levels:
         sizes = " -> ".join(f"{_states(level)}" for level in fast.levels)
         raw["fast_method"] = f"grid refinement from {sizes} states, then {raw['fast_method']}"
