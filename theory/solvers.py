@@ -590,7 +590,7 @@ AUTO_PI_GAMMA = 0.995  # solve's "auto" uses policy iteration from this discount
 AUTO_PI_MAX_G = 25  # ... and psi grids this small: nature's moves couple the psi layers, which fills the LU in
 
 
-def auto_method(problem: Formulation) -> str:
+def auto_method(problem: Formulation, config: object = None) -> str:
     """The solver ``solve(method="auto")`` uses on one grid: ``"pi"`` at ``gamma >= AUTO_PI_GAMMA`` on an LU-sized
     chain over at most ``AUTO_PI_MAX_G`` psi points, else ``"mpi"``.
 
@@ -602,13 +602,17 @@ def auto_method(problem: Formulation) -> str:
     ----------
     problem : Formulation
         The robust formulation.
+    config : PIConfig or MPIConfig, optional
+        The ``config=`` given to :func:`solve`: a :class:`PIConfig`'s ``direct_below`` sets what an LU-sized
+        chain is (default ``PIConfig.direct_below``).
 
     Returns
     -------
     str
         A key of ``SOLVERS``.
     """
-    small = int(np.prod(problem.shape)) < PIConfig.direct_below and problem.mdp.G <= AUTO_PI_MAX_G
+    direct_below = config.direct_below if isinstance(config, PIConfig) else PIConfig.direct_below
+    small = int(np.prod(problem.shape)) < direct_below and problem.mdp.G <= AUTO_PI_MAX_G
     return "pi" if problem.gamma >= AUTO_PI_GAMMA and small else "mpi"
 
 
@@ -693,7 +697,7 @@ def solve_refined(
         else:
             v0 = lower_solution(level, upsample_value(chain[k + 1].mdp, results[-1].v, level.mdp))
             chain[k + 1] = None  # free the coarser model before the finer solve (the fine one's memory governs)
-        method = auto_method(level)
+        method = auto_method(level, kwargs.get("config"))
         if method == "mpi" and v0 is not None:
             options.setdefault("config", refined_mpi_config(level.gamma))
         options["progress"] = progress and k == 0
@@ -739,7 +743,7 @@ def solve(problem: Formulation, tol: float = 1e-6, method: str = "auto", **kwarg
     if method == "auto":
         if kwargs.get("v0") is None and coarser(problem) is not None:
             return solve_refined(problem, tol=tol, **kwargs)
-        method = auto_method(problem)
+        method = auto_method(problem, kwargs.get("config"))
     if method not in SOLVERS:
         raise ValueError(f"method must be 'auto' or one of {sorted(SOLVERS)}, got {method!r}")
     return SOLVERS[method](problem, tol=tol, **kwargs)

@@ -80,6 +80,11 @@ def test_solve_picks_policy_iteration_at_a_high_discount_and_mpi_below():
     many_psi = make_pendulum(PendulumConfig(11, 11, 3, 11, gamma=0.999))
     assert many_psi.G * many_psi.S < PIConfig.direct_below and many_psi.G > 25
     assert auto_method(TC(many_psi, Ball(0.1))) == "mpi"
+    # A config given to solve sets what an LU-sized chain is.
+    assert auto_method(TC(high, Ball(0.5)), PIConfig(direct_below=2)) == "mpi"
+    wide = make_pendulum(PendulumConfig(31, 31, 3, 5, gamma=0.999))  # 25 psi points, 24,025 unknowns
+    assert auto_method(TC(wide, Ball(0.5))) == "mpi"
+    assert auto_method(TC(wide, Ball(0.5)), PIConfig(direct_below=10**6)) == "pi"
 
 
 def test_a_tolerance_below_what_float64_certifies_is_refused_with_the_reason():
