@@ -18,7 +18,6 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-from scipy.linalg import blas
 from tcmdp.theory.formulations import Formulation
 from tcmdp.theory.mdp import ParametricMDP
 from tcmdp.theory.operators import as_policy
@@ -753,8 +752,8 @@ def solve(problem: Formulation, tol: float = 1e-6, method: str = "auto", **kwarg
 class ChainSolver:
     """Solves ``(I - gamma P) x = r`` for a sequence of chains that change little from one to the next.
 
-    Each solve runs BiCGSTAB (:func:`bicgstab_sup`) from the caller's start, typically the last solution, until the
-    sup-norm residual ``||(I - gamma P) x - r||_inf`` is at most ``atol``: a residual of the frozen chain is exactly
+    Each solve runs BiCGSTAB (scipy) from the caller's start, typically the last solution, until the sup-norm
+    residual ``||(I - gamma P) x - r||_inf`` is at most ``atol``: a residual of the frozen chain is exactly
     ``||T^d x - x||``, the quantity the robust solvers test, so nothing more exact is needed. A Krylov step costs
     two mat-vecs with the chain's G*S rows (about a sixth of a TC backup at 41x41x9 with 11x11 psi), where a
     sparse LU of the same chain fills in to about 100x its non-zeros (measured: 21.7M for 0.8M, two minutes).
@@ -772,7 +771,7 @@ class ChainSolver:
     max_iter : int
         BiCGSTAB iterations per attempt; after ``max_rounds`` attempts short of ``atol`` the LU is used.
     max_rounds : int
-        Attempts of ``max_iter`` steps; a BiCGSTAB breakdown restarts from the last iterate.
+        Attempts, each with a 10x smaller 2-norm target (scipy's stopping test is in the 2-norm).
     direct_fallback : bool
         Solve by a sparse LU where BiCGSTAB falls short; else return BiCGSTAB's last finite iterate (or ``x0``),
         for callers that test the answer themselves.
@@ -833,76 +832,29 @@ class ChainSolver:
         self.work["evaluations"] += 1
         if self.n >= self.direct_below:
             x = np.array(x0, dtype=float).ravel()
-            for _ in range(self.max_rounds):  # a breakdown restarts from the last iterate
-                x, steps, done = bicgstab_sup(M, r, x, atol, self.max_iter)
-                self.work["krylov_iterations"] += steps
-                if done:
+            target = atol * np.sqrt(self.n)  # ||.||_2 <= sqrt(n) ||.||_inf: a first try, checked in the sup norm
+            steps = [0]
+
+            def count(_):
+                steps[0] += 1
+
+            best = x
+            for _ in range(self.max_rounds):
+                if _sup(r - M @ x) <= atol:
+                    self.work["krylov_iterations"] += steps[0]
                     return x
-                if not np.all(np.isfinite(x)):
+                x, _info = spla.bicgstab(M, r, x0=x, rtol=0.0, atol=target, maxiter=self.max_iter, callback=count)
+                if not np.all(np.isfinite(x)):  # a breakdown: the LU below
                     break
+                best = x
+                target /= 10.0
+            self.work["krylov_iterations"] += steps[0]
+            if np.all(np.isfinite(x)) and _sup(r - M @ x) <= atol:
+                return x
             if not self.direct_fallback:
-                return x if np.all(np.isfinite(x)) else np.array(x0, dtype=float).ravel()
+                return best
         self.work["factorisations"] += 1
         return spla.spsolve(M.tocsc(), r)
-
-
-def bicgstab_sup(
-    M: sp.csr_matrix, b: np.ndarray, x: np.ndarray, atol: float, max_iter: int
-) -> tuple[np.ndarray, int, bool]:
-    """BiCGSTAB (van der Vorst 1992) stopped on the sup-norm residual ``||b - M x||_inf <= atol``.
-
-    The textbook recurrences (``rho = <r0, r>``, ``p = r + beta (p - omega v)``, ``s = r - alpha v``,
-    ``omega = <t, s> / <t, t>``, ``x += alpha p + omega s``, ``r = s - omega t``), with the vectors updated in place
-    by BLAS and the sup norm tested after each half step (``idamax``). scipy's ``bicgstab`` stops on the 2-norm
-    and allocates a temporary per vector operation: on the 41x41x9 x 11x11 pendulum's frozen chain it took 21
-    steps (to a 2-norm bound that implies the sup-norm one) at 11.5 ms each, this one 11 steps at 8 ms.
-
-    Parameters
-    ----------
-    M : scipy.sparse.csr_matrix, shape ``(n, n)``
-        The system's matrix.
-    b : ndarray, shape ``(n,)``
-        The right-hand side.
-    x : ndarray, shape ``(n,)``
-        The start, a float64 array updated in place.
-    atol : float
-        Sup-norm residual at which to stop.
-    max_iter : int
-        Most steps.
-
-    Returns
-    -------
-    tuple
-        ``(x, steps, done)``: ``done`` is False after ``max_iter`` steps or a breakdown (``<r0, r> = 0`` or
-        ``omega = 0``).
-    """
-    r = b - M @ x
-    if abs(r[blas.idamax(r)]) <= atol:
-        return x, 0, True
-    r0, p, v = r.copy(), np.zeros_like(r), np.zeros_like(r)
-    rho = alpha = omega = 1.0
-    for k in range(1, max_iter + 1):
-        rho_new = float(blas.ddot(r0, r))
-        if rho_new == 0.0 or omega == 0.0:
-            return x, k - 1, False
-        p = blas.daxpy(v, p, a=-omega)
-        p = blas.dscal((rho_new / rho) * (alpha / omega), p)
-        p = blas.daxpy(r, p)
-        v = M @ p
-        alpha = rho_new / float(blas.ddot(r0, v))
-        r = blas.daxpy(v, r, a=-alpha)  # r is now s
-        x = blas.daxpy(p, x, a=alpha)
-        if abs(r[blas.idamax(r)]) <= atol:
-            return x, k, True
-        t = M @ r
-        tt = float(blas.ddot(t, t))
-        omega = float(blas.ddot(t, r)) / tt if tt > 0.0 else 0.0
-        x = blas.daxpy(r, x, a=omega)
-        r = blas.daxpy(t, r, a=-omega)
-        if abs(r[blas.idamax(r)]) <= atol:
-            return x, k, True
-        rho = rho_new
-    return x, max_iter, False
 
 
 def evaluate_chain(r_d: np.ndarray, P_d: sp.spmatrix, gamma: float, n: int | None = None) -> np.ndarray:
