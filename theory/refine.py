@@ -1,12 +1,13 @@
 """Coarser pendulum grids and the map of their values onto finer ones, for grid refinement (cascadic multigrid).
 
-The TC value of the discretised pendulum changes little from one state grid to a finer one, so the solution on
-``n x n`` states, interpolated onto ``2n - 1`` (bilinear in angle and speed, periodic in angle, per psi), is a
-start close to the fine grid's ``v*``. :func:`tcmdp.theory.solvers.solve_refined` shifts it down to a lower
-solution (:func:`tcmdp.theory.solvers.lower_solution`), which starts the safeguarded solvers' monotone phase: their
-guarantee and stopping rule are those of a start from ``min r / (1 - gamma)``, only the number of backups and
-sweeps changes. This module holds the geometry: which coarser problem to solve (:func:`coarser`) and how its
-answer reaches the finer grid (:func:`upsample_value`).
+The solution on ``n x n`` states, interpolated onto ``2n - 1`` (bilinear in angle and speed, periodic in angle, per
+psi), is not close to the fine grid's ``v*`` (the 21x21 answer is off the 41x41 one by up to 7, on values in
+[0, 100]), but its backup's decisions are nearly the fine grid's optimal ones, which is what the fast solvers need.
+:func:`tcmdp.theory.solvers.solve_refined` shifts it down to a lower solution
+(:func:`tcmdp.theory.solvers.lower_solution`), which starts the safeguarded solvers' monotone phase: their guarantee
+and stopping rule are those of a start from ``min r / (1 - gamma)``, only the number of backups and sweeps changes.
+This module holds the geometry: which coarser problem to solve (:func:`coarser_config`, :func:`coarser`) and how
+its answer reaches the finer grid (:func:`upsample_value`).
 """
 
 from __future__ import annotations
@@ -17,18 +18,40 @@ import numpy as np
 from scipy.interpolate import RegularGridInterpolator
 from tcmdp.theory.formulations import TC, Formulation
 from tcmdp.theory.mdp import ParametricMDP
-from tcmdp.theory.models.pendulum import make_pendulum
+from tcmdp.theory.models.pendulum import PendulumConfig, make_pendulum
 
-MIN_POINTS = 11  # the coarsest grid per state axis: 11x11 states already resolve the swing-up's value to ~1e-1
+# The coarsest grid per state axis: for 41x41 states, the levels 11 and 21 took 12 + 16 backups (0.8 s), 21 alone 29.
+MIN_POINTS = 11
+
+
+def coarser_config(problem: Formulation) -> PendulumConfig | None:
+    """The pendulum config of :func:`coarser`'s problem, or None where refinement does not apply (builds nothing).
+
+    Refinement applies to the optimal TC operator (``policy=None``, either timing) on a model of
+    :func:`tcmdp.theory.models.make_pendulum` whose coarser grid keeps at least ``MIN_POINTS`` points per axis.
+    Other formulations and models give None: their values have no grid geometry to interpolate on, or (a fixed
+    policy) one that does not carry over.
+
+    Parameters
+    ----------
+    problem : Formulation
+        The problem to refine.
+
+    Returns
+    -------
+    PendulumConfig or None
+        The fine config with ``(n - 1) // 2 + 1`` points per state axis.
+    """
+    if not isinstance(problem, TC) or problem.policy is not None or problem.mdp.info.get("model") != "pendulum":
+        return None
+    config = problem.mdp.info["config"]
+    a, b = ((int(n) - 1) // 2 + 1 for n in (config.n_theta, config.n_thdot))
+    return replace(config, n_theta=a, n_thdot=b) if min(a, b) >= MIN_POINTS else None
 
 
 def coarser(problem: Formulation) -> TC | None:
-    """The same TC problem on the pendulum with ``(n - 1) // 2 + 1`` points per state axis, or None.
-
-    Refinement applies to the optimal TC operator (``policy=None``, either timing) on a model of
-    :func:`tcmdp.theory.models.make_pendulum` whose coarser grid keeps at least ``MIN_POINTS`` points per axis;
-    the torques, the psi grid (hence nature's neighbourhood) and gamma stay. Other formulations and models give None:
-    their values have no grid geometry to interpolate on, or (a fixed policy) one that does not carry over.
+    """The same TC problem on the pendulum of :func:`coarser_config` (same torques, psi grid, neighbourhood and
+    gamma), or None.
 
     Parameters
     ----------
@@ -38,15 +61,10 @@ def coarser(problem: Formulation) -> TC | None:
     Returns
     -------
     TC or None
-        The coarser problem.
+        The coarser problem, its model built.
     """
-    if not isinstance(problem, TC) or problem.policy is not None or problem.mdp.info.get("model") != "pendulum":
-        return None
-    config = problem.mdp.info["config"]
-    a, b = ((int(n) - 1) // 2 + 1 for n in (config.n_theta, config.n_thdot))
-    if min(a, b) < MIN_POINTS:
-        return None
-    return TC(make_pendulum(replace(config, n_theta=a, n_thdot=b)), problem.nbhd, problem.timing)
+    config = coarser_config(problem)
+    return None if config is None else TC(make_pendulum(config), problem.nbhd, problem.timing)
 
 
 def upsample_value(coarse: ParametricMDP, v: np.ndarray, fine: ParametricMDP) -> np.ndarray:

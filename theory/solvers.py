@@ -21,7 +21,7 @@ import scipy.sparse.linalg as spla
 from tcmdp.theory.formulations import Formulation
 from tcmdp.theory.mdp import ParametricMDP
 from tcmdp.theory.operators import as_policy
-from tcmdp.theory.refine import coarser, upsample_value
+from tcmdp.theory.refine import coarser, coarser_config, upsample_value
 from tqdm.auto import tqdm
 
 
@@ -379,16 +379,15 @@ class _FrozenSweeps(_Candidates):
     def __init__(self, problem: Formulation, cfg: MPIConfig) -> None:
         self.problem, self.cfg, self.m = problem, cfg, max(1, cfg.start_inner)
         self.chain = ChainSolver(problem.gamma, int(np.prod(problem.shape)), direct_below=0, direct_fallback=False)
-        self.work = {"sweeps": 0, **self.chain.work}
+        self.work = self.chain.work  # one tally: the chain solver counts its solves, the sweeps are added here
+        self.work["sweeps"] = 0
         self.settled = self.solved = False
 
     def propose(self, tv, decision, residual):
         r_d, P_d = self.problem.linearise(decision)
         self.solved = self.settled
         if self.solved:  # the chain residual to a tenth of the monotone test's slack, as in policy iteration
-            u = self.chain.solve(r_d, P_d, tv.ravel(), atol=0.1 * SLACK * (1.0 - self.problem.gamma) * residual)
-            self.work.update({k: self.chain.work[k] for k in ("evaluations", "krylov_iterations")})
-            return u
+            return self.chain.solve(r_d, P_d, tv.ravel(), atol=0.1 * SLACK * (1.0 - self.problem.gamma) * residual)
         P_d.data *= self.problem.gamma  # a fresh matrix: scale once, not every sweep
         u = tv.ravel().copy()
         for j in range(self.m):
@@ -741,7 +740,7 @@ def solve(problem: Formulation, tol: float = 1e-6, method: str = "auto", **kwarg
         The solver's answer.
     """
     if method == "auto":
-        if kwargs.get("v0") is None and coarser(problem) is not None:
+        if kwargs.get("v0") is None and coarser_config(problem) is not None:
             return solve_refined(problem, tol=tol, **kwargs)
         method = auto_method(problem, kwargs.get("config"))
     if method not in SOLVERS:

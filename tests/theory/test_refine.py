@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from tcmdp.theory.formulations import TC, PsiRect
 from tcmdp.theory.models import PendulumConfig, make_pendulum, random_factor_mdp
-from tcmdp.theory.refine import coarser, upsample_value
+from tcmdp.theory.refine import coarser, coarser_config, upsample_value
 from tcmdp.theory.solvers import lower_solution, safeguarded_mpi, solve
 
 from tcmdp import Ball
@@ -38,7 +38,8 @@ def test_coarser_halves_the_pendulum_grid_down_to_eleven_points_and_only_for_the
     assert coarse.mdp.info["config"] == PendulumConfig(21, 11, 3, 3, gamma=0.9)
     assert coarse.nbhd is problem.nbhd and coarse.timing == "s"
     assert coarser(coarse) is None  # 11 speeds would become 6
-    assert coarser(PsiRect(mdp)) is None
+    assert coarser(PsiRect(mdp)) is None and coarser_config(PsiRect(mdp)) is None
+    assert coarser_config(problem) == coarse.mdp.info["config"]
     assert coarser(TC(mdp, Ball(0.5), policy=np.zeros(mdp.S, dtype=int))) is None
     factor = random_factor_mdp(np.random.default_rng(0), 6, 3, 2, 3, gamma=0.9)
     assert coarser(TC(factor, Ball(0.5))) is None
