@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from scipy.linalg import blas
 from tcmdp.theory.formulations import Formulation
 from tcmdp.theory.mdp import ParametricMDP
 from tcmdp.theory.operators import as_policy
@@ -376,8 +377,9 @@ class _FrozenSweeps(_Candidates):
     """Modified policy iteration's candidate: ``m`` sweeps of the chain frozen at the decisions of ``T v``, or, once
     the decisions have settled, the frozen chain solved by BiCGSTAB."""
 
-    def __init__(self, problem: Formulation, cfg: MPIConfig) -> None:
+    def __init__(self, problem: Formulation, cfg: MPIConfig, tol: float) -> None:
         self.problem, self.cfg, self.m = problem, cfg, max(1, cfg.start_inner)
+        self.stop = tol * (1.0 - problem.gamma) / problem.gamma  # the residual at which the safeguard stops
         self.chain = ChainSolver(problem.gamma, int(np.prod(problem.shape)), direct_below=0, direct_fallback=False)
         self.work = self.chain.work  # one tally: the chain solver counts its solves, the sweeps are added here
         self.work["sweeps"] = 0
@@ -386,8 +388,12 @@ class _FrozenSweeps(_Candidates):
     def propose(self, tv, decision, residual):
         r_d, P_d = self.problem.linearise(decision)
         self.solved = self.settled
-        if self.solved:  # the chain residual to a tenth of the monotone test's slack, as in policy iteration
-            return self.chain.solve(r_d, P_d, tv.ravel(), atol=0.1 * SLACK * (1.0 - self.problem.gamma) * residual)
+        if self.solved:
+            # The chain residual to a tenth of the monotone test's slack, as in policy iteration, but no further than
+            # half the stopping residual: with settled decisions (T u = T^d u) that candidate already stops the
+            # solve, and at gamma 0.999 the slack's tenth fell below the chain's round-off (3e-14 on values of 600).
+            atol = max(0.1 * SLACK * (1.0 - self.problem.gamma) * residual, 0.5 * self.stop)
+            return self.chain.solve(r_d, P_d, tv.ravel(), atol=atol)
         P_d.data *= self.problem.gamma  # a fresh matrix: scale once, not every sweep
         u = tv.ravel().copy()
         for j in range(self.m):
@@ -466,7 +472,7 @@ def safeguarded_mpi(
         ``v`` with ``||v - v*||_inf <= error_bound <= tol`` when ``converged``.
     """
     cfg = config or MPIConfig()
-    return _safeguarded(problem, tol, v0, _FrozenSweeps(problem, cfg), cfg.max_outer, "MPI", progress)
+    return _safeguarded(problem, tol, v0, _FrozenSweeps(problem, cfg, tol), cfg.max_outer, "MPI", progress)
 
 
 @dataclass
@@ -751,12 +757,12 @@ def solve(problem: Formulation, tol: float = 1e-6, method: str = "auto", **kwarg
 class ChainSolver:
     """Solves ``(I - gamma P) x = r`` for a sequence of chains that change little from one to the next.
 
-    Each solve runs BiCGSTAB (scipy) from the caller's start, typically the last solution, until the sup-norm
-    residual ``||(I - gamma P) x - r||_inf`` is at most ``atol``: a residual of the frozen chain is exactly
+    Each solve runs BiCGSTAB (:func:`bicgstab_sup`) from the caller's start, typically the last solution, until the
+    sup-norm residual ``||(I - gamma P) x - r||_inf`` is at most ``atol``: a residual of the frozen chain is exactly
     ``||T^d x - x||``, the quantity the robust solvers test, so nothing more exact is needed. A Krylov step costs
     two mat-vecs with the chain's G*S rows (about a sixth of a TC backup at 41x41x9 with 11x11 psi), where a
     sparse LU of the same chain fills in to about 100x its non-zeros (measured: 21.7M for 0.8M, two minutes).
-    A small system, or one where BiCGSTAB stalls (it can break down on a non-symmetric matrix), is solved by a
+    A small system, or one where BiCGSTAB falls short (it can stall on a non-symmetric matrix), is solved by a
     sparse LU instead.
 
     Parameters
@@ -768,12 +774,10 @@ class ChainSolver:
     direct_below : int
         Systems with fewer unknowns are solved by a sparse LU (exact, and cheap at that size).
     max_iter : int
-        BiCGSTAB iterations per attempt; after ``max_rounds`` attempts short of ``atol`` the LU is used.
-    max_rounds : int
-        Attempts, each with a 10x smaller 2-norm target (scipy's stopping test is in the 2-norm).
+        BiCGSTAB steps per solve; short of ``atol`` after them (or stalled) the LU is used.
     direct_fallback : bool
-        Solve by a sparse LU where BiCGSTAB falls short; else return BiCGSTAB's last finite iterate (or ``x0``),
-        for callers that test the answer themselves.
+        Solve by a sparse LU where BiCGSTAB falls short; else return BiCGSTAB's best iterate (or ``x0``), for
+        callers that test the answer themselves.
     """
 
     def __init__(
@@ -781,13 +785,11 @@ class ChainSolver:
         gamma: float,
         n: int,
         direct_below: int = 20_000,
-        max_iter: int = 2000,
-        max_rounds: int = 4,
+        max_iter: int = 4000,
         direct_fallback: bool = True,
     ) -> None:
         self.gamma, self.n = gamma, n
-        self.direct_below, self.max_iter, self.max_rounds = direct_below, max_iter, max_rounds
-        self.direct_fallback = direct_fallback
+        self.direct_below, self.max_iter, self.direct_fallback = direct_below, max_iter, direct_fallback
         self.work = {"evaluations": 0, "krylov_iterations": 0, "factorisations": 0}
 
     def matrix(self, P_d: sp.spmatrix) -> sp.csr_matrix:
@@ -830,30 +832,95 @@ class ChainSolver:
         M, r = self.matrix(P_d), np.asarray(r_d, dtype=float)
         self.work["evaluations"] += 1
         if self.n >= self.direct_below:
-            x = np.array(x0, dtype=float).ravel()
-            target = atol * np.sqrt(self.n)  # ||.||_2 <= sqrt(n) ||.||_inf: a first try, checked in the sup norm
-            steps = [0]
-
-            def count(_):
-                steps[0] += 1
-
-            best = x
-            for _ in range(self.max_rounds):
-                if _sup(r - M @ x) <= atol:
-                    self.work["krylov_iterations"] += steps[0]
-                    return x
-                x, _info = spla.bicgstab(M, r, x0=x, rtol=0.0, atol=target, maxiter=self.max_iter, callback=count)
-                if not np.all(np.isfinite(x)):  # a breakdown: the LU below
-                    break
-                best = x
-                target /= 10.0
-            self.work["krylov_iterations"] += steps[0]
-            if np.all(np.isfinite(x)) and _sup(r - M @ x) <= atol:
+            x, steps, residual = bicgstab_sup(M, r, np.asarray(x0, dtype=float).ravel(), atol, self.max_iter)
+            self.work["krylov_iterations"] += steps
+            if residual <= atol or not self.direct_fallback:
                 return x
-            if not self.direct_fallback:
-                return best
         self.work["factorisations"] += 1
         return spla.spsolve(M.tocsc(), r)
+
+
+STALL_STEPS = 50  # BiCGSTAB steps without a new lowest residual after which bicgstab_sup restarts
+RESTART_GAIN = 0.9  # ... and a restart is made only after a cycle that took the true residual below this share
+
+
+def bicgstab_sup(
+    M: sp.csr_matrix, b: np.ndarray, x0: np.ndarray, atol: float, max_iter: int
+) -> tuple[np.ndarray, int, float]:
+    """BiCGSTAB (van der Vorst 1992) until the sup-norm residual ``||b - M x||_inf <= atol``.
+
+    The textbook recurrences (``rho = <r0, r>``, ``p = r + (rho / rho_old) (alpha / omega) (p - omega v)``,
+    ``v = M p``, ``s = r - alpha v``, ``t = M s``, ``omega = <t, s> / <t, t>``, ``x += alpha p + omega s``,
+    ``r = s - omega t``), the vectors updated in place by BLAS and the recursive residual's sup norm tested after
+    each half step. Where that test passes (or the recurrence breaks down) the true residual ``b - M x`` is
+    computed: the recursive one drifts from it by round-off, and on the gamma 0.999 pendulum chains it went on
+    falling to 1e-16 while the true one stayed at 3.7e-12 (round-off of values near 600). A cycle that leaves the
+    true residual above ``atol`` starts again from it, unless it did not halve it: the residual has then reached
+    round-off, or BiCGSTAB stalls, and the best iterate is returned. scipy's ``bicgstab`` stops on the 2-norm,
+    which a sup-norm target can only bound by ``sqrt(n)`` (so it over-solves in rounds), and allocates a
+    temporary per vector operation: on a 41x41x9 x 11x11 pendulum chain at gamma 0.99 it took 21 steps at
+    11.5 ms, this one 11 at 8 ms.
+
+    Parameters
+    ----------
+    M : scipy.sparse.csr_matrix, shape ``(n, n)``
+        The system's matrix.
+    b : ndarray, shape ``(n,)``
+        The right-hand side.
+    x0 : ndarray, shape ``(n,)``
+        The start (not modified).
+    atol : float
+        Sup-norm residual at which to stop.
+    max_iter : int
+        Most steps (each two mat-vecs).
+
+    Returns
+    -------
+    tuple
+        ``(x, steps, residual)``: the iterate with the smallest true residual found, the steps taken, and that
+        residual ``||b - M x||_inf`` (above ``atol`` when BiCGSTAB fell short).
+    """
+    x = np.array(x0, dtype=float)
+    r = b - M @ x
+    residual, best, steps = _sup(r), x.copy(), 0
+    while residual > atol and steps < max_iter:
+        r0, p, v = r.copy(), np.zeros_like(r), np.zeros_like(r)
+        rho = alpha = omega = 1.0
+        low, since_low = np.inf, 0
+        while steps < max_iter and since_low < STALL_STEPS:
+            steps += 1
+            rho_new = float(blas.ddot(r0, r))
+            if rho_new == 0.0 or omega == 0.0:
+                break
+            p = blas.daxpy(v, p, a=-omega)
+            p = blas.dscal((rho_new / rho) * (alpha / omega), p)
+            p = blas.daxpy(r, p)
+            v = M @ p
+            alpha = rho_new / float(blas.ddot(r0, v))
+            r = blas.daxpy(v, r, a=-alpha)  # r is now s
+            x = blas.daxpy(p, x, a=alpha)
+            if abs(r[blas.idamax(r)]) <= atol:
+                break
+            t = M @ r
+            tt = float(blas.ddot(t, t))
+            omega = float(blas.ddot(t, r)) / tt if tt > 0.0 else 0.0
+            x = blas.daxpy(r, x, a=omega)
+            r = blas.daxpy(t, r, a=-omega)
+            now = abs(r[blas.idamax(r)])
+            if now <= atol:
+                break
+            low, since_low = (now, 0) if now < low else (low, since_low + 1)
+            rho = rho_new
+        if not np.all(np.isfinite(x)):
+            break
+        r = b - M @ x  # the true residual
+        now = _sup(r)
+        if not now < RESTART_GAIN * residual:
+            if now < residual:
+                best, residual = x, now
+            break
+        best, residual = x.copy(), now
+    return best, steps, residual
 
 
 def evaluate_chain(r_d: np.ndarray, P_d: sp.spmatrix, gamma: float, n: int | None = None) -> np.ndarray:

@@ -15,6 +15,7 @@ from tcmdp.theory.solvers import (
     MPIConfig,
     PIConfig,
     auto_method,
+    bicgstab_sup,
     iteration_cap,
     policy_iteration,
     safeguarded_mpi,
@@ -156,9 +157,28 @@ def test_chain_solver_krylov_meets_its_sup_norm_residual_and_agrees_with_a_direc
     assert chain.work["krylov_iterations"] == before and chain.work["evaluations"] == 2
 
 
+def test_bicgstab_sup_stops_on_the_true_sup_norm_residual_and_leaves_its_start_alone():
+    r, P = _random_chain(3000, seed=3)
+    M = ChainSolver(0.99, 3000).matrix(P)
+    x0 = np.zeros(3000)
+    x, steps, residual = bicgstab_sup(M, r, x0, 1e-8, 500)
+    assert 0 < steps < 500 and residual == pytest.approx(_sup(r - M @ x), rel=0, abs=0)
+    assert residual <= 1e-8 and not np.any(x0)
+
+
+def test_bicgstab_sup_stops_at_round_off_instead_of_running_out_its_steps():
+    # A target below float64's round-off: the recursive residual goes on falling, the true one cannot. The solver
+    # must notice (its restarts stop helping) and return its best iterate long before max_iter.
+    r, P = _random_chain(3000, seed=4)
+    M = ChainSolver(0.999, 3000).matrix(P)
+    x, steps, residual = bicgstab_sup(M, 1e3 * r, np.zeros(3000), 1e-30, 4000)
+    assert steps < 1000 and residual > 1e-30
+    assert residual == _sup(1e3 * r - M @ x) and residual <= 1e-9
+
+
 def test_chain_solver_falls_back_to_a_sparse_lu_when_bicgstab_falls_short():
     r, P = _random_chain(3000, seed=1)
-    chain = ChainSolver(0.99, 3000, direct_below=0, max_iter=1, max_rounds=1)
+    chain = ChainSolver(0.99, 3000, direct_below=0, max_iter=1)
     x = chain.solve(r, P, np.zeros(3000), atol=1e-12)
     assert chain.work["factorisations"] == 1
     assert _sup(chain.matrix(P) @ x - r) <= 1e-10
@@ -166,7 +186,7 @@ def test_chain_solver_falls_back_to_a_sparse_lu_when_bicgstab_falls_short():
 
 def test_chain_solver_without_its_fallback_returns_bicgstabs_last_iterate():
     r, P = _random_chain(3000, seed=1)
-    chain = ChainSolver(0.99, 3000, direct_below=0, max_iter=3, max_rounds=1, direct_fallback=False)
+    chain = ChainSolver(0.99, 3000, direct_below=0, max_iter=3, direct_fallback=False)
     x = chain.solve(r, P, np.zeros(3000), atol=1e-12)
     assert chain.work["factorisations"] == 0 and chain.work["krylov_iterations"] == 3
     assert np.all(np.isfinite(x)) and _sup(chain.matrix(P) @ x - r) < _sup(r)
