@@ -171,12 +171,15 @@ class PsiNeighbourhood:
             where[better] = np.broadcast_to(idx[:, None], (G, S))[better]
         return best, where
 
-    def argmin(self, w: np.ndarray, target: np.ndarray, action: np.ndarray | None = None) -> np.ndarray:
+    def argmin(
+        self, w: np.ndarray, target: np.ndarray, action: np.ndarray | None = None, hint: np.ndarray | None = None
+    ) -> np.ndarray:
         """Nature's choice: for each entry of ``target`` (shape ``(G, ...)``), a g' in ``N(g)`` attaining it.
 
         Without ``action``, ``target = erode(w)`` and the result has ``w``'s shape. With ``action`` (shape
         ``(G, S)``, one action per augmented state) ``w`` is ``W[g', s, a]`` and the result is, for each
-        ``(g, s)``, a g' with ``W[g', s, action[g, s]] == target[g, s]``. Ties go to the first offset.
+        ``(g, s)``, a g' with ``W[g', s, action[g, s]] == target[g, s]``. Ties go to the first offset, except that
+        a ``hint`` attaining the min is kept.
 
         Parameters
         ----------
@@ -186,28 +189,49 @@ class PsiNeighbourhood:
             The minima to attain: ``erode(w)``, or the min at ``action``.
         action : ndarray of int, shape ``(G, S)``, optional
             The agent's action at each augmented state.
+        hint : ndarray of int, shape ``(G, S)``, optional
+            With ``action``: a guess of the answer (the last backup's nature, in a solver whose decisions settle),
+            kept wherever it attains the min; the offsets are searched only where it does not. Each g' of the
+            hint must lie in ``N(g)`` (nature's earlier choices do).
 
         Returns
         -------
         ndarray of int, shape of ``target``
             A minimising g' per entry (-1 where none attains it).
         """
-        best = np.full(target.shape, -1, dtype=np.int64)
-        if action is not None:  # gather W[g', s, action[g, s]] from W's (g, a, s) memory with one flat index
-            G, S, A = w.shape
-            flat = np.ascontiguousarray(w.transpose(0, 2, 1)).ravel()
-            base = action * S + np.arange(S)[None, :]
-            where, cand, hit = np.empty_like(base), np.empty(target.shape), np.empty(target.shape, dtype=bool)
+        if action is None:
+            best = np.full(target.shape, -1, dtype=np.int64)
+            for idx in self.shifted[::-1]:  # last offset first, each hit overwriting: the first offset wins
+                np.copyto(best, idx.reshape((-1,) + (1,) * (target.ndim - 1)), where=w[idx] <= target)
+            return best
+        # Gather W[g', s, action[g, s]] from W's (g, a, s) memory with one flat index.
+        G, S, A = w.shape
+        flat = np.ascontiguousarray(w.transpose(0, 2, 1)).ravel()
+        base = (action * S + np.arange(S)[None, :]).ravel()
+        goal = np.ascontiguousarray(target).ravel()
+        best = np.full(G * S, -1, dtype=np.int64)
+        rows = np.arange(G * S)  # the entries still to search
+        if hint is not None:
+            hint = np.asarray(hint, dtype=np.int64).ravel()
+            kept = flat.take(base + hint * (A * S), mode="clip") <= goal
+            best[kept] = hint[kept]
+            rows = np.flatnonzero(~kept)
+        if rows.size == G * S:  # every entry: each offset's g' broadcast over s
+            search, base, goal = best.reshape(G, S), base.reshape(G, S), goal.reshape(G, S)
+            choices = [idx[:, None] for idx in self.shifted[::-1]]
+        else:
+            search, base, goal = best[rows], base[rows], goal[rows]
+            choices = [idx[rows // S] for idx in self.shifted[::-1]]
+        where, cand, hit = np.empty_like(base), np.empty(base.shape), np.empty(base.shape, dtype=bool)
         # Last offset first, each hit overwriting: the first offset attaining the min wins, with no mask of the found.
-        for idx in self.shifted[::-1]:
-            if action is None:
-                hit = w[idx] <= target
-            else:
-                np.add(base, (idx * (A * S))[:, None], out=where)
-                # mode="clip" (the indices are in range): "raise" with out= buffers the gather, at twice the time
-                np.less_equal(flat.take(where, out=cand, mode="clip"), target, out=hit)
-            np.copyto(best, idx.reshape((-1,) + (1,) * (target.ndim - 1)), where=hit)
-        return best
+        for choice in choices:
+            np.add(base, choice * (A * S), out=where)
+            # mode="clip" (the indices are in range): "raise" with out= buffers the gather, at twice the time
+            np.less_equal(flat.take(where, out=cand, mode="clip"), goal, out=hit)
+            np.copyto(search, choice, where=hit)
+        if rows.size < G * S:
+            best[rows] = search
+        return best.reshape(target.shape)
 
 
 def _erode_box(x: np.ndarray, k: tuple[int, ...], out: np.ndarray) -> None:

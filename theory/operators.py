@@ -47,6 +47,13 @@ class Greedy:
         The TC neighbourhood (TC backups).
     actions : ndarray of int, shape ``(G, S)``, optional
         The agent's actions when already computed.
+
+    Attributes
+    ----------
+    hint : ndarray of int, shape ``(G, S)``, or None
+        A guess of :attr:`nature` (an earlier backup's, same neighbourhood), set by a solver before it asks:
+        kept wherever it attains the min, so only the other entries search ``N(g)``
+        (:meth:`tcmdp.theory.neighbourhood.PsiNeighbourhood.argmin`).
     """
 
     def __init__(
@@ -60,6 +67,12 @@ class Greedy:
         self._e, self._tv, self._w, self._nbhd = e, tv, w, nbhd  # e=None: E = erode(w), recomputed if asked
         self._actions: np.ndarray | None = actions
         self._nature: np.ndarray | None = None
+        self.hint: np.ndarray | None = None
+
+    @property
+    def adversarial(self) -> bool:
+        """Whether nature moves in this backup (a TC backup), so that :attr:`nature` exists."""
+        return self._nbhd is not None
 
     @property
     def actions(self) -> np.ndarray:
@@ -73,7 +86,7 @@ class Greedy:
     def nature(self) -> np.ndarray:
         """Nature's choice ``g'*[g, s]`` in ``N(g)`` at the agent's action, shape ``(G, S)`` (TC backups only)."""
         if self._nature is None:
-            self._nature = self._nbhd.argmin(self._w, self._tv, action=self.actions)
+            self._nature = self._nbhd.argmin(self._w, self._tv, action=self.actions, hint=self.hint)
         return self._nature
 
 

@@ -21,7 +21,7 @@ import scipy.sparse.linalg as spla
 from scipy.linalg import blas
 from tcmdp.theory.formulations import Formulation
 from tcmdp.theory.mdp import ParametricMDP
-from tcmdp.theory.operators import as_policy
+from tcmdp.theory.operators import Greedy, as_policy
 from tcmdp.theory.refine import coarser, coarser_config, upsample_value
 from tqdm.auto import tqdm
 
@@ -384,9 +384,14 @@ class _FrozenSweeps(_Candidates):
         self.work = self.chain.work  # one tally: the chain solver counts its solves, the sweeps are added here
         self.work["sweeps"] = 0
         self.settled = self.solved = False
+        self.nature: np.ndarray | None = None
 
     def propose(self, tv, decision, residual):
+        adversarial = isinstance(decision, Greedy) and decision.adversarial
+        if adversarial:  # nature's last choice, where it still attains the min: at 21x21 psi, 0.1 s a search
+            decision.hint = self.nature
         r_d, P_d = self.problem.linearise(decision)
+        self.nature = decision.nature if adversarial else None
         self.solved = self.settled
         if self.solved:
             # The chain residual to a tenth of the monotone test's slack, as in policy iteration, but no further than

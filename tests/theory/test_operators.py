@@ -142,6 +142,27 @@ def test_erosion_equals_brute_force_min_over_tcmdp_neighbours(norm, L):
     np.testing.assert_array_equal(nb_irr.erode(w), np.array([w[n].min(axis=0) for n in lists]))
 
 
+@pytest.mark.parametrize("L", [0.3, 0.55])
+def test_natures_argmin_keeps_a_hint_that_attains_the_min_and_searches_elsewhere(L):
+    space = ParamSpace(["a", "b"], [0.0, 1.0], [1.0, 3.0])
+    mdp = ParametricMDP(space, space.grid((5, 4)), np.ones((20, 1, 1, 1)), np.zeros((1, 1)), 0.5, grid_shape=(5, 4))
+    nbhd = PsiNeighbourhood(mdp, Ball(L))
+    rng = np.random.default_rng(1)
+    w = rng.integers(0, 3, size=(20, 30, 4)).astype(float)  # small integers: many ties
+    action = rng.integers(0, 4, size=(20, 30))
+    target = nbhd.erode(w)[np.arange(20)[:, None], np.arange(30)[None, :], action]
+    plain = nbhd.argmin(w, target, action=action)
+    # A valid guess: for each (g, s), some g' in N(g) (a random column of the offsets' table).
+    hint = nbhd.shifted[rng.integers(0, nbhd.size, size=(20, 30)), np.arange(20)[:, None]]
+    hinted = nbhd.argmin(w, target, action=action, hint=hint)
+    attains = w[hint, np.arange(30)[None, :], action] == target
+    assert 0 < attains.mean() < 1  # the test exercises both branches
+    np.testing.assert_array_equal(hinted[attains], hint[attains])
+    np.testing.assert_array_equal(hinted[~attains], plain[~attains])
+    np.testing.assert_array_equal(w[hinted, np.arange(30)[None, :], action], target)
+    np.testing.assert_array_equal(nbhd.argmin(w, target, action=action, hint=plain), plain)
+
+
 @FAST
 @given(factor_mdps(), st.integers(0, 99))
 def test_worst_case_of_policies(mdp, seed):
