@@ -121,7 +121,7 @@ def test_erosion_equals_brute_force_min_over_tcmdp_neighbours(norm, L):
     space = ParamSpace(["a", "b"], [0.0, 1.0], [1.0, 3.0])
     pts = space.grid((5, 4))
     mdp = ParametricMDP(space, pts, np.ones((20, 1, 1, 1)), np.zeros((1, 1)), 0.5, grid_shape=(5, 4))
-    w = np.random.default_rng(0).random((20, 3, 2))
+    w = np.random.default_rng(0).integers(0, 4, size=(20, 6, 3)).astype(float)  # small integers: ties
     nbhd = PsiNeighbourhood(mdp, Ball(L, norm))
     lists = neighbours(pts, space, Ball(L, norm))
     brute = np.array([w[n].min(axis=0) for n in lists])
