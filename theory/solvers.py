@@ -394,10 +394,11 @@ class _FrozenSweeps(_Candidates):
         self.nature = decision.nature if adversarial else None
         self.solved = self.settled
         if self.solved:
-            # The chain residual to a tenth of the monotone test's slack, as in policy iteration, but no further than
-            # half the stopping residual: with settled decisions (T u = T^d u) that candidate already stops the
-            # solve, and at gamma 0.999 the slack's tenth fell below the chain's round-off (3e-14 on values of 600).
-            atol = max(0.1 * SLACK * (1.0 - self.problem.gamma) * residual, 0.5 * self.stop)
+            # The chain residual to the monotone test's slack (with settled decisions, T u = T^d u >= u - slack passes
+            # the test; a tenth of it, as in policy iteration, took 242 Krylov steps against 193 on the fine grid of
+            # 81x81x9 x 11x11, for one backup fewer), but no further than half the stopping residual, where that
+            # candidate already stops the solve (at gamma 0.999 the slack fell below the chain's round-off).
+            atol = max(SLACK * (1.0 - self.problem.gamma) * residual, 0.5 * self.stop)
             return self.chain.solve(r_d, P_d, tv.ravel(), atol=atol)
         P_d.data *= self.problem.gamma  # a fresh matrix: scale once, not every sweep
         u = tv.ravel().copy()
@@ -453,10 +454,10 @@ def safeguarded_mpi(
 
     *Krylov tail.* Sweeps shrink the frozen chain's error by only gamma each. Once a candidate of
     ``min(krylov_after, max_inner)`` sweeps has passed, the decisions have settled, and the next candidate solves the
-    frozen chain by BiCGSTAB instead (:class:`ChainSolver`, to a chain residual of a tenth of the monotone test's
-    slack, as in :func:`policy_iteration`); a rejected solve returns to sweeps. Its answer goes through the same
+    frozen chain by BiCGSTAB instead (:class:`ChainSolver`, to a chain residual of the monotone test's slack, but no
+    less than half the stopping residual); a rejected solve returns to sweeps. Its answer goes through the same
     safeguard, so the guarantee is unchanged. Measured on the 41x41x9 pendulum with 11x11 psi from a refined
-    start (gamma 0.99): 462 sweeps and 214 BiCGSTAB steps instead of 2110 sweeps.
+    start (gamma 0.99): 462 sweeps and about 180 BiCGSTAB steps instead of 2110 sweeps.
 
     Parameters
     ----------
