@@ -847,7 +847,7 @@ class ChainSolver:
 
 
 STALL_STEPS = 50  # BiCGSTAB steps without a new lowest residual after which bicgstab_sup restarts
-RESTART_GAIN = 0.9  # ... and a restart is made only after a cycle that took the true residual below this share
+RESTART_GAIN = 0.9  # ... and another cycle follows only one that took the true residual below this share of it
 
 
 def bicgstab_sup(
@@ -858,14 +858,17 @@ def bicgstab_sup(
     The textbook recurrences (``rho = <r0, r>``, ``p = r + (rho / rho_old) (alpha / omega) (p - omega v)``,
     ``v = M p``, ``s = r - alpha v``, ``t = M s``, ``omega = <t, s> / <t, t>``, ``x += alpha p + omega s``,
     ``r = s - omega t``), the vectors updated in place by BLAS and the recursive residual's sup norm tested after
-    each half step. Where that test passes (or the recurrence breaks down) the true residual ``b - M x`` is
-    computed: the recursive one drifts from it by round-off, and on the gamma 0.999 pendulum chains it went on
-    falling to 1e-16 while the true one stayed at 3.7e-12 (round-off of values near 600). A cycle that leaves the
-    true residual above ``atol`` starts again from it, unless it did not halve it: the residual has then reached
-    round-off, or BiCGSTAB stalls, and the best iterate is returned. scipy's ``bicgstab`` stops on the 2-norm,
-    which a sup-norm target can only bound by ``sqrt(n)`` (so it over-solves in rounds), and allocates a
+    each half step. A cycle ends where that test passes, where the recurrence breaks down, or after
+    ``STALL_STEPS`` steps without a new lowest residual (on a gamma 0.999 pendulum chain one cycle wandered for
+    2000 steps; restarted, it converged in 123). The true residual ``b - M x`` is then computed, since the
+    recursive one drifts from it by round-off (on those chains it went on falling to 1e-16 while the true one
+    stayed at 3.7e-12, round-off of values near 600). A cycle that leaves the true residual above ``atol`` is
+    followed by another from it, unless it lowered it by less than ``1 - RESTART_GAIN``: the residual has then
+    reached round-off, or BiCGSTAB stalls, and the best iterate is returned. scipy's ``bicgstab`` stops on the
+    2-norm, which a sup-norm target can only bound by ``sqrt(n)`` (so it over-solves in rounds), and allocates a
     temporary per vector operation: on a 41x41x9 x 11x11 pendulum chain at gamma 0.99 it took 21 steps at
-    11.5 ms, this one 11 at 8 ms.
+    11.5 ms, this one 11 at 8 ms; at 81x81x9 x 11x11 a step takes 50 ms against 44 ms (26 of them the two
+    mat-vecs).
 
     Parameters
     ----------
@@ -902,7 +905,10 @@ def bicgstab_sup(
             p = blas.dscal((rho_new / rho) * (alpha / omega), p)
             p = blas.daxpy(r, p)
             v = M @ p
-            alpha = rho_new / float(blas.ddot(r0, v))
+            r0v = float(blas.ddot(r0, v))
+            if r0v == 0.0:
+                break
+            alpha = rho_new / r0v
             r = blas.daxpy(v, r, a=-alpha)  # r is now s
             x = blas.daxpy(p, x, a=alpha)
             if abs(r[blas.idamax(r)]) <= atol:
