@@ -11,7 +11,7 @@ $(BIN)/tcmdp: pyproject.toml
 	$(BIN)/pip install --quiet --upgrade pip
 	# The CPU build of torch first: with it installed, the project's pin installs nothing more.
 	$(BIN)/pip install --quiet torch==2.13.0
-	$(BIN)/pip install --quiet -e ".[dev]"
+	$(BIN)/pip install --quiet -e ".[all,dev]"
 	touch $(BIN)/tcmdp
 
 setup: $(BIN)/tcmdp

@@ -4,9 +4,10 @@ Subcommands are imported only when invoked, so ``tcmdp --help`` (and ``import tc
 pull in torch, jax or MuJoCo. Each subcommand module defines ``add_arguments(parser)`` and
 ``main(args) -> int``.
 
-Errors are one line: bad input (``ValueError``) exits 2 like argparse's usage errors; a file-system failure
-(``OSError``: a path through a file, a read-only or full file system, a run directory locked by another
-process) exits 1 as ``tcmdp: error: PATH: REASON``.
+Errors are one line: a subcommand whose optional extra is not installed names the extra and exits 1; bad input
+(``ValueError``) exits 2 like argparse's usage errors; a file-system failure (``OSError``: a path through a file,
+a read-only or full file system, a run directory locked by another process) exits 1 as
+``tcmdp: error: PATH: REASON``.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import sys
 from collections.abc import Sequence
 
 from tcmdp import __version__
+from tcmdp.extras import MissingExtraError
 
 # name -> (module, one-line help). The module is imported only when its subcommand runs.
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
@@ -62,7 +64,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     top.parse_args(argv[:1])
     name = argv[0]
-    module = importlib.import_module(SUBCOMMANDS[name][0])
+    try:
+        module = importlib.import_module(SUBCOMMANDS[name][0])
+    except MissingExtraError as exc:
+        top.exit(1, f"tcmdp {name}: error: {exc}\n")
     parser = argparse.ArgumentParser(prog=f"tcmdp {name}", description=SUBCOMMANDS[name][1])
     module.add_arguments(parser)
     args = parser.parse_args(argv[1:])

@@ -50,3 +50,33 @@ def test_bad_subcommand_input_is_a_clean_error(tmp_path, capsys, argv, message):
         main(["schedules", *argv, "--out", str(tmp_path)])
     assert exc.value.code == 2
     assert message in capsys.readouterr().err
+
+
+# A module set to None in sys.modules cannot be imported: the process then looks like an install without it.
+_WITHOUT = "import sys\nfor name in {hidden!r}: sys.modules[name] = None\nfrom tcmdp.cli import main\nmain({argv!r})"
+
+
+@pytest.mark.parametrize(
+    ("hidden", "argv", "extra", "missing"),
+    [
+        (["torch"], ["train", "--help"], "deep", "torch"),
+        (["mujoco", "gymnasium"], ["evaluate", "RUN"], "deep", "gymnasium, mujoco"),
+        (["tensorboard"], ["report", "--help"], "deep", "tensorboard"),
+        (["ray"], ["sweep", "demo"], "sweep", "ray"),
+    ],
+)
+def test_a_subcommand_without_its_extra_is_one_line_naming_the_extra(hidden, argv, extra, missing):
+    code = _WITHOUT.format(hidden=hidden, argv=argv)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 1 and out.stdout == ""
+    (line,) = out.stderr.strip().splitlines()
+    assert line.startswith(f"tcmdp {argv[0]}: error: tcmdp.deep")
+    assert f"needs the '{extra}' extra (missing: {missing});" in line
+    assert line.endswith(f"pip install 'tcmdp[{extra}]'")
+
+
+def test_require_extra_refuses_an_unknown_extra():
+    from tcmdp.extras import require_extra
+
+    with pytest.raises(ValueError, match=r"extra must be one of \['deep', 'sweep'\], got 'gpu'"):
+        require_extra("gpu", "tcmdp.gpu")

@@ -6,6 +6,7 @@ import sys
 import zipfile
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
@@ -67,52 +68,133 @@ def test_wheel_has_one_top_level_package(tmp_path):
             assert f"{prefix}/{rel}" in names, f"{folder}/{rel} is missing from the wheel: add it to pyproject.toml"
 
 
-def _requirements(group: str | None = None) -> list[str]:
-    import re
-
+def _project() -> dict:
     import tomllib
 
-    project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
+    return tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
+
+
+def _requirements(group: str | None = None) -> list[str]:
+    """The distributions a group names (``None``: the bare install), extras of tcmdp itself as ``tcmdp[...]``."""
+    import re
+
+    project = _project()
     specs = project["dependencies"] if group is None else project["optional-dependencies"][group]
-    return [re.split(r"[\[<>=!~; ]", spec, maxsplit=1)[0].lower() for spec in specs]
+    names = []
+    for spec in specs:
+        name = re.split(r"[<>=!~; ]", spec, maxsplit=1)[0].lower()
+        names.append(name if name.startswith("tcmdp[") else name.split("[")[0])
+    return names
 
 
 # The import name of a distribution, where it is not the distribution's own name.
 _IMPORT_NAMES = {"tensorboard": "torch.utils.tensorboard", "stable-baselines3": "stable_baselines3"}
+# What the bare install may import besides its own dependencies: the standard library's and packaging tools'.
+_STDLIB = set(sys.stdlib_module_names) | {"tomli"}
 
 
-@pytest.mark.parametrize(
-    "dist",
-    [
-        pytest.param(d, marks=pytest.mark.xfail(strict=True, reason="settled by the theory work: used or moved"))
-        if d in ("jax", "cvxpy")
-        else d
-        for d in _requirements()
-    ],
-)
-def test_every_core_dependency_is_imported_by_the_library(dist):
-    used = _imported_modules(REPO / "tcmdp") | _imported_modules(REPO / "theory") | _imported_modules(REPO / "deep")
-    name = _IMPORT_NAMES.get(dist, dist)
-    assert any(m == name or m.startswith(name + ".") for m in used), f"{dist} is a core dependency nothing imports"
+def _top_level(modules: set[str]) -> set[str]:
+    return {m.split(".")[0] for m in modules}
 
 
-def test_sb3_is_an_optional_extra_included_in_dev():
-    assert "stable-baselines3" in _requirements("sb3")
-    assert "stable-baselines3" not in _requirements()
-    assert "tcmdp" in _requirements("dev")  # tcmdp[sb3]
-    assert "rliable" in _requirements("dev")
+@pytest.mark.parametrize(("group", "folders"), [(None, ("tcmdp", "theory")), ("deep", ("deep",)), ("sweep", ("deep",))])
+def test_every_dependency_is_imported_by_the_part_that_needs_it(group, folders):
+    used = set().union(*(_imported_modules(REPO / f) for f in folders))
+    for dist in _requirements(group):
+        if dist.startswith("tcmdp[") or dist == "tomli":
+            continue
+        name = _IMPORT_NAMES.get(dist, dist)
+        assert any(m == name or m.startswith(name + ".") for m in used), (
+            f"{dist} ({group}) is imported by none of {folders}"
+        )
 
 
-def test_torch_has_a_range_the_installed_version_meets():
+def test_the_bare_install_imports_only_its_own_dependencies():
+    # tcmdp and tcmdp.theory must work with `pip install tcmdp` alone: numpy, scipy, matplotlib, tqdm.
+    allowed = {_IMPORT_NAMES.get(d, d) for d in _requirements()} | _STDLIB | {"tcmdp"}
+    for folder in ("tcmdp", "theory"):
+        extra = sorted(_top_level(_imported_modules(REPO / folder)) - allowed)
+        assert extra == [], f"{folder}/ imports {extra}, which the bare install does not have"
+
+
+def test_extras_split_the_heavy_dependencies_from_the_theory():
+    bare = set(_requirements())
+    assert bare == {"numpy", "scipy", "matplotlib", "tqdm", "tomli"}
+    assert {"torch", "gymnasium", "mujoco", "tensorboard"} <= set(_requirements("deep"))
+    assert {"tcmdp[deep]", "ray"} <= set(_requirements("sweep"))
+    assert {"tcmdp[deep]", "stable-baselines3"} <= set(_requirements("sb3"))
+    assert _requirements("all") == ["tcmdp[deep,sweep,sb3]"]
+    assert {"pytest", "rliable", "cvxpy"} <= set(_requirements("dev"))
+    # The names the runtime checks give users are the extras that exist.
+    from tcmdp.extras import EXTRAS
+
+    assert set(EXTRAS) <= set(_project()["optional-dependencies"])
+    for extra, modules in EXTRAS.items():  # these import names are their distributions' names
+        assert set(modules) <= set(_requirements(extra)), (extra, modules)
+
+
+def test_torch_has_a_lower_bound_and_no_cap():
     import importlib.metadata
     import re
 
-    import tomllib
     from packaging.requirements import Requirement
     from packaging.version import Version
 
-    deps = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["dependencies"]
+    deps = _project()["optional-dependencies"]["deep"]
     torch = Requirement(next(d for d in deps if re.match(r"torch\b", d)))
-    assert not any(s.operator == "==" for s in torch.specifier), f"torch is pinned exactly: {torch}"
+    assert [s.operator for s in torch.specifier] == [">="], f"torch needs a lower bound only: {torch}"
     installed = Version(importlib.metadata.version("torch"))
     assert torch.specifier.contains(Version(installed.public)), f"installed torch {installed} is outside {torch}"
+
+
+_BARE_SOLVE = """
+import importlib.util, json
+from tcmdp import Ball
+from tcmdp.theory import TC, river_swim, solve
+print(json.dumps({
+    "torch": importlib.util.find_spec("torch") is not None,
+    "v": solve(TC(river_swim(n_states=4, n_psi=5), Ball(0.3)), tol=1e-10).v.tolist(),
+}))
+"""
+
+
+@pytest.mark.slow
+def test_the_bare_install_solves_a_tc_model_and_names_the_extra_it_lacks(tmp_path):
+    import json
+
+    from tcmdp.theory import TC, river_swim, solve
+
+    from tcmdp import Ball
+
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
+    py, tcmdp = venv / "bin" / "python", venv / "bin" / "tcmdp"
+    install = subprocess.run(
+        [str(py), "-m", "pip", "install", "--quiet", str(REPO)], capture_output=True, text=True, timeout=900
+    )
+    assert install.returncode == 0, install.stderr[-3000:]
+    out = subprocess.run([str(py), "-c", _BARE_SOLVE], capture_output=True, text=True, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-3000:]
+    bare = json.loads(out.stdout)
+    assert bare["torch"] is False  # nothing of the deep half came along
+    here = solve(TC(river_swim(n_states=4, n_psi=5), Ball(0.3)), tol=1e-10).v
+    np.testing.assert_allclose(bare["v"], here, atol=2e-10)
+    # The deep half and its commands stop at once, in one line naming the extra.
+    deep = subprocess.run([str(py), "-c", "import tcmdp.deep"], capture_output=True, text=True, cwd=tmp_path)
+    assert deep.returncode == 1
+    assert deep.stderr.strip().splitlines()[-1] == (
+        "tcmdp.extras.MissingExtraError: tcmdp.deep needs the 'deep' extra (missing: torch, gymnasium, mujoco, "
+        "tensorboard); install it with pip install 'tcmdp[deep]'"
+    )
+    for command in ("train", "evaluate", "report", "sweep"):
+        cli = subprocess.run([str(tcmdp), command, "--help"], capture_output=True, text=True, cwd=tmp_path)
+        assert cli.returncode == 1 and cli.stdout == "", (command, cli.stdout)
+        assert cli.stderr.startswith(f"tcmdp {command}: error: tcmdp.deep needs the 'deep' extra"), cli.stderr
+        assert len(cli.stderr.strip().splitlines()) == 1, cli.stderr
+    theory = subprocess.run(
+        [str(tcmdp), "theory", "solve", "--model", "river_swim", "--radii", "0", "1", "--out", str(tmp_path / "t")],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
+    assert theory.returncode == 0, theory.stderr[-3000:]
