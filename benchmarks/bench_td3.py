@@ -1,8 +1,8 @@
 """TD3 training speed against an in-run eager reference, and replay-buffer memory.
 
 The reference is a plain eager-torch TD3 loop of the same shape as CleanRL's ``td3_continuous_action.py``
-(written out below): ``gymnasium.make("Hopper-v5")``, two separate ``nn.Sequential``-style Q-networks, default
-Adam, a numpy replay buffer sampled into fresh tensors every step, one update per env step, the actor every
+(``benchmarks/eager_td3.py``): ``gymnasium.make("Hopper-v5")``, two separate ``nn.Sequential``-style Q-networks,
+default Adam, a numpy replay buffer sampled into fresh tensors every step, one update per env step, the actor every
 second step, parameter-by-parameter Polyak copies, and a loss read back every 100 steps for logging.
 Ours is ``tcmdp.deep.train.Trainer`` (the code ``tcmdp train`` runs) with TD3 and every TC method.
 
@@ -31,132 +31,22 @@ in ``bench_td3_threads.json``.
 from __future__ import annotations
 
 import argparse
-import copy
 import os
 import statistics
 import time
 from pathlib import Path
 from tempfile import TemporaryDirectory
 
-import gymnasium as gym
-import numpy as np
 import records
 import torch
-import torch.nn.functional as F
+from eager_td3 import EagerTD3
 from tcmdp.deep.agents import METHODS, ReplayBuffer, TD3Config
 from tcmdp.deep.envs import make_env
 from tcmdp.deep.train import TrainConfig, Trainer, prepare_run_dir
-from torch import nn
 
 from tcmdp import PARAM_SPACES
 
 TC_METHODS = [name for name, m in METHODS.items() if m.nature == "tc"]
-
-
-# --- the eager reference (CleanRL td3_continuous_action.py shape) -------------------------------------------
-class QNetwork(nn.Module):
-    def __init__(self, obs_dim: int, act_dim: int) -> None:
-        super().__init__()
-        self.fc1 = nn.Linear(obs_dim + act_dim, 256)
-        self.fc2 = nn.Linear(256, 256)
-        self.fc3 = nn.Linear(256, 1)
-
-    def forward(self, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
-        x = torch.cat([x, a], 1)
-        return self.fc3(F.relu(self.fc2(F.relu(self.fc1(x)))))
-
-
-class RefActor(nn.Module):
-    def __init__(self, obs_dim: int, act_dim: int, low: np.ndarray, high: np.ndarray) -> None:
-        super().__init__()
-        self.fc1 = nn.Linear(obs_dim, 256)
-        self.fc2 = nn.Linear(256, 256)
-        self.fc_mu = nn.Linear(256, act_dim)
-        self.register_buffer("action_scale", torch.tensor((high - low) / 2.0, dtype=torch.float32))
-        self.register_buffer("action_bias", torch.tensor((high + low) / 2.0, dtype=torch.float32))
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        x = F.relu(self.fc2(F.relu(self.fc1(x))))
-        return torch.tanh(self.fc_mu(x)) * self.action_scale + self.action_bias
-
-
-class EagerTD3:
-    """The reference loop; ``run(n)`` continues it for ``n`` env steps (the first ``learning_starts`` are random)."""
-
-    def __init__(self, env_id: str, learning_starts: int, capacity: int, seed: int) -> None:
-        self.rng = np.random.default_rng(seed)
-        torch.manual_seed(seed)
-        self.env = env = gym.make(env_id)
-        self.low, self.high = env.action_space.low, env.action_space.high
-        obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-        self.actor = RefActor(obs_dim, act_dim, self.low, self.high)
-        self.qf1, self.qf2 = QNetwork(obs_dim, act_dim), QNetwork(obs_dim, act_dim)
-        self.qf1_target, self.qf2_target = copy.deepcopy(self.qf1), copy.deepcopy(self.qf2)
-        self.target_actor = copy.deepcopy(self.actor)
-        self.q_optimizer = torch.optim.Adam(list(self.qf1.parameters()) + list(self.qf2.parameters()), lr=3e-4)
-        self.actor_optimizer = torch.optim.Adam(list(self.actor.parameters()), lr=3e-4)
-        self.buf = {
-            "obs": np.zeros((capacity, obs_dim), np.float32),
-            "next_obs": np.zeros((capacity, obs_dim), np.float32),
-            "actions": np.zeros((capacity, act_dim), np.float32),
-            "rewards": np.zeros(capacity, np.float32),
-            "dones": np.zeros(capacity, np.float32),
-        }
-        self.learning_starts, self.global_step = learning_starts, 0
-        self.obs, _ = env.reset(seed=seed)
-
-    def run(self, n: int) -> None:
-        gamma, tau, policy_noise, noise_clip, expl, batch, policy_frequency = 0.99, 0.005, 0.2, 0.5, 0.1, 256, 2
-        env, actor, buf, low, high = self.env, self.actor, self.buf, self.low, self.high
-        qf1, qf2, qf1_target, qf2_target, target_actor = (
-            self.qf1,
-            self.qf2,
-            self.qf1_target,
-            self.qf2_target,
-            self.target_actor,
-        )
-        for global_step in range(self.global_step, self.global_step + n):
-            if global_step < self.learning_starts:
-                actions = env.action_space.sample()
-            else:
-                with torch.no_grad():
-                    actions = actor(torch.Tensor(self.obs).unsqueeze(0))[0]
-                    actions += torch.normal(0, actor.action_scale * expl)
-                    actions = actions.cpu().numpy().clip(low, high)
-            next_obs, reward, terminated, truncated, _ = env.step(actions)
-            for key, value in zip(buf, (self.obs, next_obs, actions, reward, terminated)):
-                buf[key][global_step] = value
-            self.obs = next_obs if not (terminated or truncated) else env.reset()[0]
-            if global_step > self.learning_starts:
-                idx = self.rng.integers(0, global_step + 1, batch)
-                data_obs, data_next, data_act = (torch.tensor(buf[k][idx]) for k in ("obs", "next_obs", "actions"))
-                data_rew, data_done = torch.tensor(buf["rewards"][idx]), torch.tensor(buf["dones"][idx])
-                with torch.no_grad():
-                    clipped_noise = (torch.randn_like(data_act) * policy_noise).clamp(-noise_clip, noise_clip)
-                    next_state_actions = (target_actor(data_next) + clipped_noise * target_actor.action_scale).clamp(
-                        torch.tensor(low), torch.tensor(high)
-                    )
-                    qf1_next_target = qf1_target(data_next, next_state_actions)
-                    qf2_next_target = qf2_target(data_next, next_state_actions)
-                    min_qf_next_target = torch.min(qf1_next_target, qf2_next_target)
-                    next_q_value = data_rew + (1 - data_done) * gamma * min_qf_next_target.view(-1)
-                qf1_a_values = qf1(data_obs, data_act).view(-1)
-                qf2_a_values = qf2(data_obs, data_act).view(-1)
-                qf_loss = F.mse_loss(qf1_a_values, next_q_value) + F.mse_loss(qf2_a_values, next_q_value)
-                self.q_optimizer.zero_grad()
-                qf_loss.backward()
-                self.q_optimizer.step()
-                if global_step % policy_frequency == 0:
-                    actor_loss = -qf1(data_obs, actor(data_obs)).mean()
-                    self.actor_optimizer.zero_grad()
-                    actor_loss.backward()
-                    self.actor_optimizer.step()
-                    for net, target in ((actor, target_actor), (qf1, qf1_target), (qf2, qf2_target)):
-                        for param, target_param in zip(net.parameters(), target.parameters()):
-                            target_param.data.copy_(tau * param.data + (1 - tau) * target_param.data)
-                if global_step % 100 == 0:
-                    qf_loss.item()  # CleanRL logs losses every 100 steps
-        self.global_step += n
 
 
 # --- ours ----------------------------------------------------------------------------------------------------
