@@ -34,6 +34,14 @@ def run(script: str, *args: str, records: Path) -> subprocess.CompletedProcess:
     )
 
 
+def assert_exit_is_the_verdict(proc: subprocess.CompletedProcess, record: dict) -> None:
+    """The script ran to its end and its exit status is its verdict: 0 when every target is met, 1 when one is not
+    (a smoke run's timing is noise, so either verdict may come; a crash is neither)."""
+    met = all(t["met"] for t in record["targets"] if t["op"] is not None)
+    assert "Traceback" not in proc.stderr, proc.stderr
+    assert proc.returncode == (0 if met else 1), proc.stdout + proc.stderr
+
+
 def read_record(path: Path) -> dict:
     record = json.loads(path.read_text())
     for field in ("benchmark", "commit", "dirty", "date", "machine", "threads", "argv", "args", "rounds", "targets"):
@@ -95,8 +103,8 @@ def test_bench_envs_smoke(tmp_path):
     proc = run(
         "bench_envs.py", "--steps", "10", "--repeats", "2", "--envs", "Hopper-v5", "Pendulum-v1", records=tmp_path
     )
-    assert proc.returncode in (0, 1), proc.stderr  # 1: target not met (a smoke run's noise), not a crash
     record = read_record(tmp_path / "bench_envs.json")
+    assert_exit_is_the_verdict(proc, record)
     assert set(record["rounds"]) == {"Hopper-v5", "Pendulum-v1"}
     assert all(len(v) == 2 for v in record["rounds"]["Hopper-v5"].values())
     names = [t["name"] for t in record["targets"]]
@@ -118,8 +126,8 @@ def test_bench_evaluation_smoke(tmp_path):
 def test_bench_td3_smoke(tmp_path):
     args = ("--chunk", "10", "--repeats", "2", "--learning-starts", "50", "--methods", "TD3", "TC-RARL")
     proc = run("bench_td3.py", *args, "--no-memory", records=tmp_path)
-    assert proc.returncode in (0, 1), proc.stderr
     record = read_record(tmp_path / "bench_td3.json")
+    assert_exit_is_the_verdict(proc, record)
     assert set(record["rounds"]) == {"reference", "TD3", "TC-RARL"}
     assert [len(v) for v in record["rounds"].values()] == [2, 2, 2]
     assert [t["goal"] for t in record["targets"]] == [1.25, 0.6]
