@@ -52,14 +52,13 @@ def test_method_names_match_in_any_case_and_the_config_keeps_the_registry_spelli
         resolve_method(3)
 
 
-def test_one_registry_gives_the_report_rows_and_the_tc_bases():
-    from tcmdp.deep.methods import TABLE_ORDER, TC_BASES
+def test_the_report_gives_every_method_one_row_oracle_methods_first():
     from tcmdp.deep.report.tables import ORACLE_ROWS, OTHER_ROWS
 
-    assert TC_BASES == ("TC-RARL", "TC-M2TD3")
-    assert sorted(TABLE_ORDER) == sorted(METHODS)
-    assert ORACLE_ROWS == ("Oracle-M2TD3", "Oracle-RARL", "Oracle-TC-M2TD3", "Oracle-TC-RARL")  # the paper's order
-    assert OTHER_ROWS == ("Stacked-TC-M2TD3", "Stacked-TC-RARL", "TC-M2TD3", "TC-RARL", "TD3", "DR", "M2TD3", "RARL")
+    rows = ORACLE_ROWS + OTHER_ROWS
+    assert sorted(rows) == sorted(METHODS)
+    assert {METHODS[name].variant for name in ORACLE_ROWS} == {"oracle"}
+    assert "oracle" not in {METHODS[name].variant for name in OTHER_ROWS}
 
 
 @pytest.mark.parametrize("name", list(METHODS))

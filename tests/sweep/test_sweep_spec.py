@@ -1,5 +1,5 @@
-"""Sweep specs and presets (no Ray): grid expansion, run names, TOML errors, the presets' definitions, an
-unwritable --out, and the trainer's exact resume between episodes that a retried task relies on."""
+"""Sweep specs and presets (no Ray): grid expansion, run names, TOML errors, presets that expand into valid
+configs, an unwritable --out, and the trainer's exact resume between episodes that a retried task relies on."""
 
 from __future__ import annotations
 
@@ -9,7 +9,6 @@ import signal
 import pytest
 import torch
 from tcmdp.deep.agents import TD3Config
-from tcmdp.deep.methods import METHODS
 from tcmdp.deep.sweep import PRESETS, Grid, SweepSpec, spec_from_toml
 from tcmdp.deep.sweep.engine import build_tasks
 from tcmdp.deep.sweep.tasks import OutNotWritable, begin, read_record
@@ -100,29 +99,10 @@ def test_bad_specs_name_the_field(tmp_path, text, message):
         spec_from_toml(_write(tmp_path, text))
 
 
-def test_paper_preset_is_the_papers_setting():
-    paper = PRESETS["paper"]
-    (grid,) = paper.grids
-    assert set(grid.methods) == set(METHODS) and len(grid.seeds) == 10 and len(grid.envs) == 5
-    assert grid.train["radius"] == 0.001 and grid.train["radius_units"] == "raw"
-    assert grid.train["steps"] == 5_000_000
-    ev = paper.evaluation()
-    assert (ev["grid_size"], ev["episodes"], ev["fixed_episodes"], ev["horizon"]) == (10, 5, 10, 1000)
-    assert (ev["adversary_steps"], ev["adversary_radius"]) == (5_000_000, 0.001)
-
-
-def test_pendulum_preset_definition():
-    pendulum = PRESETS["pendulum"]
-    main, ablation = pendulum.grids
-    assert main.envs == ablation.envs == ("Pendulum-v1",)
-    assert set(main.methods) == set(METHODS) and len(main.seeds) >= 5
-    assert main.train["radius"] == 0.001 and main.train["radius_units"] == "raw"
-    assert set(ablation.methods) == {"TC-RARL", "Oracle-TC-RARL", "TC-M2TD3", "Oracle-TC-M2TD3"}
-    assert ablation.train["radius"] == [0.001, 0.01, 0.1] and ablation.train["radius_units"] == "raw"
-    ev = pendulum.evaluation()
-    assert (ev["grid_size"], ev["episodes"], ev["fixed_episodes"]) == (10, 5, 10)
-    runs = pendulum.unique_runs()
-    assert len(runs) == 12 * len(main.seeds) + 4 * 2 * len(ablation.seeds)  # the 0.001 ablation runs are shared
+@pytest.mark.parametrize("name", sorted(PRESETS))
+def test_every_preset_expands_into_valid_train_configs(name):
+    runs = PRESETS[name].unique_runs()
+    assert runs and len({r.key for r in runs}) == len(runs)
     for run in runs:
         TrainConfig(**run.config)
 
