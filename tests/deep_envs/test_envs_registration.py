@@ -14,7 +14,7 @@ from tcmdp import Ball
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
 
-ISSUE_KWARGS = {"nature": "schedule", "schedule": "cosine", "radius": 0.1, "variant": "oracle"}
+GYM_KWARGS = {"nature": "schedule", "schedule": "cosine", "radius": 0.1, "variant": "oracle"}
 
 
 def _rollout(env, seed, steps=30):
@@ -57,8 +57,8 @@ def test_check_env_passes_under_every_nature_and_variant(env_id, kwargs):
     check_env(gym.make(env_id, **kwargs), skip_render_check=True)
 
 
-def test_the_issue_example_is_make_env_with_the_same_arguments():
-    env = gym.make("tcmdp/Hopper-v5", **ISSUE_KWARGS)
+def test_gym_make_with_keywords_is_make_env_with_the_same_arguments():
+    env = gym.make("tcmdp/Hopper-v5", **GYM_KWARGS)
     ref = make_env("Hopper-v5", nature="schedule", schedule="cosine", ball=Ball(0.1), variant="oracle")
     assert env.observation_space == ref.observation_space
     assert env.action_space == ref.action_space
@@ -70,13 +70,13 @@ def test_the_issue_example_is_make_env_with_the_same_arguments():
 
 
 def test_spec_kwargs_round_trip_through_env_spec_and_pickle():
-    env = gym.make("tcmdp/Hopper-v5", **ISSUE_KWARGS)
+    env = gym.make("tcmdp/Hopper-v5", **GYM_KWARGS)
     assert env.spec.id == "tcmdp/Hopper-v5"
-    assert env.spec.kwargs == ISSUE_KWARGS
+    assert env.spec.kwargs == GYM_KWARGS
     for spec in (env.spec, pickle.loads(pickle.dumps(env.spec))):
         again = gym.make(spec)
         assert again.spec.id == env.spec.id
-        assert again.spec.kwargs == ISSUE_KWARGS
+        assert again.spec.kwargs == GYM_KWARGS
         np.testing.assert_array_equal(_rollout(again, seed=2)[0], _rollout(env, seed=2)[0])
     # The inner layers' own specs (gym.make("Hopper-v5"), a Schedule object in a wrapper's kwargs) stay out.
     assert all(w.name in ("PassiveEnvChecker", "OrderEnforcing") for w in env.spec.additional_wrappers)

@@ -1,8 +1,10 @@
-"""The repository explains itself: no file points outside it, and every pointer into docs/ lands on a heading.
+"""The repository explains itself: no file points outside it or tells how it was made, and every pointer into
+docs/ lands on a heading.
 
 Design notes live in docs/ (docs/design.md); the paper is cited by title and arXiv id. A reference to a file
 beside the checkout, to numbered sections of notes kept elsewhere, or to a tracker's issue numbers means nothing
-to someone who cloned the repository.
+to someone who cloned the repository, and neither does prose about the work that produced it (which session
+measured what, what was asked for): the text says what the code is and does.
 """
 
 from __future__ import annotations
@@ -18,6 +20,25 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 # Built from pieces so that this file does not match itself.
 OUTSIDE = re.compile("|".join([r"DESIGN" + r" section", r"\.\./" + r"shared", r"[Ii]ssue" + r" [0-9]"]))
+# Prose about how the project was made. Words are separated by whitespace (a line break too) or, in a name such
+# as test_the_..., by underscores; a letter may not touch either end.
+_SEP = r"[\s_]+"
+PROCESS = re.compile(
+    "(?<![a-z])(?:"
+    + "|".join(
+        [
+            rf"(?:earlier|this|that|last|previous|next|another|our|same){_SEP}session",
+            rf"session's{_SEP}machine",
+            rf"(?:last|this){_SEP}time(?!{_SEP}steps?(?![a-z]))",
+            rf"(?:we|I){_SEP}(?:were|was){_SEP}asked",
+            rf"(?:this|the){_SEP}issue",
+            rf"earlier,?{_SEP}(?:(?:faster|slower){_SEP})?machine",
+            rf"the{_SEP}(?:lead|helper)",
+        ]
+    )
+    + ")(?![a-z])",
+    re.IGNORECASE,
+)
 POINTER = re.compile(r"docs/([\w./-]+\.md)#([\w-]+)")
 TEXT_SUFFIXES = {".py", ".md", ".ipynb", ".toml", ".yml", ".yaml", ".cfg", ".txt", ".tex", ""}
 
@@ -55,6 +76,26 @@ def test_no_file_points_outside_the_repository():
             if OUTSIDE.search(line):
                 hits.append(f"{path.relative_to(ROOT)}:{n}: {line.strip()[:100]}")
     assert not hits, "references outside the repository (point into docs/ or cite the paper):\n" + "\n".join(hits)
+
+
+def test_no_text_tells_how_the_project_was_made():
+    hits = []
+    for path in repo_files():
+        if path == Path(__file__).resolve():
+            continue  # the patterns themselves
+        text = path.read_text(errors="replace")
+        for m in PROCESS.finditer(text):
+            n = text.count("\n", 0, m.start()) + 1
+            hits.append(f"{path.relative_to(ROOT)}:{n}: {' '.join(m.group(0).split())!r}")
+    assert not hits, "prose about how the project was made (say what it is and does):\n" + "\n".join(hits)
+
+
+def test_process_prose_is_caught_across_line_breaks():
+    caught = ("an earlier session's machine", "was measured last\ntime", "we were\nasked to", "def test_the_issue_x")
+    for text in caught:
+        assert PROCESS.search(text), text
+    for text in ("one session of Python", "start_new_session=True", "at this time step", "ISSUE_KWARGS"):
+        assert not PROCESS.search(text), text
 
 
 def test_every_docs_anchor_exists():
