@@ -2,7 +2,8 @@
 
 A record holds what is needed to judge a number later: the commit (and whether the tree was dirty), the machine
 (CPU model, cores, load average before and after), the threads each library ran on, the arguments, every round's
-raw measurements, and the targets. ``benchmarks/status.py`` turns the records into the README's status table.
+raw measurements, and the targets. ``benchmarks/status.py`` turns the records into the status table of
+docs/benchmarks.md.
 
 A target is one headline quantity (a ratio or an overhead against a baseline timed in the same process), its value
 in every round (paired round by round, so the spread over rounds shows how much the load moved it), the value the

@@ -1,5 +1,5 @@
-"""Benchmark scripts: each runs at a tiny size and leaves a complete record; the README's status table is the one
-``benchmarks/status.py`` generates from the records in ``benchmarks/results``.
+"""Benchmark scripts: each runs at a tiny size and leaves a complete record; the status table of docs/benchmarks.md
+is the one ``benchmarks/status.py`` generates from the records in ``benchmarks/results``.
 
 The smoke runs check that the scripts still run and what they write, never a speed (speed is the benchmarks' job,
 on an idle machine)."""
@@ -57,7 +57,7 @@ def test_status_table_is_up_to_date():
     assert proc.returncode == 0, proc.stdout + proc.stderr
 
 
-def test_status_table_follows_the_records(tmp_path):
+def test_status_table_and_summary_follow_the_records(tmp_path):
     records, status = load("records"), load("status")
     results = tmp_path / "results"
     records.write_record(
@@ -65,27 +65,37 @@ def test_status_table_follows_the_records(tmp_path):
         args={"repeats": 3},
         threads={"torch": 1},
         rounds={"base": [1.0, 1.1, 0.9], "ours": [0.5, 0.5, 0.6]},
-        targets=[records.target("speed-up", measured=2.0, per_round=[2.0, 2.2, 1.5], goal=1.25, op=">=")],
+        targets=[
+            records.target("speed-up", measured=2.0, per_round=[2.0, 2.2, 1.5], goal=1.25, op=">="),
+            records.target("overhead", measured=0.12, per_round=[0.1, 0.14], goal=0.1, op="<", fmt="percent"),
+            records.target("untargeted", measured=3.0, per_round=[3.0]),
+        ],
         unit="seconds",
         out=results,
     )
-    readme = tmp_path / "README.md"
-    readme.write_text(f"# x\n\n{status.BEGIN}\nold table\n{status.END}\n\ntail\n")
-    assert status.main(["--check", "--results", str(results), "--readme", str(readme)]) == 1
-    assert status.main(["--results", str(results), "--readme", str(readme)]) == 0
-    text = readme.read_text()
+    page, readme = tmp_path / "benchmarks.md", tmp_path / "README.md"
+    page.write_text(f"# x\n\n{status.BEGIN}\nold table\n{status.END}\n\ntail\n")
+    readme.write_text(f"# r\n\n{status.SUMMARY_BEGIN}\nold summary\n{status.SUMMARY_END}\n")
+    paths = ["--results", str(results), "--page", str(page), "--readme", str(readme)]
+    assert status.main(["--check", *paths]) == 1
+    assert status.main(paths) == 0
+    text = page.read_text()
     assert "old table" not in text and text.endswith(f"{status.END}\n\ntail\n")
     row = next(line for line in text.splitlines() if line.startswith("| speed-up"))
     assert row.startswith(
         "| speed-up | >= 1.25x | 2.00x | 1.50x to 2.20x (3 rounds) | met | torch 1 | `bench_fake.json`"
     )
-    assert status.main(["--check", "--results", str(results), "--readme", str(readme)]) == 0
+    summary = readme.read_text().split(status.SUMMARY_BEGIN)[1].split(status.SUMMARY_END)[0]
+    assert summary == "\n1 of the 2 targets are met; not met:\n\n- overhead: 12.0%, target < 10%\n"
+    assert status.main(["--check", *paths]) == 0
 
 
-def test_status_refuses_a_readme_without_markers(tmp_path):
+def test_status_refuses_a_page_without_markers(tmp_path):
     status = load("status")
     with pytest.raises(ValueError, match="markers"):
         status.render("no markers here", [])
+    with pytest.raises(ValueError, match="markers"):
+        status.render_summary(f"{status.SUMMARY_END} before {status.SUMMARY_BEGIN}", [])
 
 
 def test_target_rejects_bad_input():
