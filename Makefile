@@ -16,11 +16,12 @@ $(BIN)/tcmdp: pyproject.toml
 
 setup: $(BIN)/tcmdp
 
+# The exact theory stage first: it answers in seconds, the sweep's training takes minutes.
 demo: setup
 	$(BIN)/tcmdp --help
+	$(BIN)/tcmdp theory solve --model pendulum --n-theta 21 --n-thdot 21 --n-torque 5 --out $(OUT)/theory
 	$(BIN)/tcmdp schedules --out $(OUT)/schedules
 	$(BIN)/tcmdp sweep demo --out $(OUT)
-	$(BIN)/tcmdp theory solve --model pendulum --n-theta 21 --n-thdot 21 --n-torque 5 --out $(OUT)/theory
 
 test: setup
 	$(BIN)/ruff check .

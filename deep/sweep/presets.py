@@ -14,8 +14,9 @@ from tcmdp.deep.sweep.spec import Grid, SweepSpec
 PAPER_RADIUS = {"radius": 0.001, "radius_units": "raw"}
 TC_ABLATION = ("TC-RARL", "Oracle-TC-RARL", "TC-M2TD3", "Oracle-TC-M2TD3")
 
-# About 5 minutes on 2 idle CPU cores. Pendulum's agents learn something in 10k steps; one seed and small
-# evaluations show the pipeline works end to end, not the paper's claims.
+# One method of each family, one seed, 5k training steps and small evaluations: every stage of the pipeline runs
+# (training, the three protocols, the report) in minutes on two cores. The numbers show the pipeline works, not
+# the paper's claims: at this budget the agents have not finished learning.
 DEMO = SweepSpec(
     name="demo",
     grids=(
@@ -24,7 +25,7 @@ DEMO = SweepSpec(
             envs=("Pendulum-v1",),
             methods=("TD3", "M2TD3", "TC-M2TD3", "Oracle-TC-RARL"),
             seeds=(0,),
-            train={"steps": 10_000, "checkpoint_every": 5000, "log_every": 500},
+            train={"steps": 5000, "checkpoint_every": 2500, "log_every": 500},
             td3={"learning_starts": 1000},
         ),
     ),
@@ -34,7 +35,7 @@ DEMO = SweepSpec(
         "n_envs": 10,
         "horizon": 200,
         "fixed_episodes": 3,
-        "adversary_steps": 3000,
+        "adversary_steps": 1000,
     },
 )
 
