@@ -37,6 +37,18 @@ def fmt(value: float, kind: str, goal: bool = False) -> str:
     return f"{value:g}" if goal else f"{value:.3g}"
 
 
+def fmt_measured(target: dict) -> str:
+    """A target's measured value as :func:`fmt` shows it, with as many more digits as it takes not to read as the
+    threshold itself (0.5996 against ">= 0.6" is "0.5996x", not "0.60x")."""
+    value, kind, goal = target["measured"], target["fmt"], target["goal"]
+    if goal is None or kind not in ("ratio", "percent") or abs(value) >= 100:
+        return fmt(value, kind)
+    scale, suffix, digits = (100, "%", 1) if kind == "percent" else (1, "x", 2)
+    while digits < 6 and round(value * scale, digits) == round(goal * scale, digits):
+        digits += 1
+    return f"{value * scale:.{digits}f}{suffix}"
+
+
 def load_records(results: Path) -> list[dict]:
     """Every ``*.json`` record under ``results``, in the order of ORDER, then by name."""
     records = []
@@ -81,7 +93,7 @@ def table(records: list[dict]) -> str:
             else:
                 goal = f"{t['op']} {fmt(t['goal'], t['fmt'], goal=True)}"
                 status = "met" if t["met"] else "**not met**"
-            measured = fmt(t["measured"], t["fmt"])
+            measured = fmt_measured(t)
             lines.append(f"| {t['name']} | {goal} | {measured} | {spread} | {status} | {threads} | {where} |")
     return "\n".join(lines)
 
@@ -95,10 +107,7 @@ def summary(records: list[dict]) -> str:
     met = f"{len(targets) - len(missed)} of the {len(targets)} targets are met"
     if not missed:
         return met + "."
-    lines = [
-        f"- {t['name']}: {fmt(t['measured'], t['fmt'])}, target {t['op']} {fmt(t['goal'], t['fmt'], True)}"
-        for t in missed
-    ]
+    lines = [f"- {t['name']}: {fmt_measured(t)}, target {t['op']} {fmt(t['goal'], t['fmt'], True)}" for t in missed]
     return "\n".join([f"{met}; not met:", "", *lines])
 
 

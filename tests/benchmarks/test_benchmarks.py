@@ -90,6 +90,15 @@ def test_status_table_and_summary_follow_the_records(tmp_path):
     assert status.main(["--check", *paths]) == 0
 
 
+def test_a_missed_target_never_reads_as_its_threshold():
+    status = load("status")
+    target = {"measured": 0.5996, "goal": 0.6, "op": ">=", "fmt": "ratio"}
+    assert status.fmt_measured(target) == "0.5996x"
+    assert status.fmt_measured({**target, "measured": 1.16}) == "1.16x"
+    assert status.fmt_measured({"measured": 0.09999, "goal": 0.1, "op": "<", "fmt": "percent"}) == "9.999%"
+    assert status.fmt_measured({**target, "goal": None, "op": None}) == "0.60x"
+
+
 def test_status_refuses_a_page_without_markers(tmp_path):
     status = load("status")
     with pytest.raises(ValueError, match="markers"):
