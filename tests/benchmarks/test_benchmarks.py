@@ -1,5 +1,5 @@
-"""Benchmark scripts: each runs at a tiny size and leaves a complete record; the README's status table is the one
-``benchmarks/status.py`` generates from the records in ``benchmarks/results``.
+"""Benchmark scripts: each runs at a tiny size and leaves a complete record; the status table of docs/benchmarks.md
+is the one ``benchmarks/status.py`` generates from the records in ``benchmarks/results``.
 
 The smoke runs check that the scripts still run and what they write, never a speed (speed is the benchmarks' job,
 on an idle machine)."""
@@ -34,6 +34,14 @@ def run(script: str, *args: str, records: Path) -> subprocess.CompletedProcess:
     )
 
 
+def assert_exit_is_the_verdict(proc: subprocess.CompletedProcess, record: dict) -> None:
+    """The script ran to its end and its exit status is its verdict: 0 when every target is met, 1 when one is not
+    (a smoke run's timing is noise, so either verdict may come; a crash is neither)."""
+    met = all(t["met"] for t in record["targets"] if t["op"] is not None)
+    assert "Traceback" not in proc.stderr, proc.stderr
+    assert proc.returncode == (0 if met else 1), proc.stdout + proc.stderr
+
+
 def read_record(path: Path) -> dict:
     record = json.loads(path.read_text())
     for field in ("benchmark", "commit", "dirty", "date", "machine", "threads", "argv", "args", "rounds", "targets"):
@@ -49,7 +57,7 @@ def test_status_table_is_up_to_date():
     assert proc.returncode == 0, proc.stdout + proc.stderr
 
 
-def test_status_table_follows_the_records(tmp_path):
+def test_status_table_and_summary_follow_the_records(tmp_path):
     records, status = load("records"), load("status")
     results = tmp_path / "results"
     records.write_record(
@@ -57,27 +65,46 @@ def test_status_table_follows_the_records(tmp_path):
         args={"repeats": 3},
         threads={"torch": 1},
         rounds={"base": [1.0, 1.1, 0.9], "ours": [0.5, 0.5, 0.6]},
-        targets=[records.target("speed-up", measured=2.0, per_round=[2.0, 2.2, 1.5], goal=1.25, op=">=")],
+        targets=[
+            records.target("speed-up", measured=2.0, per_round=[2.0, 2.2, 1.5], goal=1.25, op=">="),
+            records.target("overhead", measured=0.12, per_round=[0.1, 0.14], goal=0.1, op="<", fmt="percent"),
+            records.target("untargeted", measured=3.0, per_round=[3.0]),
+        ],
         unit="seconds",
         out=results,
     )
-    readme = tmp_path / "README.md"
-    readme.write_text(f"# x\n\n{status.BEGIN}\nold table\n{status.END}\n\ntail\n")
-    assert status.main(["--check", "--results", str(results), "--readme", str(readme)]) == 1
-    assert status.main(["--results", str(results), "--readme", str(readme)]) == 0
-    text = readme.read_text()
+    page, readme = tmp_path / "benchmarks.md", tmp_path / "README.md"
+    page.write_text(f"# x\n\n{status.BEGIN}\nold table\n{status.END}\n\ntail\n")
+    readme.write_text(f"# r\n\n{status.SUMMARY_BEGIN}\nold summary\n{status.SUMMARY_END}\n")
+    paths = ["--results", str(results), "--page", str(page), "--readme", str(readme)]
+    assert status.main(["--check", *paths]) == 1
+    assert status.main(paths) == 0
+    text = page.read_text()
     assert "old table" not in text and text.endswith(f"{status.END}\n\ntail\n")
     row = next(line for line in text.splitlines() if line.startswith("| speed-up"))
     assert row.startswith(
         "| speed-up | >= 1.25x | 2.00x | 1.50x to 2.20x (3 rounds) | met | torch 1 | `bench_fake.json`"
     )
-    assert status.main(["--check", "--results", str(results), "--readme", str(readme)]) == 0
+    summary = readme.read_text().split(status.SUMMARY_BEGIN)[1].split(status.SUMMARY_END)[0]
+    assert summary == "\n1 of the 2 targets are met; not met:\n\n- overhead: 12.0%, target < 10%\n"
+    assert status.main(["--check", *paths]) == 0
 
 
-def test_status_refuses_a_readme_without_markers(tmp_path):
+def test_a_missed_target_never_reads_as_its_threshold():
+    status = load("status")
+    target = {"measured": 0.5996, "goal": 0.6, "op": ">=", "fmt": "ratio"}
+    assert status.fmt_measured(target) == "0.5996x"
+    assert status.fmt_measured({**target, "measured": 1.16}) == "1.16x"
+    assert status.fmt_measured({"measured": 0.09999, "goal": 0.1, "op": "<", "fmt": "percent"}) == "9.999%"
+    assert status.fmt_measured({**target, "goal": None, "op": None}) == "0.60x"
+
+
+def test_status_refuses_a_page_without_markers(tmp_path):
     status = load("status")
     with pytest.raises(ValueError, match="markers"):
         status.render("no markers here", [])
+    with pytest.raises(ValueError, match="markers"):
+        status.render_summary(f"{status.SUMMARY_END} before {status.SUMMARY_BEGIN}", [])
 
 
 def test_target_rejects_bad_input():
@@ -95,8 +122,8 @@ def test_bench_envs_smoke(tmp_path):
     proc = run(
         "bench_envs.py", "--steps", "10", "--repeats", "2", "--envs", "Hopper-v5", "Pendulum-v1", records=tmp_path
     )
-    assert proc.returncode in (0, 1), proc.stderr  # 1: target not met (a smoke run's noise), not a crash
     record = read_record(tmp_path / "bench_envs.json")
+    assert_exit_is_the_verdict(proc, record)
     assert set(record["rounds"]) == {"Hopper-v5", "Pendulum-v1"}
     assert all(len(v) == 2 for v in record["rounds"]["Hopper-v5"].values())
     names = [t["name"] for t in record["targets"]]
@@ -118,8 +145,8 @@ def test_bench_evaluation_smoke(tmp_path):
 def test_bench_td3_smoke(tmp_path):
     args = ("--chunk", "10", "--repeats", "2", "--learning-starts", "50", "--methods", "TD3", "TC-RARL")
     proc = run("bench_td3.py", *args, "--no-memory", records=tmp_path)
-    assert proc.returncode in (0, 1), proc.stderr
     record = read_record(tmp_path / "bench_td3.json")
+    assert_exit_is_the_verdict(proc, record)
     assert set(record["rounds"]) == {"reference", "TD3", "TC-RARL"}
     assert [len(v) for v in record["rounds"].values()] == [2, 2, 2]
     assert [t["goal"] for t in record["targets"]] == [1.25, 0.6]
