@@ -11,7 +11,7 @@ capped at ``--max-steps``) run three ways, interleaved over ``--repeats`` rounds
   autoreset, until the batch's last episode ends; the last batch padded), one batched forward per step;
 - ``vec-1t`` / ``vec``: ``evaluate_psis`` on a ``make_vector_env`` sync vector env (``--n-envs`` sub-envs,
   only running episodes stepped) by one thread / ``--threads`` threads, with
-  :func:`tcmdp.deep.evaluation.static.rowwise_policy`, the batched forward whose rows equal ``Agent.policy`` bit
+  :func:`tcmdp.deep.evaluation.policy.rowwise_policy`, the batched forward whose rows equal ``Agent.policy`` bit
   for bit: the returns of ``gym-sync``, ``vec-1t`` and ``vec`` must equal ``one``'s exactly (checked);
 - ``vec-plain``: the same with ``tcmdp.deep.evaluation.policy.batched_policy`` (a plain batched forward): the
   matmul's other summation order moves actions by ~1e-7, which changes returns (reported, not required).
@@ -42,8 +42,7 @@ from tcmdp.deep.agents import METHODS, EnvInfo, make_agent
 from tcmdp.deep.agents.td3 import TD3Config
 from tcmdp.deep.envs import make_env, make_vector_env
 from tcmdp.deep.envs.vector import default_threads, evaluate_psis
-from tcmdp.deep.evaluation.policy import batched_policy
-from tcmdp.deep.evaluation.static import rowwise_policy
+from tcmdp.deep.evaluation.policy import batched_policy, rowwise_policy
 from tcmdp.deep.train import load_agent
 from tqdm import tqdm
 

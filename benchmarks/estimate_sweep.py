@@ -22,7 +22,7 @@ from pathlib import Path
 from tcmdp.deep.sweep.presets import PRESETS
 from tcmdp.deep.sweep.spec import SweepSpec
 
-from tcmdp.uncertainty_sets import param_space
+from tcmdp.env_registry import param_space
 
 
 def unit_costs(probe: Path) -> dict[str, float]:

@@ -288,7 +288,7 @@ def train_pendulum_agent(
 def deep_tabular_policy(run_dir: Path, mdp: ParametricMDP) -> tuple[np.ndarray, str]:
     """A trained agent's deterministic actor as a tabular policy on the pendulum grid (``tcmdp.theory.tabular_policy``,
     torque split between the two nearest grid torques); returns ``(pi, variant)``."""
-    from tcmdp.deep.evaluation.static import rowwise_policy
+    from tcmdp.deep.evaluation.policy import rowwise_policy
     from tcmdp.deep.train import load_agent
     from tcmdp.theory import tabular_policy
 

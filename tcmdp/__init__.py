@@ -5,9 +5,9 @@ build on it and never on each other.
 """
 
 from tcmdp.ball import NORMS, UNITS, Ball, neighbours
+from tcmdp.env_registry import ENV_NAMES, PARAM_SPACES, param_space
 from tcmdp.schedules import FIXED_ADVERSARIES, SCHEDULES, Schedule, make_rng, make_schedule
 from tcmdp.space import ParamSpace
-from tcmdp.uncertainty_sets import ENV_NAMES, PARAM_SPACES, param_space
 
 __version__ = "0.1.0"
 

@@ -13,11 +13,11 @@ from pathlib import Path
 import numpy as np
 
 from tcmdp.ball import Ball
+from tcmdp.env_registry import PARAM_SPACES, param_space
 from tcmdp.io import atomic_write_csv
 from tcmdp.plotting import pyplot, save_figure
 from tcmdp.schedules import SCHEDULES, make_schedule
 from tcmdp.space import ParamSpace
-from tcmdp.uncertainty_sets import PARAM_SPACES, param_space
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import hashlib
 
+from tcmdp.env_registry import param_space
 from tcmdp.io import atomic_write_json, atomic_write_text
 from tcmdp.schedules import FIXED_ADVERSARIES
-from tcmdp.uncertainty_sets import param_space
 
 # method -> env -> per-seed tc_worst returns. The references are well separated (Hopper: 150 +- 50 vs
 # 350 +- 50 with 2 seeds each: gap 200 > 2 SE = 2 sqrt(2 * 70.7^2 / 2) = 141).

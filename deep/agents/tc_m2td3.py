@@ -22,7 +22,7 @@ import torch
 from tcmdp.deep.agents.base import NatureAgent
 from tcmdp.deep.agents.buffer import Batch
 from tcmdp.deep.agents.nets import Actor
-from tcmdp.deep.agents.psi import TorchStep
+from tcmdp.deep.agents.tc_step import TorchStep
 from tcmdp.deep.agents.td3 import frozen_copy, make_adam
 
 

@@ -23,8 +23,7 @@ from pathlib import Path
 
 import numpy as np
 from tcmdp.deep.envs import ENV_NAMES, VARIANTS, make_env
-from tcmdp.deep.evaluation.policy import positive
-from tcmdp.deep.evaluation.protocol import PROTOCOLS
+from tcmdp.deep.evaluation.protocol import PROTOCOLS, positive
 
 from tcmdp import Ball
 

@@ -97,7 +97,7 @@ def _saved_policy(args: argparse.Namespace):
 
 def _run_policy(args: argparse.Namespace):
     """(policy, env name, variant, results folder, agent id) of the run directory ``args.run_dir``."""
-    from tcmdp.deep.evaluation.static import rowwise_policy
+    from tcmdp.deep.evaluation.policy import rowwise_policy
     from tcmdp.deep.train.checkpoint import agent_file as find_agent_file
     from tcmdp.deep.train.checkpoint import load_agent_file
 

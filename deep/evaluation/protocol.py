@@ -109,3 +109,10 @@ def run_protocol(
     atomic_write_json(out, result)
     partial.finish()
     return result
+
+
+def positive(**values: Any) -> None:
+    """Raise ``ValueError`` naming the first value that is not a positive integer."""
+    for name, value in values.items():
+        if isinstance(value, bool) or int(value) != value or value < 1:
+            raise ValueError(f"{name} must be a positive integer, got {value!r}")

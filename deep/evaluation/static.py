@@ -5,11 +5,8 @@ mean return ``m_j``. Worst case ``min_j m_j``, average ``mean_j m_j`` (docs/desi
 The grid runs in batches of ``n_envs`` sub-envs of a gymnasium vector env with one batched policy call per step
 (:func:`tcmdp.deep.envs.vector.evaluate_psis`, sub-envs stepped by ``threads`` threads).
 
-A float32 matrix product over a batch sums in another order than over one row, so a plain batched forward
-gives actions a few ulp away from one-observation forwards, and Hopper's contacts amplify that into
-different returns: the numbers would depend on ``n_envs``. :func:`rowwise_policy` is the batched actor whose
-every row equals its one-observation forward, bit for bit, so the grid's numbers are those of evaluating one
-episode at a time, whatever the batching.
+The run directory's policy is :func:`tcmdp.deep.evaluation.policy.rowwise_policy`, whose every row equals its
+one-observation forward bit for bit, so the grid's numbers do not depend on ``n_envs``.
 """
 
 from __future__ import annotations
@@ -20,52 +17,13 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from tcmdp.deep.envs import make_vector_env
 from tcmdp.deep.envs.vector import evaluate_psis
-from tcmdp.deep.evaluation.policy import positive
-from tcmdp.deep.evaluation.protocol import Partial, finished, run_protocol
-from torch.overrides import TorchFunctionMode
+from tcmdp.deep.evaluation.protocol import Partial, finished, positive, run_protocol
 from tqdm import tqdm
 
+from tcmdp.env_registry import param_space
 from tcmdp.io import atomic_write_json
-from tcmdp.uncertainty_sets import param_space
-
-# Below this many multiply-adds per row ATen's bmm takes a naive loop instead of BLAS (aten/src/ATen/native/
-# LinearAlgebra.cpp, baddbmm_with_gemm_), which sums in yet another order; such layers go row by row.
-_BMM_NAIVE_BELOW = 400
-
-
-class _RowwiseLinear(TorchFunctionMode):
-    """``F.linear`` on a batch ``(n, k)`` as n one-row products (a batched matmul with one row per matrix),
-    which BLAS computes exactly as it computes the product of a single ``(1, k)`` row."""
-
-    def __torch_function__(self, func, types, args=(), kwargs=None):
-        kwargs = kwargs or {}
-        if func is not F.linear:
-            return func(*args, **kwargs)
-        x, weight = args[0], args[1]
-        bias = args[2] if len(args) > 2 else kwargs.get("bias")
-        if x.ndim != 2 or len(x) == 1:
-            return func(*args, **kwargs)
-        if weight.shape[0] * weight.shape[1] < _BMM_NAIVE_BELOW:
-            return torch.cat([func(row, weight, bias) for row in x.split(1)])
-        rows, w = x[:, None, :], weight.T.expand(len(x), -1, -1)
-        out = torch.bmm(rows, w) if bias is None else torch.baddbmm(bias.expand(len(x), 1, -1), rows, w)
-        return out[:, 0]
-
-
-def rowwise_policy(actor: torch.nn.Module, device: torch.device | str = "cpu") -> Callable[[np.ndarray], np.ndarray]:
-    """``obs (n, obs_dim) -> mu(obs) (n, act_dim)`` in one forward whose row ``i`` is bit-identical to
-    ``actor(obs[i:i+1])`` (``Agent.policy``) for an actor made of ``nn.Linear`` layers and element-wise maps."""
-    device = torch.device(device)
-
-    def policy(obs: np.ndarray) -> np.ndarray:
-        with torch.inference_mode(), _RowwiseLinear():
-            x = torch.as_tensor(np.asarray(obs, dtype=np.float32), device=device)
-            return actor(x).cpu().numpy()
-
-    return policy
 
 
 @contextlib.contextmanager
@@ -100,7 +58,7 @@ def evaluate_static(
     ``threads``: sub-env stepping threads (default: the cores). ``torch_threads``: torch's intra-op threads
     while the grid runs (None: leave torch's setting), 1 by default because torch's idle worker threads spin
     on the cores the stepping threads need (``benchmarks/bench_evaluation.py`` measures it against torch's
-    default of one thread per core). Neither changes the numbers of a :func:`rowwise_policy`. ``agent``
+    default of one thread per core). Neither changes the numbers of a row-wise policy. ``agent``
     identifies the evaluated agent (``tcmdp evaluate`` passes its file's hash): results of another agent are
     never reused."""
     positive(grid_size=grid_size, episodes=episodes, n_envs=n_envs)

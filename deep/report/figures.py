@@ -9,19 +9,19 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-from tcmdp.deep.report.runs import Run
+from tcmdp.deep.report.runs import EvaluatedRun
 from tcmdp.deep.report.tables import ENV_ORDER, ordered_rows, raw_table
 from tcmdp.deep.train.metrics import training_curve
 
 from tcmdp.ball import Ball
+from tcmdp.env_registry import param_space
 from tcmdp.plotting import pyplot as _plt
 from tcmdp.plotting import save_figure
 from tcmdp.schedules import FIXED_ADVERSARIES, make_schedule
 from tcmdp.schedules_cli import plot_schedules
-from tcmdp.uncertainty_sets import param_space
 
 
-def _envs(runs: Sequence[Run]) -> list[str]:
+def _envs(runs: Sequence[EvaluatedRun]) -> list[str]:
     present = {r.env for r in runs}
     return [e for e in ENV_ORDER if e in present] + sorted(present - set(ENV_ORDER))
 
@@ -36,13 +36,13 @@ def _mean_curve(curves: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray
     return xs, np.nanmean(ys, axis=0), np.nanstd(ys, axis=0)
 
 
-def read_training_curve(run: Run) -> tuple[np.ndarray, np.ndarray] | None:
+def read_training_curve(run: EvaluatedRun) -> tuple[np.ndarray, np.ndarray] | None:
     """(step, mean episodic return) from the run's metrics.csv or metrics.jsonl, or None if it has none."""
     x, y = training_curve(run.path)
     return None if x.size == 0 else (x.astype(float), y)
 
 
-def _curves_figure(runs: Sequence[Run], read, title: str, xlabel: str):
+def _curves_figure(runs: Sequence[EvaluatedRun], read, title: str, xlabel: str):
     plt = _plt()
     envs = _envs(runs)
     fig, axes = plt.subplots(1, len(envs), figsize=(4.5 * len(envs), 3.4), squeeze=False)
@@ -72,13 +72,13 @@ def _curves_figure(runs: Sequence[Run], read, title: str, xlabel: str):
     return fig
 
 
-def training_curves(runs: Sequence[Run], out: Path) -> list[Path]:
+def training_curves(runs: Sequence[EvaluatedRun], out: Path) -> list[Path]:
     """Mean +- std over seeds of the training return, one panel per env, one line per method."""
     fig = _curves_figure(runs, read_training_curve, "Training curves (mean ± std over seeds)", "environment step")
     return [] if fig is None else save_figure(fig, out / "training_curves")
 
 
-def mean_static_grid(runs: Sequence[Run]) -> tuple[list[np.ndarray], np.ndarray]:
+def mean_static_grid(runs: Sequence[EvaluatedRun]) -> tuple[list[np.ndarray], np.ndarray]:
     """The static protocol's mean return per psi grid point, averaged over ``runs`` (one env, one grid).
 
     Returns ``(axes, values)``: the grid's coordinates per psi dimension and an array of shape
@@ -109,14 +109,14 @@ def _grid_slices(axes: list[np.ndarray], values: np.ndarray) -> list[tuple[int, 
     return out
 
 
-def static_grids(runs: Sequence[Run], out: Path) -> list[Path]:
+def static_grids(runs: Sequence[EvaluatedRun], out: Path) -> list[Path]:
     """Per env, per method: the mean return (over seeds) on the static psi grid as a heatmap, the worst point
     marked (a 3-D Psi is drawn as the three planes through its worst point). One shared colour scale per env."""
     plt = _plt()
     paths: list[Path] = []
     for env in _envs(runs):
         space = param_space(env)
-        by_method: dict[str, list[Run]] = {}
+        by_method: dict[str, list[EvaluatedRun]] = {}
         for run in runs:
             if run.env == env and "static.json" in run.evals:
                 by_method.setdefault(run.label, []).append(run)
@@ -168,7 +168,7 @@ def static_grids(runs: Sequence[Run], out: Path) -> list[Path]:
     return paths
 
 
-def read_adversary_curve(run: Run) -> tuple[np.ndarray, np.ndarray] | None:
+def read_adversary_curve(run: EvaluatedRun) -> tuple[np.ndarray, np.ndarray] | None:
     """(adversary step, agent's return) during the TC worst-case adversary's training, or None."""
     path = run.path / "eval" / "tc_worst.json"
     if not path.is_file():
@@ -179,14 +179,14 @@ def read_adversary_curve(run: Run) -> tuple[np.ndarray, np.ndarray] | None:
     return np.array([c["step"] for c in curve], float), np.array([c["return"] for c in curve], float)
 
 
-def adversary_curves(runs: Sequence[Run], out: Path) -> list[Path]:
+def adversary_curves(runs: Sequence[EvaluatedRun], out: Path) -> list[Path]:
     """The paper's sanity check: the frozen agent's return while the evaluation adversary trains (it should fall)."""
     title = "Agent return while the TC evaluation adversary trains"
     fig = _curves_figure(runs, read_adversary_curve, title, "adversary training step")
     return [] if fig is None else save_figure(fig, out / "adversary_curves")
 
 
-def fixed_adversaries(runs: Sequence[Run], out: Path) -> list[Path]:
+def fixed_adversaries(runs: Sequence[EvaluatedRun], out: Path) -> list[Path]:
     """Grouped bars per env: mean +- std over seeds of the return against each fixed schedule, per method."""
     tables = {name: raw_table(runs, f"fixed_{name}") for name in FIXED_ADVERSARIES}
     if not any(tables.values()):

@@ -43,8 +43,9 @@ _FREE_SETTINGS = ("agent", "seed", "schedules")
 
 
 @dataclass
-class Run:
-    """One training run: what it is, and the metrics of its evaluations that the report may use."""
+class EvaluatedRun:
+    """A trained run directory as the report reads it: what was trained, and the metrics of its evaluations that
+    the report may use."""
 
     path: Path
     env: str
@@ -92,7 +93,7 @@ def agent_is_current(root: Path, agent: str) -> bool:
     return file.is_file() and file_sha256(file).startswith(digest)
 
 
-def load_run(path: str | Path, warnings: list[str] | None = None) -> Run:
+def load_run(path: str | Path, warnings: list[str] | None = None) -> EvaluatedRun:
     """Read a run directory's config and its evaluation results whose agent is still the run's.
 
     Stale evaluations are left out, each with a message appended to ``warnings``."""
@@ -102,7 +103,9 @@ def load_run(path: str | Path, warnings: list[str] | None = None) -> Run:
         raise ValueError(f"run directory {str(root)!r} has no config.json (is it a 'tcmdp train' output?)")
     config = json.loads(config_path.read_text())
     radius = config.get("radius")
-    run = Run(root, config["env"], config["method"], int(config["seed"]), None if radius is None else float(radius))
+    run = EvaluatedRun(
+        root, config["env"], config["method"], int(config["seed"]), None if radius is None else float(radius)
+    )
     for filename in EVAL_FILES:
         file = root / "eval" / filename
         if not file.is_file():
@@ -122,7 +125,7 @@ def load_run(path: str | Path, warnings: list[str] | None = None) -> Run:
     return run
 
 
-def _read_metrics(run: Run) -> None:
+def _read_metrics(run: EvaluatedRun) -> None:
     run.metrics = {}
     for metric, (filename, keys, _) in METRICS.items():
         value = run.evals.get(filename)
@@ -146,8 +149,8 @@ def _dedupe(paths: Iterable[str | Path], warnings: list[str]) -> list[Path]:
     return order
 
 
-def _drop_copies(runs: list[Run], warnings: list[str]) -> list[Run]:
-    kept: dict[tuple, Run] = {}
+def _drop_copies(runs: list[EvaluatedRun], warnings: list[str]) -> list[EvaluatedRun]:
+    kept: dict[tuple, EvaluatedRun] = {}
     for run in runs:
         agents = tuple(sorted((f, r["settings"]["agent"]) for f, r in run.evals.items()))
         key = (run.env, run.method, run.seed, agents)
@@ -158,11 +161,11 @@ def _drop_copies(runs: list[Run], warnings: list[str]) -> list[Run]:
     return list(kept.values())
 
 
-def _agree_settings(runs: list[Run], warnings: list[str]) -> None:
+def _agree_settings(runs: list[EvaluatedRun], warnings: list[str]) -> None:
     """Within each (env, eval file), keep the results of the settings most runs share; drop the rest."""
     for filename in EVAL_FILES:
         for env in dict.fromkeys(r.env for r in runs):
-            groups: dict[str, list[Run]] = {}
+            groups: dict[str, list[EvaluatedRun]] = {}
             for run in runs:
                 if run.env == env and filename in run.evals:
                     groups.setdefault(_comparable(run.evals[filename].get("settings", {})), []).append(run)
@@ -182,7 +185,7 @@ def _agree_settings(runs: list[Run], warnings: list[str]) -> None:
                 )
 
 
-def _label_radii(runs: list[Run]) -> None:
+def _label_radii(runs: list[EvaluatedRun]) -> None:
     radii: dict[str, set] = {}
     for run in runs:
         radii.setdefault(run.method, set()).add(run.radius)
@@ -192,7 +195,7 @@ def _label_radii(runs: list[Run]) -> None:
             run.label = f"{run.method} L={run.radius:g}" if run.radius is not None else run.method
 
 
-def collect_runs(paths: Iterable[str | Path]) -> tuple[list[Run], list[str]]:
+def collect_runs(paths: Iterable[str | Path]) -> tuple[list[EvaluatedRun], list[str]]:
     """The runs a report may use and the warnings naming what was left out (see the module's rules).
 
     Raises ``ValueError`` when no run is left with an evaluation."""

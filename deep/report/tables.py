@@ -19,13 +19,13 @@ from dataclasses import dataclass
 
 import numpy as np
 from tcmdp.deep.methods import METHODS, TABLE_ORDER
-from tcmdp.deep.report.runs import METRICS, Run
+from tcmdp.deep.report.runs import METRICS, EvaluatedRun
 from tcmdp.deep.report.scores import iqm, normalized_score, stratified_bootstrap_ci
 
 from tcmdp import ENV_NAMES
 from tcmdp.markdown import markdown_table
 
-__all__ = ["METRICS", "NORMALIZED_METRICS", "Cell", "Run", "raw_table", "normalized_table", "iqm_rows"]
+__all__ = ["METRICS", "NORMALIZED_METRICS", "Cell", "EvaluatedRun", "raw_table", "normalized_table", "iqm_rows"]
 
 NORMALIZED_METRICS = ("tc_worst", "static_worst", "static_average")
 # The paper's row order: methods that see psi first, then the rest.
@@ -52,7 +52,7 @@ def _cell(values: Sequence[float]) -> Cell:
     return Cell(float(arr.mean()), float(arr.std(ddof=0)), int(arr.size))
 
 
-def _by_method_env(runs: Iterable[Run], metric: str) -> dict[str, dict[str, list[float]]]:
+def _by_method_env(runs: Iterable[EvaluatedRun], metric: str) -> dict[str, dict[str, list[float]]]:
     out: dict[str, dict[str, list[float]]] = {}
     for run in runs:
         if metric in run.metrics:
@@ -60,13 +60,13 @@ def _by_method_env(runs: Iterable[Run], metric: str) -> dict[str, dict[str, list
     return out
 
 
-def raw_table(runs: Iterable[Run], metric: str) -> Table:
+def raw_table(runs: Iterable[EvaluatedRun], metric: str) -> Table:
     """Mean and std over seeds of ``metric``, per row (method) and env."""
     grouped = _by_method_env(runs, metric)
     return {m: {e: _cell(v) for e, v in envs.items()} for m, envs in grouped.items()}
 
 
-def missing_references(runs: Iterable[Run], metric: str) -> list[str]:
+def missing_references(runs: Iterable[EvaluatedRun], metric: str) -> list[str]:
     """Envs (with results for ``metric``) that lack a TD3 or an M2TD3 run: their normalised score is undefined."""
     grouped = _by_method_env(runs, metric)
     envs = {e for per_env in grouped.values() for e in per_env}
@@ -90,7 +90,7 @@ def unresolved_references(v_td3: Sequence[float], v_m2td3: Sequence[float]) -> s
     return None
 
 
-def reference_flags(runs: Iterable[Run], metric: str) -> dict[str, str | None]:
+def reference_flags(runs: Iterable[EvaluatedRun], metric: str) -> dict[str, str | None]:
     """Per env with both references, :func:`unresolved_references` of its TD3 and M2TD3 seeds."""
     runs = list(runs)
     grouped = _by_method_env(runs, metric)
@@ -99,7 +99,7 @@ def reference_flags(runs: Iterable[Run], metric: str) -> dict[str, str | None]:
     return {e: unresolved_references(grouped["TD3"][e], grouped["M2TD3"][e]) for e in sorted(envs)}
 
 
-def normalized_values(runs: Iterable[Run], metric: str) -> dict[str, dict[str, np.ndarray]]:
+def normalized_values(runs: Iterable[EvaluatedRun], metric: str) -> dict[str, dict[str, np.ndarray]]:
     """Per row and env, each seed's ``(v - mean v_TD3) / |mean v_M2TD3 - mean v_TD3|``, for the envs that
     have both references (:func:`missing_references` names the others)."""
     runs = list(runs)
@@ -117,7 +117,7 @@ def normalized_values(runs: Iterable[Run], metric: str) -> dict[str, dict[str, n
     return out
 
 
-def normalized_table(runs: Iterable[Run], metric: str) -> Table:
+def normalized_table(runs: Iterable[EvaluatedRun], metric: str) -> Table:
     """The paper's normalised tables: per env mean and std over seeds of the normalised score, and an
     ``Agg.`` column averaging the per-env means and stds (as the paper does) over the envs not flagged by
     :func:`reference_flags`; flagged env cells carry ``flagged=True``."""
@@ -139,7 +139,7 @@ def normalized_table(runs: Iterable[Run], metric: str) -> Table:
 
 
 def iqm_rows(
-    runs: Iterable[Run], metric: str, n_boot: int = 2000, seed: int = 0
+    runs: Iterable[EvaluatedRun], metric: str, n_boot: int = 2000, seed: int = 0
 ) -> dict[str, tuple[float, float, float]]:
     """Per row, the IQM of the normalised scores over all (seed, env) pairs of the envs not flagged by
     :func:`reference_flags`, with a 95% stratified bootstrap interval (seeds resampled within each env):

@@ -86,7 +86,7 @@ def start_ray(options: Options, dashboard: bool = False) -> bool:
 
 
 def main(args: argparse.Namespace) -> int:
-    from tcmdp.deep.sweep.report import write_reports
+    from tcmdp.deep.sweep.grid_reports import write_reports
 
     spec = load_spec(args.spec)
     options = options_from_args(args)

@@ -23,10 +23,10 @@ from pathlib import Path
 from typing import Any
 
 from tcmdp.deep.sweep import tasks
-from tcmdp.deep.sweep.spec import Run, SweepSpec
+from tcmdp.deep.sweep.spec import SweepRun, SweepSpec
 
+from tcmdp.env_registry import param_space
 from tcmdp.io import atomic_write_json
-from tcmdp.uncertainty_sets import param_space
 
 STATE_FILE = "sweep.json"
 _LOCKS_EVAL = ("static", "fixed", "tc-worst")
@@ -39,7 +39,7 @@ class Task:
 
     id: str
     kind: str  # "train" | "static-chunk" | "static" | "fixed" | "tc-worst"
-    run: Run
+    run: SweepRun
     chunk: int | None = None
     fingerprint: str = ""
     state: str = "pending"  # pending | running | done | failed | blocked

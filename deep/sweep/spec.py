@@ -45,7 +45,7 @@ from tcmdp.deep.evaluation import cli as evaluation_cli
 from tcmdp.deep.methods import resolve_method
 from tcmdp.deep.train import TrainConfig
 
-from tcmdp.uncertainty_sets import ENV_NAMES
+from tcmdp.env_registry import ENV_NAMES
 
 TRAIN_FIELDS = tuple(f.name for f in dataclasses.fields(TrainConfig) if f.name not in ("env", "method", "seed", "td3"))
 TD3_FIELDS = tuple(f.name for f in dataclasses.fields(TD3Config))
@@ -103,8 +103,8 @@ class Grid:
 
 
 @dataclass(frozen=True)
-class Run:
-    """One training run of a sweep: where it lives, and its config as ``TrainConfig`` keyword arguments (the
+class SweepRun:
+    """A run a sweep plans to train: where it lives, and its config as ``TrainConfig`` keyword arguments (the
     config is built in the task, so a bad one fails that task alone)."""
 
     key: str  # "ENV/METHOD[/FIELD=VALUE...]/seed-S", its path under DIR/runs
@@ -140,10 +140,10 @@ class SweepSpec:
         """Every ``tcmdp evaluate`` option, the spec's values over the command's defaults."""
         return {**eval_defaults(), **self.eval}
 
-    def runs(self) -> list[Run]:
+    def runs(self) -> list[SweepRun]:
         """Every distinct run, in grid order (a config that two grids share is listed once, first name)."""
-        seen: dict[str, Run] = {}
-        out: list[Run] = []
+        seen: dict[str, SweepRun] = {}
+        out: list[SweepRun] = []
         for grid in self.grids:
             swept = grid.swept()
             fixed_train = {k: v for k, v in grid.train.items() if not isinstance(v, list | tuple)}
@@ -162,14 +162,14 @@ class SweepSpec:
                     out.append(dataclasses.replace(run, grid=grid.name, labels=labels))
                     continue
                 parts = [env, method, *(f"{k}={v}" for k, v in labels), f"seed-{seed}"]
-                run = Run("/".join(parts), config, grid.name, labels)
+                run = SweepRun("/".join(parts), config, grid.name, labels)
                 seen[ident] = run
                 out.append(run)
         return out
 
-    def unique_runs(self) -> list[Run]:
+    def unique_runs(self) -> list[SweepRun]:
         """:meth:`runs` with each run directory once."""
-        first: dict[str, Run] = {}
+        first: dict[str, SweepRun] = {}
         for run in self.runs():
             first.setdefault(run.key, run)
         return list(first.values())

@@ -10,7 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from tcmdp.deep.agents import ReplayBuffer
 from tcmdp.deep.agents.nets import TwinCritic
-from tcmdp.deep.agents.psi import TorchStep
+from tcmdp.deep.agents.tc_step import TorchStep
 from tcmdp.deep.agents.td3 import FusedAdam, PublicAdam, make_adam
 from tcmdp.deep.train import Trainer, prepare_run_dir
 

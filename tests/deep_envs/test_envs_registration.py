@@ -143,8 +143,8 @@ def test_bad_kwargs_raise_value_errors_naming_the_field(kwargs, message):
 
 
 def test_a_schedule_object_is_refused_with_a_plain_name_asked_for():
+    from tcmdp.env_registry import param_space
     from tcmdp.schedules import make_schedule
-    from tcmdp.uncertainty_sets import param_space
 
     schedule = make_schedule("cosine", param_space("Pendulum-v1"), ball=Ball(0.1))
     with pytest.raises(ValueError, match="schedule must be a name of tcmdp.SCHEDULES"):

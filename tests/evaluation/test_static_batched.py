@@ -6,7 +6,8 @@ import torch
 from tcmdp.deep.agents import METHODS, EnvInfo, make_agent
 from tcmdp.deep.agents.td3 import TD3Config
 from tcmdp.deep.envs import make_env
-from tcmdp.deep.evaluation.static import evaluate_static, rowwise_policy
+from tcmdp.deep.evaluation.policy import rowwise_policy
+from tcmdp.deep.evaluation.static import evaluate_static
 
 from tcmdp import Ball, param_space
 

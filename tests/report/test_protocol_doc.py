@@ -13,7 +13,7 @@ from tcmdp.deep.train.cli import add_arguments as train_arguments
 from tcmdp.deep.train.cli import config_from_args
 
 from tcmdp import Ball
-from tcmdp.uncertainty_sets import PARAM_SPACES
+from tcmdp.env_registry import PARAM_SPACES
 
 PROTOCOL = Path(__file__).resolve().parents[2] / "docs" / "protocol.md"
 
