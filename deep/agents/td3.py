@@ -91,8 +91,7 @@ class FusedAdam(_AdamState):
     """Adam (betas 0.9/0.999, eps 1e-8, no weight decay): the kernel ``torch.optim.Adam(fused=True)`` runs, called
     directly through the private op ``torch._fused_adam_``. ``torch.optim``'s per-step Python bookkeeping costs
     about as much as the kernel itself at these sizes, and it runs up to three times per env step
-    (``benchmarks/bench_td3.py --optimiser``: 2.0x and 2.2x the optimiser steps per second of
-    ``torch.optim.Adam(fused=True)`` in two runs, paired rounds under load)."""
+    (``benchmarks/bench_td3.py --optimiser`` compares the two; docs/training.md has the numbers)."""
 
     def step(self) -> None:
         torch._foreach_add_(self.steps, 1.0)

@@ -1,5 +1,5 @@
-"""The sweep presets: ``demo`` (minutes), ``pendulum`` (the paper's protocol on Pendulum-v1, under 2 hours on 2 cores)
-and ``paper`` (the paper's sweep: 5 MuJoCo envs x 12 methods x 10 seeds at 5M steps).
+"""The sweep presets: ``demo`` (a few minutes), ``pendulum`` (the paper's protocol on Pendulum-v1, on a small
+budget) and ``paper`` (the paper's sweep: 5 MuJoCo envs x 12 methods x 10 seeds at 5M steps).
 
 Radii follow the paper ("Time-Constrained Robust MDPs", arXiv:2406.08395): the TC methods train at
 L = 0.001 (section 5: the fixed adversaries' L = 0.1 "is 100 times larger than in our training methods"),
@@ -14,8 +14,8 @@ from tcmdp.deep.sweep.spec import Grid, SweepSpec
 PAPER_RADIUS = {"radius": 0.001, "radius_units": "raw"}
 TC_ABLATION = ("TC-RARL", "Oracle-TC-RARL", "TC-M2TD3", "Oracle-TC-M2TD3")
 
-# About 5 minutes on 2 idle CPU cores. Pendulum's agents learn something in 10k steps; one seed and small
-# evaluations show the pipeline works end to end, not the paper's claims.
+# Pendulum's agents learn something in 10k steps; one seed and small evaluations show the pipeline works end
+# to end, not the paper's claims.
 DEMO = SweepSpec(
     name="demo",
     grids=(
@@ -63,25 +63,11 @@ PAPER = SweepSpec(
     },
 )
 
-# The paper's protocol on Pendulum-v1 (2-D Psi: mass, length in [0.5, 2]), sized by measurement on the 2-core
-# machine:
-# - training budget: TD3 (learning_starts 1000) reaches Pendulum's plateau at 7k-9k steps. The mean return of
-#   5 training episodes per 1000 steps, two seeds through this sweep: -1101, -1447, -1464, -1287, -908, -504,
-#   -313, -238 (8k), -383, -489 and -1271, -1568, -1424, -1342, -1289, -1218, -649, -185 (8k), -127, -225; an
-#   earlier single run: -956, -523, -193 at 5k-7k, then -124 .. -435 (flat within noise) over 8k-17k. 8k steps.
-# - TC worst-case adversary (L = 0.001) against a TD3 agent: the agent's return in windows of 2000 steps was
-#   -326, -444, -446, -279, -350, flat after the first window or two. 2000 steps.
-# - static grid 10 x 10 x 5 episodes (in shards of 20 points), the five fixed adversaries x 10 episodes.
-# Wall time, measured through the local sweep (2 Ray workers, torch on 1 thread each, the machine shared with
-# low-priority jobs part of the time): worker-seconds per run, training and its three protocols together, TD3 187,
-# DR 209, M2TD3 176, Oracle-M2TD3 173, RARL 454, Oracle-RARL 385, TC-RARL 360, Stacked-TC-RARL 325,
-# Oracle-TC-RARL 372, TC-M2TD3 282, Stacked-TC-M2TD3 221, Oracle-TC-M2TD3 238: 3380 per seed of the 12 methods,
-# so about 2.7 hours for the whole preset on 2 cores (5 seeds and the 8 ablation runs), over the 2-hour goal.
-# The estimate before the run (1.4 h) took TD3's speed on an idle machine alone (128 env-steps/s); two workers
-# side by side learn at about 60 env-steps/s each. Cut to fit: training 8k steps and the adversary 2000 steps (the
-# paper: 5M each; the curves above are flat by then), the radius ablation to one seed (seed 0) at the two extra
-# radii; the three protocols keep the paper's sizes. Trainings run in waves of seeds, so a sweep stopped early
-# has every method at the same number of seeds.
+# The paper's protocol on Pendulum-v1 (2-D Psi: mass, length in [0.5, 2]), with the training and the TC
+# adversary cut to where their learning curves flatten (the measurements that chose the budget, and its wall
+# time: docs/sweep.md#how-the-pendulum-preset-was-sized). The three protocols keep the paper's sizes; the radius
+# ablation runs one seed at the two extra radii. Trainings run in waves of seeds, so a sweep stopped early has
+# every method at the same number of seeds.
 PENDULUM = SweepSpec(
     name="pendulum",
     grids=(
