@@ -8,6 +8,7 @@ it over the target, which POSIX makes atomic. The new file gets the mode an ``op
 temporary file.
 
 :func:`atomic_write_sealed` also stores a zip archive's SHA-256 in its comment; :func:`verify_sealed` checks it.
+:func:`file_sha256` is the one hash of a file's contents (agent files, saved policies).
 
 :class:`RunLock` is an OS file lock (``flock``) on ``DIR/.lock``: the kernel drops it when its process
 exits or is killed, so a lock is never stale; a second writer gets :class:`RunLocked` naming the holder's PID.
@@ -261,17 +262,43 @@ def atomic_write_sealed(path: str | os.PathLike, write: Callable[[IO[bytes]], No
     return digest
 
 
-def _hash_unsealed(f: IO[bytes], digest: Any, size: int) -> None:
-    """Hash a sealed archive of ``size`` bytes as it was before sealing (comment length 0, no comment)."""
-    body = size - _SEAL_LEN - 2
-    left = body
-    while left > 0:
-        block = f.read(min(left, 1 << 22))
+def _hash_into(digest: Any, f: IO[bytes], size: int | None = None) -> None:
+    """Feed the next ``size`` bytes of ``f`` (``None``: up to its end) to ``digest``, a block at a time."""
+    left = size
+    while left is None or left > 0:
+        block = f.read(1 << 22 if left is None else min(left, 1 << 22))
         if not block:
             break
         digest.update(block)
-        left -= len(block)
+        if left is not None:
+            left -= len(block)
+
+
+def _hash_unsealed(f: IO[bytes], digest: Any, size: int) -> None:
+    """Hash a sealed archive of ``size`` bytes as it was before sealing (comment length 0, no comment)."""
+    _hash_into(digest, f, size - _SEAL_LEN - 2)
     digest.update(b"\x00\x00")
+
+
+def file_sha256(source: str | os.PathLike | bytes) -> str:
+    """The SHA-256 hex digest of a file, read a block at a time, or of its bytes already read.
+
+    Parameters
+    ----------
+    source
+        The file's path, or its contents.
+
+    Returns
+    -------
+    str
+        64 hexadecimal digits.
+    """
+    if isinstance(source, bytes):
+        return hashlib.sha256(source).hexdigest()
+    digest = hashlib.sha256()
+    with open(source, "rb") as f:
+        _hash_into(digest, f)
+    return digest.hexdigest()
 
 
 def verify_sealed(source: str | os.PathLike | bytes, name: str | os.PathLike | None = None) -> str:

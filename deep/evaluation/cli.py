@@ -13,14 +13,13 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import hashlib
 import json
 from pathlib import Path
 
 from tcmdp.deep.evaluation.protocol import PROTOCOLS
 
 from tcmdp.ball import UNITS
-from tcmdp.io import RunLock, atomic_write_json
+from tcmdp.io import RunLock, atomic_write_json, file_sha256
 
 POLICY_KINDS = ("sb3",)
 
@@ -54,14 +53,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--adversary-radius", type=float, default=0.001, help="L of the adversary's ball (default 0.001)")
     g.add_argument("--adversary-units", choices=UNITS, default="raw", help="units of that L (default raw)")
     g.add_argument("--adversary-episodes", type=int, default=10, help="evaluation episodes (default 10)")
-
-
-def file_sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def sizes_from_args(args: argparse.Namespace):

@@ -24,6 +24,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from tcmdp.io import file_sha256
 from tcmdp.schedules import FIXED_ADVERSARIES
 
 # metric -> (file under eval/, keys into its JSON, caption)
@@ -82,8 +83,6 @@ def _latest_agent(root: Path) -> str | None:
 def agent_is_current(root: Path, agent: str) -> bool:
     """Whether ``agent`` (``"FILE:SHA256-PREFIX"`` as ``tcmdp evaluate`` records it) is still the run's agent: the
     file is unchanged and, for an ``agent-STEP.pt``, no later agent file exists (the run was not trained further)."""
-    from tcmdp.deep.evaluation.cli import file_sha256
-
     name, sep, digest = str(agent).rpartition(":")
     if not sep or not name or not digest:
         return False

@@ -13,7 +13,6 @@ checkpoint first keeps the one it replaces as ``checkpoint.prev.pt`` (a hard lin
 
 from __future__ import annotations
 
-import hashlib
 import io
 import os
 import re
@@ -26,7 +25,7 @@ import torch
 from tcmdp.deep.agents import Agent, EnvInfo, make_agent
 from tcmdp.deep.train.config import TrainConfig
 
-from tcmdp.io import CorruptFile, atomic_write_sealed, verify_sealed
+from tcmdp.io import CorruptFile, atomic_write_sealed, file_sha256, verify_sealed
 
 CHECKPOINT = "checkpoint.pt"
 PREVIOUS = "checkpoint.prev.pt"
@@ -201,4 +200,4 @@ def load_agent_file(run_dir: str | os.PathLike, path: Path, device: str = "cpu")
         spec, EnvInfo.from_env(env, ball), cfg.td3, torch.device(device), np.random.default_rng(cfg.seed)
     )
     agent.load_state_dict(state)
-    return agent, env, hashlib.sha256(data).hexdigest()
+    return agent, env, file_sha256(data)
