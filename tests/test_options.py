@@ -1,0 +1,89 @@
+"""Command-line options generated from dataclass fields: names, types, defaults, help and what was given."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from pathlib import Path
+
+import pytest
+
+from tcmdp.options import add_options, field_docs, given_options, plain
+
+
+@dataclasses.dataclass
+class Settings:
+    """A settings class as the commands have them."""
+
+    steps: int = 1_000
+    """Env steps in total.
+
+    A second paragraph stays out of the help."""
+    rate: float = 3e-4
+    """Step size, in ``units`` (50% of a :class:`~x.Thing`)."""
+    out: Path | None = None
+    """Where the results go."""
+    fast: bool = False
+    """Skip the slow part."""
+    progress: bool = True
+    """A progress bar."""
+    undocumented: str = "x"
+
+
+def parser_for(cls=Settings, **kwargs) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="demo", exit_on_error=False)
+    add_options(parser, cls, **kwargs)
+    return parser
+
+
+def test_field_docs_reads_the_string_under_each_field():
+    docs = field_docs(Settings)
+    assert docs["steps"] == "Env steps in total.\n\nA second paragraph stays out of the help."
+    assert docs["fast"] == "Skip the slow part."
+    assert "undocumented" not in docs
+
+
+def test_plain_keeps_the_first_paragraph_without_markup():
+    assert plain(field_docs(Settings)["rate"]) == "Step size, in units (50% of a x.Thing)."
+    assert plain(field_docs(Settings)["steps"]) == "Env steps in total."
+
+
+def test_each_field_is_an_option_with_its_type_and_the_dataclass_default_in_its_help():
+    parser = parser_for()
+    help_ = " ".join(parser.format_help().split())
+    assert "--steps STEPS Env steps in total. (default: 1000)" in help_
+    assert "(50% of a x.Thing). (default: 0.0003)" in help_
+    assert "--out OUT Where the results go." in help_ and "(default: None)" not in help_
+    assert "--fast Skip the slow part." in help_ and "(default: False)" not in help_
+    assert "--progress, --no-progress A progress bar. (default: True)" in help_
+    args = parser.parse_args(["--steps", "7", "--out", "here", "--fast", "--no-progress"])
+    assert (args.steps, args.out, args.fast, args.progress) == (7, Path("here"), True, False)
+
+
+def test_given_options_are_only_those_on_the_command_line():
+    parser = parser_for()
+    assert given_options(Settings, parser.parse_args([])) == {"fast": False, "progress": True}
+    given = given_options(Settings, parser.parse_args(["--rate", "0.1"]), exclude=("fast",))
+    assert given == {"rate": 0.1, "progress": True}
+    assert Settings(**given) == Settings(rate=0.1)
+
+
+def test_only_exclude_and_extra():
+    parser = parser_for(only=("rate", "steps"), extra={"steps": {"choices": (1, 2), "help": "How many."}})
+    help_ = " ".join(parser.format_help().split())
+    assert "--steps {1,2} How many. (default: 1000)" in help_
+    assert "--out" not in help_ and help_.index("--rate") < help_.index("--steps")
+    with pytest.raises(argparse.ArgumentError, match="invalid choice: 3"):
+        parser.parse_args(["--steps", "3"])
+    assert "--steps" not in parser_for(exclude=("steps",)).format_help()
+    with pytest.raises(ValueError, match=r"Settings has no fields \['nope'\]"):
+        parser_for(exclude=("nope",))
+
+
+def test_a_field_of_a_type_the_command_line_cannot_parse_is_an_error():
+    @dataclasses.dataclass
+    class Bad:
+        sizes: list = dataclasses.field(default_factory=list)
+
+    with pytest.raises(TypeError, match="Bad.sizes: a command-line option needs int, float, str, Path or bool"):
+        parser_for(Bad)
