@@ -87,3 +87,19 @@ def test_a_field_of_a_type_the_command_line_cannot_parse_is_an_error():
 
     with pytest.raises(TypeError, match="Bad.sizes: a command-line option needs int, float, str, Path or bool"):
         parser_for(Bad)
+
+
+def test_the_deep_commands_have_an_option_for_every_field():
+    pytest.importorskip("torch")
+    from tcmdp.deep.agents import TD3Config
+    from tcmdp.deep.evaluation import cli as evaluate_cli
+    from tcmdp.deep.evaluation.api import Evaluation, ProtocolSizes
+    from tcmdp.deep.train import TrainConfig
+    from tcmdp.deep.train import cli as train_cli
+
+    for module, classes in ((train_cli, (TrainConfig, TD3Config)), (evaluate_cli, (Evaluation, ProtocolSizes))):
+        parser = argparse.ArgumentParser()
+        module.add_arguments(parser)
+        dests = {a.dest for a in parser._actions}
+        fields = {f.name for cls in classes for f in dataclasses.fields(cls)} - {"td3"}
+        assert fields <= dests, fields - dests

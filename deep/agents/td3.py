@@ -29,28 +29,51 @@ from tcmdp.deep.agents.nets import Actor, TwinCritic
 
 @dataclass
 class TD3Config:
-    """Hyper-parameters. TD3 table (CleanRL defaults) first, then the M2TD3 table's extra entries."""
+    """Hyper-parameters. TD3 table (CleanRL defaults) first, then the M2TD3 table's extra entries.
+
+    Each field's docstring is also its ``tcmdp train`` option's help (:mod:`tcmdp.options`).
+    """
 
     learning_rate: float = 3e-4
+    """Adam's step size, actor and critics."""
     gamma: float = 0.99
+    """Discount factor."""
     tau: float = 0.005
-    policy_noise: float = 0.2  # target smoothing std, in units of the action half-range
-    exploration_noise: float = 0.1  # behaviour noise std, in units of the action half-range
-    learning_starts: int = 25_000  # uniform random actions (and nature actions) before this step
+    """Polyak rate of the target networks."""
+    policy_noise: float = 0.2
+    """Target smoothing std, in units of the action half-range."""
+    exploration_noise: float = 0.1
+    """Behaviour noise std, in units of the action half-range."""
+    learning_starts: int = 25_000
+    """Uniform random actions (and nature actions) before this step."""
     policy_frequency: int = 2
-    batch_size: int | None = None  # None: the method's table (256 TD3 table, 100 M2TD3 table)
+    """Critic updates per actor update."""
+    batch_size: int | None = None
+    """Minibatch size; unset takes the method's table (256 TD3 table, 100 M2TD3 table)."""
     noise_clip: float = 0.5
+    """Clip of the target smoothing noise, in units of the action half-range."""
     hidden: int = 256
+    """Units per hidden layer."""
     buffer_size: int = 1_000_000
+    """Replay capacity."""
     # M2TD3 table (Tanabe et al. 2022; used by M2TD3 and Oracle-M2TD3).
     hatomega_num: int = 5
+    """M2TD3: candidates of nature's parameter omega."""
     hatomega_lr: float = 3e-4
-    omega_std_rate: float = 1.0  # behaviour noise on omega: std = rate * (high - low) / 2, decayed linearly ...
-    min_omega_std_rate: float = 0.1  # ... to this rate over the run
-    omega_noise_rate: float = 0.2  # target smoothing on omega, same units
+    """M2TD3: step size of the omega candidates."""
+    omega_std_rate: float = 1.0
+    """M2TD3: behaviour noise on omega, std = rate * (high - low) / 2, decayed linearly to
+    ``min_omega_std_rate`` over the run."""
+    min_omega_std_rate: float = 0.1
+    """M2TD3: the rate the behaviour noise on omega decays to."""
+    omega_noise_rate: float = 0.2
+    """M2TD3: target smoothing on omega, in the units of ``omega_std_rate``."""
     noise_clip_omega_rate: float = 0.5
-    hatomega_distance: float = 0.1  # restart one of two candidates closer than this (L1, normalised units)
-    minimum_prob: float = 0.05  # restart a candidate whose selection probability falls below this
+    """M2TD3: clip of the target smoothing on omega, same units."""
+    hatomega_distance: float = 0.1
+    """M2TD3: restart one of two candidates closer than this (L1, normalised units)."""
+    minimum_prob: float = 0.05
+    """M2TD3: restart a candidate whose selection probability falls below this."""
 
     def __post_init__(self) -> None:
         positive = ("learning_rate", "tau", "policy_frequency", "hidden", "buffer_size", "hatomega_num", "hatomega_lr")

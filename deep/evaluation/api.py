@@ -4,7 +4,7 @@ A policy is a callable from a batch of observations ``(n, obs_dim)`` (float32, t
 :func:`tcmdp.deep.envs.make_env`) to a batch of actions ``(n, act_dim)`` in the env's action box; it should be
 deterministic, as the protocols evaluate the agent's greedy policy::
 
-    from tcmdp.deep.evaluation import ProtocolSizes, evaluate_policy
+    from tcmdp.deep.evaluation.api import ProtocolSizes, evaluate_policy
     results = evaluate_policy(policy, "Hopper-v5", "runs/mine/eval", variant="vanilla")
     results["static"]["worst"], results["fixed"]["schedules"]["cosine"]["mean"], results["tc-worst"]["mean"]
 
@@ -17,15 +17,19 @@ policy in those settings: give each policy its own ``agent`` string or its own `
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import json
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 from tcmdp.deep.envs import ENV_NAMES, VARIANTS, make_env
 from tcmdp.deep.evaluation.protocol import PROTOCOLS, positive
+from tcmdp.deep.evaluation.tc_worst import AdversaryConfig, evaluate_tc_worst
 
 from tcmdp import Ball
+from tcmdp.io import RunLock, atomic_write_json, file_sha256
 
 Policy = Callable[[np.ndarray], np.ndarray]
 
@@ -34,30 +38,32 @@ Policy = Callable[[np.ndarray], np.ndarray]
 class ProtocolSizes:
     """How large each protocol is; the defaults are the paper's.
 
-    Parameters
-    ----------
-    grid_size, episodes, n_envs
-        Static protocol: points per psi dimension, episodes per point, sub-envs stepped together.
-    fixed_radius, horizon, fixed_episodes
-        Fixed adversaries: the schedules' L, the episode length, episodes per schedule.
-    adversary_steps, adversary_radius, adversary_units, adversary_episodes
-        TC worst case: the adversary's training steps (paper: 5M), its ball's L and the units of L (``"raw"``, as
-        the TC methods train by default, docs/protocol.md), evaluation episodes.
-    seed
-        Seed of every protocol.
+    Each field's docstring is also its ``tcmdp evaluate`` option's help (:mod:`tcmdp.options`), and a sweep spec's
+    ``[eval]`` table takes the same names.
     """
 
     grid_size: int = 10
+    """Static protocol: points per psi dimension."""
     episodes: int = 5
+    """Static protocol: episodes per grid point."""
     n_envs: int = 50
+    """Static protocol: sub-envs stepped together."""
     fixed_radius: float = 0.1
+    """Fixed adversaries: L of the schedules (normalised units)."""
     horizon: int = 1000
+    """Fixed adversaries: episode length."""
     fixed_episodes: int = 10
-    adversary_steps: int = 5_000_000
-    adversary_radius: float = 0.001
-    adversary_units: str = "raw"
-    adversary_episodes: int = 10
+    """Fixed adversaries: episodes per schedule."""
+    adversary_steps: int = AdversaryConfig.steps
+    """TC worst case: the adversary's training steps (the paper's 5M)."""
+    adversary_radius: float = AdversaryConfig.radius
+    """TC worst case: L of the adversary's ball."""
+    adversary_units: str = AdversaryConfig.units
+    """TC worst case: units of that L, raw as the TC methods train by default (docs/protocol.md)."""
+    adversary_episodes: int = AdversaryConfig.eval_episodes
+    """TC worst case: evaluation episodes."""
     seed: int = 0
+    """Seed of every protocol."""
 
     def __post_init__(self) -> None:
         positive(
@@ -151,7 +157,6 @@ def evaluate_policy(
     """
     from tcmdp.deep.evaluation.fixed import evaluate_fixed
     from tcmdp.deep.evaluation.static import evaluate_static
-    from tcmdp.deep.evaluation.tc_worst import AdversaryConfig, evaluate_tc_worst
 
     if env_name not in ENV_NAMES:
         raise ValueError(f"env must be one of {list(ENV_NAMES)}, got {env_name!r}")
@@ -201,3 +206,172 @@ def evaluate_policy(
                 env_name, variant, policy, out / "tc_worst.json", adversary, device, progress, agent
             )
     return results
+
+
+POLICY_KINDS = ("sb3",)
+
+
+@dataclasses.dataclass(frozen=True)
+class Evaluation:
+    """What :func:`evaluate_run` evaluates: a ``tcmdp train`` run directory, or a saved policy with its env.
+
+    Each field's docstring is also its ``tcmdp evaluate`` option's help (:mod:`tcmdp.options`).
+    """
+
+    run_dir: Path | None = None
+    """A 'tcmdp train' run directory (or give --policy); results in RUN_DIR/eval."""
+    policy: str | None = None
+    """KIND:PATH of a saved policy instead of a run directory: sb3:PATH.zip."""
+    env: str | None = None
+    """The env of --policy (e.g. Hopper-v5)."""
+    variant: str | None = None
+    """The observation --policy takes (default vanilla)."""
+    out: Path | None = None
+    """Results folder of --policy (default PATH-eval beside the file)."""
+    protocol: str = "all"
+    """One of static, fixed, tc-worst, or all."""
+    step: int | None = None
+    """Evaluate agents/agent-STEP.pt of the run directory (default: the latest)."""
+    device: str = "cpu"
+    """Where the TC worst-case adversary trains: cpu or cuda."""
+    static_chunk: int | None = None
+    """Only the N_ENVS static grid points from this index, kept for a later full run to merge (a shard)."""
+
+
+def evaluate_run(
+    evaluation: Evaluation,
+    sizes: ProtocolSizes | None = None,
+    progress: bool = True,
+    log: Callable[[str], None] | None = None,
+) -> dict[str, dict]:
+    """Run the requested protocols on a run directory's agent or on a saved policy (``tcmdp evaluate``).
+
+    Every option is checked before any work starts. Results of a run directory go to ``RUN_DIR/eval/``, each
+    stored with the hash of the agent file it evaluated, so another checkpoint (or a run trained further) never
+    reuses them; one evaluator at a time writes a results folder.
+
+    Parameters
+    ----------
+    evaluation
+        What to evaluate and where the results go.
+    sizes
+        The protocols' sizes (default: the paper's).
+    progress
+        Progress bars.
+    log
+        Called with each line of news (what is evaluated, each protocol's headline numbers); ``None``: silent.
+
+    Returns
+    -------
+    dict
+        ``{protocol: result}`` as :func:`evaluate_policy` returns it; a static shard gives ``{"chunk": path}``.
+    """
+    from tcmdp.deep.evaluation.static import evaluate_static_chunk
+
+    say = log or (lambda line: None)
+    protocols = protocols_of(evaluation.protocol)
+    sizes = ProtocolSizes() if sizes is None else sizes
+    policy, env_name, variant, out, agent_id = (
+        _saved_policy(evaluation) if evaluation.policy else _run_policy(evaluation, say)
+    )
+    results: dict[str, dict] = {}
+    chunk = evaluation.static_chunk
+    # One evaluator per results folder at a time (training may go on beside it: it never writes eval/). A static
+    # chunk writes its own file: chunks of one run run side by side, each task locked by whoever schedules it.
+    with contextlib.nullcontext() if chunk is not None else RunLock(out, "tcmdp evaluate"):
+        if "static" in protocols and chunk is not None:
+            # One shard of the static grid (tcmdp sweep spreads them over workers); the full run merges them.
+            path = evaluate_static_chunk(
+                env_name,
+                variant,
+                policy,
+                out / "static.json",
+                chunk,
+                sizes.grid_size,
+                sizes.episodes,
+                sizes.n_envs,
+                sizes.seed,
+                agent=agent_id,
+            )
+            results["static"] = {"chunk": str(path)}
+            protocols = tuple(p for p in protocols if p != "static")
+        if protocols:
+            results |= evaluate_policy(
+                policy, env_name, out, variant, protocols, sizes, evaluation.device, progress, agent_id
+            )
+    step = agent_step(agent_id)
+    for protocol, r in results.items():
+        if step is not None and "chunk" not in r:
+            record_step(out / f"{protocol.replace('-', '_')}.json", r, step)
+        if "chunk" in r:
+            say(f"static: shard from grid point {chunk} in {r['chunk']}")
+        elif protocol == "static":
+            say(f"static: worst {r['worst']:.1f} at psi={r['worst_psi']}, average {r['average']:.1f}")
+        elif protocol == "fixed":
+            say(f"fixed adversaries: { {k: round(v['mean'], 1) for k, v in r['schedules'].items()} }")
+        else:
+            say(f"tc worst case: {r['mean']:.1f} ± {r['std']:.1f} after {sizes.adversary_steps} adversary steps")
+    say(f"results in {out}")
+    return results
+
+
+def _saved_policy(evaluation: Evaluation) -> tuple[Policy, str, str, Path, str]:
+    """(policy, env name, variant, results folder, agent id) of ``evaluation.policy``, ``KIND:PATH``."""
+    from tcmdp.deep.evaluation.sb3 import load_sb3_policy
+
+    kind, sep, path = evaluation.policy.partition(":")
+    if not sep or kind not in POLICY_KINDS or not path:
+        raise ValueError(f"--policy must be KIND:PATH with KIND in {list(POLICY_KINDS)}, got {evaluation.policy!r}")
+    if evaluation.run_dir is not None:
+        raise ValueError(f"give a run directory or --policy, not both (got {str(evaluation.run_dir)!r} and --policy)")
+    if evaluation.env not in ENV_NAMES:
+        raise ValueError(f"--policy needs --env, one of {list(ENV_NAMES)}, got {evaluation.env!r}")
+    if evaluation.step is not None:
+        raise ValueError("--step selects a checkpoint of a run directory; --policy names one file")
+    file = Path(path)
+    policy, _ = load_sb3_policy(file, evaluation.device)
+    out = evaluation.out if evaluation.out is not None else file.with_name(file.stem + "-eval")
+    agent_id = f"{kind}:{file.name}:{file_sha256(file)[:16]}"
+    return policy, evaluation.env, evaluation.variant or "vanilla", out, agent_id
+
+
+def _run_policy(evaluation: Evaluation, say: Callable[[str], None]) -> tuple[Policy, str, str, Path, str]:
+    """(policy, env name, variant, results folder, agent id) of the run directory ``evaluation.run_dir``."""
+    from tcmdp.deep.evaluation.policy import rowwise_policy
+    from tcmdp.deep.train.checkpoint import agent_file as find_agent_file
+    from tcmdp.deep.train.checkpoint import load_agent_file
+
+    run_dir = evaluation.run_dir
+    if run_dir is None:
+        raise ValueError("give a 'tcmdp train' run directory, or --policy sb3:PATH.zip --env ENV")
+    run_dir = Path(run_dir)
+    for option in ("env", "variant", "out"):
+        if getattr(evaluation, option) is not None:
+            raise ValueError(f"--{option} goes with --policy; a run directory has its own")
+    if not (run_dir / "config.json").is_file():
+        raise ValueError(f"run_dir {str(run_dir)!r} has no config.json (is it a 'tcmdp train' output?)")
+    agent_file = find_agent_file(run_dir, evaluation.step)
+    # The agent file is read once: its hash and the weights come from the same bytes, even while the run trains on
+    # and writes newer agent files.
+    agent, env, sha256 = load_agent_file(run_dir, agent_file, evaluation.device)
+    env.close()
+    agent_id = f"{agent_file.name}:{sha256[:16]}"
+    say(f"evaluating {agent_file} (training step {agent_step(agent_id)}, sha256 {sha256[:16]})")
+    env_name = json.loads((run_dir / "config.json").read_text())["env"]
+    # Rows equal one-observation forwards bit for bit, so results do not depend on the batching.
+    policy = rowwise_policy(agent.core.actor, evaluation.device)
+    return policy, env_name, agent.method.variant, run_dir / "eval", agent_id
+
+
+def agent_step(agent_id: str) -> int | None:
+    """The training step of an agent id ``agent-STEP.pt:HASH`` (None for a saved policy)."""
+    name = agent_id.partition(":")[0]
+    return int(name[len("agent-") : -len(".pt")]) if name.startswith("agent-") and name.endswith(".pt") else None
+
+
+def record_step(path: Path, result: dict, step: int) -> dict:
+    """Record in the result file which training step's agent it evaluated (``agent_step``)."""
+    if result.get("agent_step") != step:
+        result["agent_step"] = step
+        atomic_write_json(path, result)
+    return result

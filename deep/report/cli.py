@@ -1,128 +1,29 @@
 """``tcmdp report RUN_DIRS... --out DIR``: the paper's tables and figures from evaluated run directories.
 
-Writes ``tables.md`` and ``tables.tex`` (raw mean ± std over seeds for every protocol; the three normalised
-tables with their Agg. column; IQM with 95% stratified-bootstrap intervals), ``summary.json`` (every number,
-and every warning), and ``figures/`` (training curves, the static grid as heatmaps, fixed-adversary bars,
-evaluation-adversary curves, schedule trajectories).
-
-Which results are used is decided by :func:`tcmdp.deep.report.runs.collect_runs` (stale, duplicated and
-mismatched evaluations are left out with a warning; no usable evaluation at all is an error). The normalised
-score of an env needs its TD3 and M2TD3 runs; envs without them are named and left out of the normalised and
-IQM tables, and a normalised column whose references the seeds do not tell apart is flagged (see
-:mod:`tcmdp.deep.report.tables`).
+What it writes, and which results it uses: :func:`tcmdp.deep.report.api.build_report`, the Python API.
 """
 
 from __future__ import annotations
 
 import argparse
-import os
 import sys
-from dataclasses import asdict
 from pathlib import Path
 
-from tcmdp.deep.report import figures
-from tcmdp.deep.report.runs import collect_runs
-from tcmdp.deep.report.tables import (
-    METRICS,
-    NORMALIZED_METRICS,
-    iqm_latex,
-    iqm_markdown,
-    iqm_rows,
-    missing_references,
-    normalized_table,
-    raw_table,
-    reference_flags,
-    to_latex,
-    to_markdown,
-)
+from tcmdp.deep.report.api import ReportOptions, build_report
 
-from tcmdp.io import atomic_write_json, atomic_write_text
+from tcmdp.options import add_options, given_options
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the ``tcmdp report`` options: the run directories and ``--out``, then one per field of
+    :class:`~tcmdp.deep.report.api.ReportOptions` (:mod:`tcmdp.options`)."""
     parser.add_argument("runs", nargs="+", type=Path, help="run directories (each with config.json and eval/)")
     parser.add_argument("--out", type=Path, required=True, help="output directory")
-    parser.add_argument("--bootstrap", type=int, default=2000, help="bootstrap resamples for the IQM intervals")
-    parser.add_argument("--no-figures", action="store_true", help="tables and summary only")
-
-
-def build_report(run_dirs: list[Path], out: Path, n_boot: int = 2000, figures_too: bool = True) -> dict:
-    """Write the report into ``out`` and return its summary (also written as ``summary.json``).
-
-    Raises ``ValueError`` when no run has a usable evaluation."""
-    runs, warnings = collect_runs(run_dirs)
-    md = [f"# tcmdp report\n\n{len(runs)} runs: " + ", ".join(sorted({f"{r.label}/{r.env}" for r in runs})) + "\n"]
-    md += [f"> warning: {w}\n" for w in warnings]
-    tex: list[str] = []
-    summary: dict = {
-        "runs": [_relative(r.path, out) for r in runs],
-        "raw": {},
-        "normalized": {},
-        "flagged": {},
-        "iqm": {},
-        "warnings": warnings,
-    }
-    for metric in NORMALIZED_METRICS:
-        if not raw_table(runs, metric):
-            continue
-        missing = missing_references(runs, metric)
-        if missing:
-            warning = f"{metric}: the normalised score needs both TD3 and M2TD3 runs; missing for {missing}: left out"
-            warnings.append(warning)
-            md.append(f"> warning: {warning}\n")
-        table = normalized_table(runs, metric)
-        if not table:
-            continue
-        flags = {env: why for env, why in reference_flags(runs, metric).items() if why is not None}
-        notes = [f"{env}: {why}; the score's scale is noise, left out of Agg. and IQM" for env, why in flags.items()]
-        summary["flagged"][metric] = flags
-        summary["normalized"][metric] = {m: {e: asdict(c) for e, c in row.items()} for m, row in table.items()}
-        caption = f"Avg. of normalized {METRICS[metric][2]} over seeds for each method"
-        md.append(to_markdown(table, caption, notes=notes))
-        tex.append(to_latex(table, caption, f"tab:normalized_{metric}", notes=notes))
-        rows = iqm_rows(runs, metric, n_boot=n_boot)
-        if not rows:
-            warning = f"{metric}: no env with resolved TD3 and M2TD3 references, so no IQM"
-            warnings.append(warning)
-            md.append(f"> warning: {warning}\n")
-            continue
-        summary["iqm"][metric] = {m: dict(zip(("iqm", "low", "high"), v)) for m, v in rows.items()}
-        iqm_caption = f"IQM of the normalized {METRICS[metric][2]} with 95% stratified bootstrap CIs"
-        md.append(iqm_markdown(rows, iqm_caption))
-        tex.append(iqm_latex(rows, iqm_caption, f"tab:iqm_{metric}"))
-    for metric, (_, _, what) in METRICS.items():
-        table = raw_table(runs, metric)
-        if not table:
-            continue
-        summary["raw"][metric] = {m: {e: asdict(c) for e, c in row.items()} for m, row in table.items()}
-        caption = f"Avg. of raw {what} over seeds for each method"
-        md.append(to_markdown(table, caption, digits=0))
-        tex.append(to_latex(table, caption, f"tab:raw_{metric}", digits=0))
-    made = draw_figures(runs, out / "figures") if figures_too else []
-    summary["figures"] = [_relative(p, out) for p in made]
-    atomic_write_text(out / "tables.md", "\n".join(md))
-    atomic_write_text(out / "tables.tex", "\n".join(tex))
-    atomic_write_json(out / "summary.json", summary)
-    return summary
-
-
-def _relative(path: Path, out: Path) -> str:
-    """``path`` relative to the report folder, so a report copied with its runs still names them."""
-    return os.path.relpath(Path(path).resolve(), Path(out).resolve())
-
-
-def draw_figures(runs: list, fig_dir: Path) -> list[Path]:
-    """Every figure of the report into ``fig_dir``; returns the files written."""
-    made = figures.training_curves(runs, fig_dir)
-    made += figures.static_grids(runs, fig_dir)
-    made += figures.fixed_adversaries(runs, fig_dir)
-    made += figures.adversary_curves(runs, fig_dir)
-    made += figures.schedule_trajectories(sorted({r.env for r in runs}), fig_dir)
-    return made
+    add_options(parser, ReportOptions)
 
 
 def main(args: argparse.Namespace) -> int:
-    summary = build_report(args.runs, args.out, args.bootstrap, figures_too=not args.no_figures)
+    summary = build_report(args.runs, args.out, ReportOptions(**given_options(ReportOptions, args)))
     for warning in summary["warnings"]:
         print(f"warning: {warning}", file=sys.stderr)
     print(f"report: {args.out / 'tables.md'}, {args.out / 'tables.tex'}, {args.out / 'summary.json'}")

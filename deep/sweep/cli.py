@@ -12,26 +12,33 @@ import argparse
 import logging
 import os
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from tcmdp.deep.sweep.engine import STATE_FILE, Options, Sweep, check_out_writable
 from tcmdp.deep.sweep.presets import PRESETS
 from tcmdp.deep.sweep.spec import SweepSpec, spec_from_toml
 
+from tcmdp.options import add_options, given_options
+
+
+@dataclass(frozen=True)
+class SweepCommand:
+    """The options of ``tcmdp sweep`` beside :class:`~tcmdp.deep.sweep.engine.Options`."""
+
+    report_only: bool = False
+    """Only rebuild the report from finished runs."""
+    dashboard: bool = False
+    """Start Ray's dashboard on the local instance."""
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the ``tcmdp sweep`` options: the spec and ``--out``, then one per field of ``Options`` and
+    ``SweepCommand`` (:mod:`tcmdp.options`)."""
     parser.add_argument("spec", help=f"a preset ({', '.join(PRESETS)}) or a TOML spec file")
     parser.add_argument("--out", type=Path, required=True, help="sweep directory (shared by every worker)")
-    parser.add_argument(
-        "--workers", type=int, help="tasks side by side at most; a local instance gets N CPUs (default: the cores)"
-    )
-    parser.add_argument("--address", help="join a running Ray cluster: 'auto' or HOST:PORT (see 'ray start')")
-    parser.add_argument("--device", default="cpu", help="cpu (default) or cuda")
-    parser.add_argument("--gpus-per-run", type=float, default=0.0, help="GPU share of a task, e.g. 0.25 (cuda)")
-    parser.add_argument("--max-retries", type=int, default=3, help="retries of a task whose worker died (default 3)")
-    parser.add_argument("--report-only", action="store_true", help="only rebuild the report from finished runs")
-    parser.add_argument("--dashboard", action="store_true", help="start Ray's dashboard on the local instance")
-    parser.add_argument("--no-progress", action="store_true", help="no progress line")
+    add_options(parser, Options)
+    add_options(parser, SweepCommand)
 
 
 def load_spec(name: str) -> SweepSpec:
@@ -42,25 +49,6 @@ def load_spec(name: str) -> SweepSpec:
     if not path.is_file():
         raise ValueError(f"spec {name!r} is neither a preset ({', '.join(PRESETS)}) nor a TOML file")
     return spec_from_toml(path)
-
-
-def options_from_args(args: argparse.Namespace) -> Options:
-    if args.workers is not None and args.workers < 1:
-        raise ValueError(f"--workers must be >= 1, got {args.workers}")
-    if not 0 <= args.gpus_per_run <= 1:
-        raise ValueError(f"--gpus-per-run must be in [0, 1], got {args.gpus_per_run}")
-    if args.gpus_per_run and not args.device.startswith("cuda"):
-        raise ValueError(f"--gpus-per-run {args.gpus_per_run} needs --device cuda, got --device {args.device!r}")
-    if args.max_retries < 0:
-        raise ValueError(f"--max-retries must be >= 0, got {args.max_retries}")
-    return Options(
-        workers=args.workers,
-        address=args.address,
-        device=args.device,
-        gpus_per_run=args.gpus_per_run,
-        max_retries=args.max_retries,
-        progress=not args.no_progress,
-    )
 
 
 def start_ray(options: Options, dashboard: bool = False) -> bool:
@@ -89,10 +77,11 @@ def main(args: argparse.Namespace) -> int:
     from tcmdp.deep.sweep.grid_reports import write_reports
 
     spec = load_spec(args.spec)
-    options = options_from_args(args)
+    options = Options(**given_options(Options, args))
+    command = SweepCommand(**given_options(SweepCommand, args))
     check_out_writable(args.out)
     sweep = Sweep(spec, args.out, options)
-    if args.report_only:
+    if command.report_only:
         return _report(sweep, write_reports)
     todo = [t for t in sweep.tasks if t.state != "done"]
     reports_done = (args.out / "report" / "summary.json").is_file()
@@ -102,7 +91,7 @@ def main(args: argparse.Namespace) -> int:
     before = len(sweep.tasks) - len(todo)
     print(f"tcmdp sweep {spec.name!r}: {len(todo)} tasks to run ({before} finished before) -> {args.out}")
     t0 = time.perf_counter()
-    started = start_ray(options, args.dashboard)
+    started = start_ray(options, command.dashboard)
     try:
         sweep.run()
     finally:

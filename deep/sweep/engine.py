@@ -58,14 +58,30 @@ class Task:
 
 @dataclass
 class Options:
-    """How to run a sweep (the command line's choices)."""
+    """How to run a sweep. Each field's docstring is also its ``tcmdp sweep`` option's help (:mod:`tcmdp.options`)."""
 
-    workers: int | None = None  # tasks side by side at most (a local instance's CPUs; default: every slot)
-    address: str | None = None  # join this cluster instead ("auto" or HOST:PORT)
+    workers: int | None = None
+    """Tasks side by side at most; a local instance gets N CPUs (default: the cores)."""
+    address: str | None = None
+    """Join a running Ray cluster: 'auto' or HOST:PORT (see 'ray start')."""
     device: str = "cpu"
+    """cpu or cuda."""
     gpus_per_run: float = 0.0
+    """GPU share of a task, e.g. 0.25 (cuda)."""
     max_retries: int = 3
+    """Retries of a task whose worker died."""
     progress: bool = True
+    """A progress line."""
+
+    def __post_init__(self) -> None:
+        if self.workers is not None and self.workers < 1:
+            raise ValueError(f"workers must be >= 1, got {self.workers}")
+        if not 0 <= self.gpus_per_run <= 1:
+            raise ValueError(f"gpus_per_run must be in [0, 1], got {self.gpus_per_run}")
+        if self.gpus_per_run and not self.device.startswith("cuda"):
+            raise ValueError(f"gpus_per_run {self.gpus_per_run} needs device cuda, got device {self.device!r}")
+        if self.max_retries < 0:
+            raise ValueError(f"max_retries must be >= 0, got {self.max_retries}")
 
 
 def fingerprint(*parts: Any) -> str:
@@ -212,7 +228,7 @@ class Sweep:
             disable=not self.options.progress,
             smoothing=0.1,
         )
-        options = self.spec.evaluation()
+        sizes = self.spec.evaluation()
         try:
             while True:
                 self._block_failed_dependents()
@@ -236,7 +252,7 @@ class Sweep:
                     else:
                         protocol = "static" if task.kind == "static-chunk" else task.kind
                         ref = eval_fn.options(**resources).remote(
-                            out, task.id, task.run.key, protocol, options, self.options.device, task.chunk
+                            out, task.id, task.run.key, protocol, sizes, self.options.device, task.chunk
                         )
                     task.state, task.started = "running", time.time()
                     in_flight[ref] = task

@@ -21,7 +21,7 @@ def report_dir(sweep: Sweep, grid: str) -> Path:
 
 def write_reports(sweep: Sweep) -> dict[Path, list[str]]:
     """Build every grid's report from its evaluated runs; returns ``{report dir: warnings}``."""
-    from tcmdp.deep.report.cli import build_report
+    from tcmdp.deep.report.api import build_report
 
     if not sweep.spec.protocols:
         return {}

@@ -27,7 +27,6 @@ a run that two grids share (the same config) is trained once, under its first gr
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import itertools
 import sys
@@ -41,7 +40,8 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 from tcmdp.deep.agents import TD3Config
-from tcmdp.deep.evaluation import cli as evaluation_cli
+from tcmdp.deep.evaluation.api import ProtocolSizes
+from tcmdp.deep.evaluation.protocol import PROTOCOLS
 from tcmdp.deep.methods import resolve_method
 from tcmdp.deep.train import TrainConfig
 
@@ -49,16 +49,12 @@ from tcmdp.env_registry import ENV_NAMES
 
 TRAIN_FIELDS = tuple(f.name for f in dataclasses.fields(TrainConfig) if f.name not in ("env", "method", "seed", "td3"))
 TD3_FIELDS = tuple(f.name for f in dataclasses.fields(TD3Config))
-# 'tcmdp evaluate' options a spec may not set: the sweep decides them per task (the --policy options evaluate a
-# saved model instead of the sweep's runs).
-_EVAL_OWN = ("run_dir", "protocol", "step", "device", "static_chunk", "policy", "env", "variant", "out")
 
 
 def eval_defaults() -> dict[str, Any]:
-    """The defaults of every ``tcmdp evaluate`` option a spec may set (its own parser's, so they cannot drift)."""
-    parser = argparse.ArgumentParser()
-    evaluation_cli.add_arguments(parser)
-    return {k: v for k, v in vars(parser.parse_args(["."])).items() if k not in _EVAL_OWN}
+    """The evaluation sizes a spec's ``[eval]`` table may set, with their defaults: the fields of
+    :class:`~tcmdp.deep.evaluation.api.ProtocolSizes` (the sweep decides the other options per task)."""
+    return dataclasses.asdict(ProtocolSizes())
 
 
 @dataclass(frozen=True)
@@ -124,20 +120,20 @@ class SweepSpec:
     name: str
     grids: tuple[Grid, ...]
     eval: dict[str, Any] = field(default_factory=dict)
-    protocols: tuple[str, ...] = evaluation_cli.PROTOCOLS
+    protocols: tuple[str, ...] = PROTOCOLS
 
     def __post_init__(self) -> None:
         unknown = sorted(set(self.eval) - set(eval_defaults()))
         if unknown:
             raise ValueError(f"eval: {unknown} are not options of 'tcmdp evaluate'; known: {sorted(eval_defaults())}")
-        bad = [p for p in self.protocols if p not in evaluation_cli.PROTOCOLS]
+        bad = [p for p in self.protocols if p not in PROTOCOLS]
         if bad:
-            raise ValueError(f"eval.protocols must be a list of {list(evaluation_cli.PROTOCOLS)} (or []), got {bad}")
+            raise ValueError(f"eval.protocols must be a list of {list(PROTOCOLS)} (or []), got {bad}")
         if len({g.name for g in self.grids}) != len(self.grids):
             raise ValueError(f"grid names must differ, got {[g.name for g in self.grids]}")
 
     def evaluation(self) -> dict[str, Any]:
-        """Every ``tcmdp evaluate`` option, the spec's values over the command's defaults."""
+        """Every evaluation size, the spec's values over :class:`~tcmdp.deep.evaluation.api.ProtocolSizes`' defaults."""
         return {**eval_defaults(), **self.eval}
 
     def runs(self) -> list[SweepRun]:
@@ -204,7 +200,7 @@ def spec_from_toml(path: str | Path) -> SweepSpec:
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"spec {str(path)!r} is not valid TOML: {exc}") from exc
     evaluation = dict(data.pop("eval", {}))
-    protocols = tuple(_as_list(evaluation.pop("protocols", list(evaluation_cli.PROTOCOLS))))
+    protocols = tuple(_as_list(evaluation.pop("protocols", list(PROTOCOLS))))
     tables = data.pop("grid", [])
     name = data.pop("name", path.stem)
     grids = [_grid(t.get("name", f"grid-{i}"), t, data) for i, t in enumerate(tables, 1)] if tables else []

@@ -8,10 +8,7 @@ worker died picks up where the run's checkpoint or the protocol's partial file l
 
 from __future__ import annotations
 
-import argparse
-import contextlib
 import dataclasses
-import io
 import json
 import os
 import socket
@@ -117,19 +114,17 @@ def _train(out_dir: Path, task_id: str, record: dict[str, Any], cfg: Any, run_di
 
 
 def evaluate(
-    out: str, task_id: str, run_key: str, protocol: str, options: dict[str, Any], device: str, chunk: int | None
+    out: str, task_id: str, run_key: str, protocol: str, sizes: dict[str, Any], device: str, chunk: int | None
 ) -> dict[str, Any]:
-    """``tcmdp evaluate DIR/runs/RUN_KEY --protocol PROTOCOL`` with the sweep's ``options`` (and, for a shard,
-    ``--static-chunk CHUNK``). Returns the protocol's headline numbers."""
-    from tcmdp.deep.evaluation.cli import evaluate_run
+    """Evaluate ``DIR/runs/RUN_KEY`` under ``protocol`` with the sweep's evaluation ``sizes`` (``ProtocolSizes``
+    fields), as ``tcmdp evaluate`` would (for a shard, its ``--static-chunk CHUNK``). Returns the protocol's
+    headline numbers."""
+    from tcmdp.deep.evaluation.api import Evaluation, ProtocolSizes, evaluate_run
 
     out_dir = Path(out)
     begin(out_dir, task_id)
     _one_thread()
-    args = argparse.Namespace(
-        run_dir=out_dir / "runs" / run_key, protocol=protocol, step=None, device=device, static_chunk=chunk, **options
-    )
-    with contextlib.redirect_stdout(io.StringIO()):  # its one-line summaries; the driver shows its own
-        result = evaluate_run(args, progress=False)[protocol]
+    evaluation = Evaluation(run_dir=out_dir / "runs" / run_key, protocol=protocol, device=device, static_chunk=chunk)
+    result = evaluate_run(evaluation, ProtocolSizes(**sizes), progress=False)[protocol]
     keys = ("worst", "average", "mean", "std", "chunk")
     return {k: result[k] for k in keys if k in result}

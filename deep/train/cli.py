@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import signal
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import torch
@@ -20,60 +20,45 @@ from tcmdp.deep.train.rundir import prepare_run_dir
 
 from tcmdp.ball import UNITS
 from tcmdp.io import RunLock
+from tcmdp.options import add_options, given_options
 
-# One torch thread: on the 2-core machine with one core busy, 2 threads ran a median 1.13x faster over paired
-# chunks but stalled outright in one (0 against 6 env-steps/s; benchmarks/bench_td3.py --thread-counts 1 2 --load 1),
-# and 14 against 166 env-steps/s in an earlier run. One thread never stalls and loses little when a core is free.
-DEFAULT_THREADS = 1
+
+@dataclass(frozen=True)
+class TrainCommand:
+    """The options of ``tcmdp train`` beside the run's :class:`TrainConfig` and :class:`TD3Config`."""
+
+    variant: str | None = None
+    """Observation of a TC-* agent: vanilla (the default), stacked or oracle."""
+    out: Path | None = None
+    """Run directory (default runs/train/ENV/METHOD/seed-S)."""
+    resume: Path | None = None
+    """Continue the run in this directory from its checkpoint."""
+    threads: int = 1
+    """Torch CPU threads. One, because more threads stall when other processes share the cores (docs/training.md)."""
+    progress: bool = True
+    """A progress bar."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add the ``tcmdp train`` options to ``parser``."""
+    """Add the ``tcmdp train`` options to ``parser``: one per field of :class:`TrainConfig`, :class:`TD3Config` and
+    :class:`TrainCommand` (:mod:`tcmdp.options`)."""
     names = ", ".join(m for m in METHODS if not m.startswith(("Stacked-", "Oracle-TC")))
-    parser.add_argument("--env", help=f"one of {', '.join(ENV_NAMES)} (default Hopper-v5)")
-    parser.add_argument(
-        "--method", help=f"one of {names} (TC-* take --variant), or a full name of {list(METHODS)}; any case"
+    add_options(
+        parser,
+        TrainConfig,
+        extra={
+            "env": {"help": f"One of {', '.join(ENV_NAMES)}."},
+            "method": {"help": f"One of {names} (TC-* take --variant), or a full name of {list(METHODS)}; any case."},
+            "radius_units": {"choices": UNITS},
+            "metrics": {"choices": METRIC_FORMATS},
+        },
     )
-    parser.add_argument(
-        "--variant", type=str.lower, choices=VARIANT_NAMES, help="observation of a TC-* agent (default vanilla)"
+    add_options(parser.add_argument_group("TD3 hyper-parameters"), TD3Config)
+    add_options(
+        parser,
+        TrainCommand,
+        extra={"variant": {"type": str.lower, "choices": VARIANT_NAMES}, "resume": {"metavar": "DIR"}},
     )
-    parser.add_argument("--steps", type=int, help="env steps in total (default 1000000)")
-    parser.add_argument("--seed", type=int, help="default 0")
-    parser.add_argument("--out", type=Path, help="run directory (default runs/train/ENV/METHOD/seed-S)")
-    parser.add_argument("--device", help="cpu (default) or cuda")
-    parser.add_argument("--radius", type=float, help="L of the TC ball, L-inf, in --radius-units (default 0.001)")
-    parser.add_argument(
-        "--radius-units", choices=UNITS, help="units of --radius: raw (default, the paper's code) or normalized"
-    )
-    parser.add_argument("--resume", type=Path, metavar="DIR", help="continue the run in DIR from its checkpoint")
-    parser.add_argument("--checkpoint-every", type=int, help="steps between checkpoints (default 50000)")
-    parser.add_argument("--log-every", type=int, help="steps between metric rows (default 1000)")
-    parser.add_argument("--metrics", choices=METRIC_FORMATS, help="metrics file format (default csv)")
-    parser.add_argument("--max-episode-steps", type=int, help="episode time limit (default gymnasium's)")
-    parser.add_argument("--learning-starts", type=int, help="random steps before learning (default 25000)")
-    parser.add_argument("--batch-size", type=int, help="default: the method's table (256 TD3, 100 M2TD3)")
-    parser.add_argument("--buffer-size", type=int, help="replay capacity (default 1000000)")
-    parser.add_argument(
-        "--threads",
-        type=int,
-        help="torch CPU threads (default 1: more stall when other processes share the cores; see docs/training.md)",
-    )
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-
-
-_TOP = (
-    "env",
-    "steps",
-    "seed",
-    "device",
-    "radius",
-    "radius_units",
-    "checkpoint_every",
-    "log_every",
-    "metrics",
-    "max_episode_steps",
-)
-_TD3 = ("learning_starts", "batch_size", "buffer_size")
 
 
 def config_from_args(args: argparse.Namespace) -> TrainConfig:
@@ -88,10 +73,9 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
     -------
     TrainConfig
     """
-    given = {k: getattr(args, k) for k in _TOP if getattr(args, k) is not None}
-    td3 = {k: getattr(args, k) for k in _TD3 if getattr(args, k) is not None}
-    method = resolve_method(args.method or "TD3", args.variant).name
-    return TrainConfig(method=method, td3=TD3Config(**td3), **given)
+    given = given_options(TrainConfig, args, exclude=("method",))
+    method = resolve_method(args.method or TrainConfig.method, args.variant).name
+    return TrainConfig(method=method, td3=TD3Config(**given_options(TD3Config, args)), **given)
 
 
 def resumed_config(args: argparse.Namespace) -> TrainConfig:
@@ -113,8 +97,8 @@ def resumed_config(args: argparse.Namespace) -> TrainConfig:
         raise ValueError(f"resume directory {args.resume} has no config.json")
     cfg = TrainConfig.from_json(path)
     saved = asdict(cfg)
-    given = {k: getattr(args, k) for k in _TOP if getattr(args, k) is not None and k != "steps"}
-    given.update({f"td3.{k}": getattr(args, k) for k in _TD3 if getattr(args, k) is not None})
+    given = given_options(TrainConfig, args, exclude=("method", "steps"))
+    given.update({f"td3.{k}": v for k, v in given_options(TD3Config, args).items()})
     if args.method is not None or args.variant is not None:
         base = args.method
         if base is None:  # only --variant: it applies to the saved method's TC base
@@ -142,9 +126,10 @@ def main(args: argparse.Namespace) -> int:
     else:
         cfg = config_from_args(args)
         out = args.out or Path("runs/train") / cfg.env / cfg.method / f"seed-{cfg.seed}"
-    if args.threads is not None and args.threads < 1:
-        raise ValueError(f"--threads must be >= 1, got {args.threads}")
-    torch.set_num_threads(args.threads or DEFAULT_THREADS)
+    command = TrainCommand(**given_options(TrainCommand, args))
+    if command.threads < 1:
+        raise ValueError(f"--threads must be >= 1, got {command.threads}")
+    torch.set_num_threads(command.threads)
     print(json.dumps(asdict(cfg), indent=2))
     # One writer per run directory: a second 'tcmdp train' on it stops here, before it deletes or appends anything
     # (and the checkpoint test below cannot race with another process writing one).
@@ -157,7 +142,7 @@ def main(args: argparse.Namespace) -> int:
             cfg.check_learns()
             # Without a checkpoint, a run there was killed before its first one: nothing in it is worth keeping.
             prepare_run_dir(out, cfg, overwrite=True)
-        trainer = Trainer(cfg, out, resume=args.resume is not None, progress=not args.no_progress)
+        trainer = Trainer(cfg, out, resume=args.resume is not None, progress=command.progress)
         try:
             status = trainer.run()
         except NonFiniteLoss as exc:

@@ -20,45 +20,37 @@ from tcmdp import Ball
 class TrainConfig:
     """One training run; every field is validated on construction (``ValueError`` naming the field and value).
 
-    Parameters
-    ----------
-    env
-        A name of ``tcmdp.deep.envs.ENV_NAMES``.
-    method
-        A key of ``tcmdp.deep.agents.METHODS`` (variant already folded in, e.g. ``"Stacked-TC-RARL"``).
-    steps
-        Env steps in total.
-    seed
-        Seeds torch, numpy and the env: the same seed gives the same run on the CPU.
-    device
-        ``"cpu"`` or ``"cuda[:N]"``.
-    radius, radius_units
-        L of the TC-* methods' L-inf ball and its units: ``"raw"`` (physical units per dimension, the default, as
-        the paper's released code trains at 0.001) or ``"normalized"`` (L is a fraction of each dimension's range).
-        A ``config.json`` without ``radius_units`` (written before it existed) reads as normalised, what those runs
-        were trained in.
-    max_episode_steps
-        The episode time limit; ``None`` keeps gymnasium's (1000 MuJoCo, 200 Pendulum).
-    checkpoint_every, log_every
-        Steps between checkpoints and between metric rows.
-    metrics
-        The metrics file format, ``"csv"`` or ``"jsonl"``.
-    td3
-        The TD3 hyper-parameters; ``batch_size=None`` takes the method's default.
+    Each field's docstring is also its ``tcmdp train`` option's help (:mod:`tcmdp.options`).
     """
 
     env: str = "Hopper-v5"
+    """A name of ``tcmdp.deep.envs.ENV_NAMES``."""
     method: str = "TD3"
+    """A key of ``tcmdp.deep.agents.METHODS`` (variant already folded in, e.g. ``"Stacked-TC-RARL"``)."""
     steps: int = 1_000_000
+    """Env steps in total."""
     seed: int = 0
+    """Seeds torch, numpy and the env: the same seed gives the same run on the CPU."""
     device: str = "cpu"
+    """``cpu`` or ``cuda[:N]``."""
     radius: float = 0.001
+    """L of the TC ball (L-inf) of the TC-* methods, in ``radius_units``."""
     radius_units: str = "raw"
+    """Units of ``radius``: ``raw`` (physical units per dimension, as the paper's released code trains at 0.001) or
+    ``normalized`` (L is a fraction of each dimension's range).
+
+    A ``config.json`` without ``radius_units`` (written before it existed) reads as normalised, what those runs were
+    trained in."""
     max_episode_steps: int | None = None
+    """The episode time limit; unset keeps gymnasium's (1000 MuJoCo, 200 Pendulum)."""
     checkpoint_every: int = 50_000
+    """Steps between checkpoints."""
     log_every: int = 1_000
+    """Steps between metric rows."""
     metrics: str = "csv"
+    """The metrics file format, ``csv`` or ``jsonl``."""
     td3: TD3Config = field(default_factory=TD3Config)
+    """The TD3 hyper-parameters; ``batch_size=None`` takes the method's default."""
 
     def __post_init__(self) -> None:
         if isinstance(self.td3, dict):

@@ -1,9 +1,10 @@
 """``tcmdp evaluate`` refuses bad options before any work, and one evaluator at a time writes a run's eval/."""
 
 import pytest
-from tcmdp.deep.evaluation.cli import evaluate_run
+from tcmdp.deep.evaluation.api import evaluate_run
 from test_evaluation import eval_args, tiny_run
 
+from tcmdp.cli import main as cli_main
 from tcmdp.io import RunLock, RunLocked
 
 
@@ -15,23 +16,25 @@ def run(tmp_path_factory):
 @pytest.mark.parametrize(
     ("bad", "message"),
     [
-        ({"adversary_radius": -1.0}, "adversary_radius: radius must be finite and >= 0, got -1.0"),
-        ({"fixed_radius": float("nan")}, "fixed_radius: radius must be finite and >= 0"),
-        ({"horizon": 1}, "horizon must be >= 2"),
-        ({"seed": -3}, "seed must be a non-negative integer, got -3"),
+        (["--adversary-radius", "-1"], "adversary_radius: radius must be finite and >= 0, got -1.0"),
+        (["--fixed-radius", "nan"], "fixed_radius: radius must be finite and >= 0"),
+        (["--horizon", "1"], "horizon must be >= 2"),
+        (["--seed", "-3"], "seed must be a non-negative integer, got -3"),
     ],
 )
-def test_evaluate_option_errors_come_before_any_work(run, bad, message):
-    with pytest.raises(ValueError, match=message):
-        evaluate_run(eval_args(run, **bad), progress=False)
+def test_evaluate_option_errors_come_before_any_work(run, bad, message, capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli_main(["evaluate", str(run), "--protocol", "static", *bad])
+    assert exc.value.code == 2
+    assert message in capsys.readouterr().err
     assert not (run / "eval" / "static.json").exists() and not (run / "eval" / "static.partial.json").exists()
 
 
 def test_two_evaluations_of_one_run_exclude_each_other(run):
     with RunLock(run / "eval", "tcmdp evaluate"):
         with pytest.raises(RunLocked, match=r"locked by PID \d+ \(tcmdp evaluate\)"):
-            evaluate_run(eval_args(run, protocol="static"), progress=False)
+            evaluate_run(*eval_args(run, protocol="static"), progress=False)
     assert not (run / "eval" / "static.json").exists()
     with RunLock(run, "tcmdp train"):  # a training process beside it does not stop an evaluation
-        evaluate_run(eval_args(run, protocol="static"), progress=False)
+        evaluate_run(*eval_args(run, protocol="static"), progress=False)
     assert (run / "eval" / "static.json").is_file()

@@ -1,4 +1,3 @@
-import argparse
 import dataclasses
 import json
 
@@ -6,7 +5,7 @@ import numpy as np
 import pytest
 from tcmdp.deep.envs import make_env
 from tcmdp.deep.envs.parametric import stream_rng
-from tcmdp.deep.evaluation.cli import evaluate_run
+from tcmdp.deep.evaluation.api import Evaluation, ProtocolSizes, evaluate_run
 from tcmdp.deep.evaluation.fixed import evaluate_fixed, run_schedule
 from tcmdp.deep.evaluation.protocol import Partial
 from tcmdp.deep.evaluation.static import evaluate_static
@@ -179,50 +178,43 @@ def tiny_run(path, method="TD3"):
     return path
 
 
-def eval_args(run_dir, protocol="all", **kw):
-    base = dict(
-        run_dir=run_dir,
-        protocol=protocol,
-        step=None,
-        device="cpu",
-        seed=0,
+def eval_args(run_dir, protocol="all", step=None, **sizes):
+    """The evaluation of ``run_dir`` with tiny protocols (``sizes`` override them)."""
+    tiny = dict(
         grid_size=2,
         episodes=1,
         n_envs=4,
-        fixed_radius=0.1,
         horizon=20,
         fixed_episodes=2,
         adversary_steps=40,
-        adversary_radius=0.001,
-        adversary_units="raw",
         adversary_episodes=1,
     )
-    return argparse.Namespace(**(base | kw))
+    return Evaluation(run_dir=run_dir, protocol=protocol, step=step), ProtocolSizes(**(tiny | sizes))
 
 
 def test_evaluate_cli_writes_every_protocol_and_skips_finished_ones(tmp_path, capsys):
     run = tiny_run(tmp_path / "run")
-    results = evaluate_run(eval_args(run), progress=False)
+    results = evaluate_run(*eval_args(run), progress=False)
     assert set(results) == {"static", "fixed", "tc-worst"}
     for name in ("static", "fixed", "tc_worst"):
         assert json.loads((run / "eval" / f"{name}.json").read_text())["protocol"] in ("static", "fixed", "tc-worst")
     before = (run / "eval" / "static.json").stat().st_mtime_ns
-    evaluate_run(eval_args(run, "static"), progress=False)
+    evaluate_run(*eval_args(run, "static"), progress=False)
     assert (run / "eval" / "static.json").stat().st_mtime_ns == before  # finished: not redone
     # Another agent (an earlier snapshot) is evaluated afresh, not served the final agent's results.
-    evaluate_run(eval_args(run, "static", step=30), progress=False)
+    evaluate_run(*eval_args(run, "static", step=30), progress=False)
     saved = json.loads((run / "eval" / "static.json").read_text())
     assert saved["settings"]["agent"].startswith("agent-000000030.pt:")
 
 
 def test_evaluate_bad_input(tmp_path):
     with pytest.raises(ValueError, match="has no config.json"):
-        evaluate_run(eval_args(tmp_path))
+        evaluate_run(*eval_args(tmp_path))
     (tmp_path / "config.json").write_text(json.dumps({"env": "Pendulum-v1", "method": "TD3", "seed": 0}))
     with pytest.raises(ValueError, match=r"has no agent file in agents/ \(no checkpoint was written yet\)"):
-        evaluate_run(eval_args(tmp_path))
+        evaluate_run(*eval_args(tmp_path))
     with pytest.raises(ValueError, match="protocol must be one of .*got 'worst'"):
-        evaluate_run(eval_args(tmp_path, "worst"))
+        evaluate_run(*eval_args(tmp_path, "worst"))
     run = tiny_run(tmp_path / "run")
     with pytest.raises(ValueError, match="fixed_episodes must be a positive integer, got 0"):
-        evaluate_run(eval_args(run, fixed_episodes=0))
+        evaluate_run(*eval_args(run, fixed_episodes=0))

@@ -7,6 +7,7 @@ import re
 from pathlib import Path
 
 import pytest
+from tcmdp.deep.evaluation.api import ProtocolSizes
 from tcmdp.deep.evaluation.cli import add_arguments as evaluate_arguments
 from tcmdp.deep.evaluation.tc_worst import AdversaryConfig
 from tcmdp.deep.train.cli import add_arguments as train_arguments
@@ -14,6 +15,7 @@ from tcmdp.deep.train.cli import config_from_args
 
 from tcmdp import Ball
 from tcmdp.env_registry import PARAM_SPACES
+from tcmdp.options import given_options
 
 PROTOCOL = Path(__file__).resolve().parents[2] / "docs" / "protocol.md"
 
@@ -54,8 +56,8 @@ def test_cli_defaults_are_the_papers_radius_in_raw_units():
         parse(train_arguments, ["--method", "TC-RARL", "--radius", "0.1", "--radius-units", "normalized"])
     )
     assert cfg.ball() == Ball(0.1)
-    args = parse(evaluate_arguments, ["run"])
-    assert (args.adversary_radius, args.adversary_units) == (0.001, "raw")
+    sizes = ProtocolSizes(**given_options(ProtocolSizes, parse(evaluate_arguments, ["run"])))
+    assert (sizes.adversary_radius, sizes.adversary_units) == (0.001, "raw")
     assert AdversaryConfig().units == "raw"
     with pytest.raises(ValueError, match="units must be one of"):
         AdversaryConfig(units="metres")

@@ -4,7 +4,7 @@ import shutil
 
 import numpy as np
 import pytest
-from tcmdp.deep.report.cli import build_report
+from tcmdp.deep.report.api import ReportOptions, build_report
 from tcmdp.deep.report.figures import mean_static_grid
 from tcmdp.deep.report.runs import collect_runs, load_run
 from tcmdp.deep.report.tables import normalized_table, raw_table, to_markdown, unresolved_references
@@ -39,7 +39,7 @@ def test_raw_and_normalized_tables_by_hand(fixture_runs):
 
 def test_report_renders_tables_and_figures(fixture_runs, tmp_path):
     out = tmp_path / "report"
-    summary = build_report(fixture_runs, out, n_boot=200)
+    summary = build_report(fixture_runs, out, ReportOptions(bootstrap=200))
     md = (out / "tables.md").read_text()
     tex = (out / "tables.tex").read_text()
     assert "normalized time-constrained worst-case" in md and "IQM" in md and "fixed cosine adversary" in md
@@ -74,7 +74,7 @@ def test_normalized_tables_cover_each_env_with_its_references(tmp_path):
     # Pendulum-v1 has no M2TD3 run: Hopper's normalised and IQM tables are still written.
     values = {m: dict(per_env) for m, per_env in TC_WORST.items()}
     del values["M2TD3"]["Pendulum-v1"]
-    summary = build_report(make_runs(tmp_path, values), tmp_path / "report", n_boot=50, figures_too=False)
+    summary = build_report(make_runs(tmp_path, values), tmp_path / "report", ReportOptions(bootstrap=50, figures=False))
     assert any("needs both TD3 and M2TD3" in w and "Pendulum-v1" in w for w in summary["warnings"])
     normalized = summary["normalized"]["tc_worst"]
     assert set(normalized["TC-M2TD3"]) == {"Hopper-v5", "Agg."}
@@ -85,7 +85,7 @@ def test_normalized_tables_cover_each_env_with_its_references(tmp_path):
 def test_report_without_references_still_writes_raw_tables(tmp_path):
     runs = [make_run(tmp_path, "TC-RARL", "Hopper-v5", s, 100.0 + 2 * s) for s in range(2)]
     runs.append(make_run(tmp_path, "TD3", "Hopper-v5", 0, 50.0))
-    summary = build_report(runs, tmp_path / "report", n_boot=50, figures_too=False)
+    summary = build_report(runs, tmp_path / "report", ReportOptions(bootstrap=50, figures=False))
     assert any("needs both TD3 and M2TD3" in w and "Hopper-v5" in w for w in summary["warnings"])
     assert summary["normalized"] == {}
     md = (tmp_path / "report" / "tables.md").read_text()
@@ -107,7 +107,7 @@ def test_small_denominator_is_flagged_not_printed_as_meaningful(tmp_path):
         "TC-RARL": {"Hopper-v5": [500.0, 700.0], "Pendulum-v1": [-1170.0]},
     }
     out = tmp_path / "report"
-    summary = build_report(make_runs(tmp_path, values), out, n_boot=50, figures_too=False)
+    summary = build_report(make_runs(tmp_path, values), out, ReportOptions(bootstrap=50, figures=False))
     assert "spread unknown" in summary["flagged"]["tc_worst"]["Pendulum-v1"]
     assert "Hopper-v5" not in summary["flagged"]["tc_worst"]
     cell = summary["normalized"]["tc_worst"]["TC-RARL"]["Pendulum-v1"]

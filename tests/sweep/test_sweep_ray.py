@@ -4,7 +4,6 @@ others, and a cluster started with ``ray start --head``."""
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import signal
@@ -17,7 +16,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from tcmdp.deep.evaluation import cli as evaluation_cli
+from tcmdp.deep.evaluation.api import Evaluation, ProtocolSizes, evaluate_run
 from tcmdp.deep.sweep.spec import spec_from_toml
 from tcmdp.deep.sweep.tasks import read_record
 from tcmdp.deep.train import TrainConfig, Trainer, prepare_run_dir
@@ -87,11 +86,7 @@ def one_by_one(spec_path: Path, out: Path) -> None:
         run_dir = out / run.key
         cfg = TrainConfig(**run.config)
         Trainer(cfg, prepare_run_dir(run_dir, cfg), progress=False).run()
-        parser = argparse.ArgumentParser()
-        evaluation_cli.add_arguments(parser)
-        args = parser.parse_args([str(run_dir)])
-        vars(args).update(spec.evaluation())
-        evaluation_cli.evaluate_run(args, progress=False)
+        evaluate_run(Evaluation(run_dir=run_dir), ProtocolSizes(**spec.evaluation()), progress=False)
 
 
 def test_sweep_matches_runs_done_one_by_one_then_restarts_idle_and_reports_a_bad_config(tmp_path, local_ray, capsys):
