@@ -11,7 +11,7 @@ A TOML spec (every key but ``envs``, ``methods`` and ``seeds`` optional)::
     radius = [0.001, 0.1]
     [td3]                        # any TD3Config field; a list sweeps it
     learning_starts = 1000
-    [eval]                       # the options of 'tcmdp evaluate', underscored; unset ones keep its defaults
+    [eval]                       # any ProtocolSizes field ('tcmdp evaluate' sizes, underscored)
     protocols = ["static", "fixed", "tc-worst"]
     grid_size = 10
     episodes = 5

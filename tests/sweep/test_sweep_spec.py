@@ -64,7 +64,7 @@ radius = [0.001, 0.1]
         "radius": 0.1,
         "td3": {"learning_starts": 100},
     }
-    assert spec.evaluation()["grid_size"] == 3 and spec.evaluation()["episodes"] == 5  # the evaluate CLI default
+    assert spec.evaluation()["grid_size"] == 3 and spec.evaluation()["episodes"] == 5  # ProtocolSizes default
     TrainConfig(**ablation[1].config)  # a valid config
     # Static grid: 3^2 = 9 points in chunks of n_envs (default 50): one chunk, so no shard tasks.
     kinds = [t.kind for t in build_tasks(spec, tmp_path, "cpu") if t.run.key == keys[0]]
