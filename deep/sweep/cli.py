@@ -9,15 +9,12 @@ finished; ``--report-only`` rebuilds the report from whatever has.
 from __future__ import annotations
 
 import argparse
-import logging
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from tcmdp.deep.sweep.engine import STATE_FILE, Options, Sweep, check_out_writable
-from tcmdp.deep.sweep.presets import PRESETS
-from tcmdp.deep.sweep.spec import SweepSpec, spec_from_toml
+from tcmdp.deep.sweep.engine import STATE_FILE, Options, Sweep, check_out_writable, start_ray
+from tcmdp.deep.sweep.presets import PRESETS, load_spec
 
 from tcmdp.options import add_options, given_options
 
@@ -39,38 +36,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, required=True, help="sweep directory (shared by every worker)")
     add_options(parser, Options)
     add_options(parser, SweepCommand)
-
-
-def load_spec(name: str) -> SweepSpec:
-    """A preset by name, or the spec of a TOML file."""
-    if name in PRESETS:
-        return PRESETS[name]
-    path = Path(name)
-    if not path.is_file():
-        raise ValueError(f"spec {name!r} is neither a preset ({', '.join(PRESETS)}) nor a TOML file")
-    return spec_from_toml(path)
-
-
-def start_ray(options: Options, dashboard: bool = False) -> bool:
-    """Connect to ``options.address`` or start a local instance; returns whether this call started Ray (and so
-    must shut it down). An instance already initialised in this process (tests) is used as it is."""
-    import ray
-
-    if ray.is_initialized():
-        return False
-    quiet = {"log_to_driver": False, "logging_level": logging.WARNING}
-    if options.address is not None:
-        ray.init(address=options.address, **quiet)
-        return True
-    workers = options.workers or len(os.sched_getaffinity(0))
-    gpus = None
-    if options.device.startswith("cuda"):
-        import torch
-
-        gpus = torch.cuda.device_count()
-    # address="local": always a fresh instance of our own, never a cluster someone started on this machine.
-    ray.init(address="local", num_cpus=workers, num_gpus=gpus, include_dashboard=dashboard, **quiet)
-    return True
 
 
 def main(args: argparse.Namespace) -> int:

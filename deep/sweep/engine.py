@@ -326,3 +326,25 @@ def check_out_writable(out: Path) -> None:
         probe.unlink()
     except OSError as exc:
         raise ValueError(f"--out {str(out)!r} cannot be written: {exc.strerror or exc}") from exc
+
+
+def start_ray(options: Options, dashboard: bool = False) -> bool:
+    """Connect to ``options.address`` or start a local instance; returns whether this call started Ray (and so
+    must shut it down). An instance already initialised in this process (tests) is used as it is."""
+    import ray
+
+    if ray.is_initialized():
+        return False
+    quiet = {"log_to_driver": False, "logging_level": logging.WARNING}
+    if options.address is not None:
+        ray.init(address=options.address, **quiet)
+        return True
+    workers = options.workers or len(os.sched_getaffinity(0))
+    gpus = None
+    if options.device.startswith("cuda"):
+        import torch
+
+        gpus = torch.cuda.device_count()
+    # address="local": always a fresh instance of our own, never a cluster someone started on this machine.
+    ray.init(address="local", num_cpus=workers, num_gpus=gpus, include_dashboard=dashboard, **quiet)
+    return True

@@ -8,8 +8,10 @@ measured in raw physical units as its released code does (an L-inf box of half-w
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from tcmdp.deep.methods import METHODS
-from tcmdp.deep.sweep.spec import Grid, SweepSpec
+from tcmdp.deep.sweep.spec import Grid, SweepSpec, spec_from_toml
 
 PAPER_RADIUS = {"radius": 0.001, "radius_units": "raw"}
 TC_ABLATION = ("TC-RARL", "Oracle-TC-RARL", "TC-M2TD3", "Oracle-TC-M2TD3")
@@ -106,3 +108,13 @@ PENDULUM = SweepSpec(
 )
 
 PRESETS: dict[str, SweepSpec] = {"demo": DEMO, "pendulum": PENDULUM, "paper": PAPER}
+
+
+def load_spec(name: str) -> SweepSpec:
+    """A preset by name, or the spec of a TOML file."""
+    if name in PRESETS:
+        return PRESETS[name]
+    path = Path(name)
+    if not path.is_file():
+        raise ValueError(f"spec {name!r} is neither a preset ({', '.join(PRESETS)}) nor a TOML file")
+    return spec_from_toml(path)
