@@ -9,6 +9,6 @@ require_extra("sweep", "tcmdp.deep.sweep")
 
 # After the extra's check, so that a missing Ray is named before anything imports it.
 from tcmdp.deep.sweep.presets import PRESETS  # noqa: E402
-from tcmdp.deep.sweep.spec import Grid, Run, SweepSpec, spec_from_toml  # noqa: E402
+from tcmdp.deep.sweep.spec import Grid, SweepRun, SweepSpec, spec_from_toml  # noqa: E402
 
-__all__ = ["PRESETS", "Grid", "Run", "SweepSpec", "spec_from_toml"]
+__all__ = ["PRESETS", "Grid", "SweepRun", "SweepSpec", "spec_from_toml"]

@@ -23,10 +23,10 @@ from pathlib import Path
 from typing import Any
 
 from tcmdp.deep.sweep import tasks
-from tcmdp.deep.sweep.spec import Run, SweepSpec
+from tcmdp.deep.sweep.spec import SweepRun, SweepSpec
 
+from tcmdp.env_registry import param_space
 from tcmdp.io import atomic_write_json
-from tcmdp.uncertainty_sets import param_space
 
 STATE_FILE = "sweep.json"
 _LOCKS_EVAL = ("static", "fixed", "tc-worst")
@@ -39,7 +39,7 @@ class Task:
 
     id: str
     kind: str  # "train" | "static-chunk" | "static" | "fixed" | "tc-worst"
-    run: Run
+    run: SweepRun
     chunk: int | None = None
     fingerprint: str = ""
     state: str = "pending"  # pending | running | done | failed | blocked
@@ -58,14 +58,30 @@ class Task:
 
 @dataclass
 class Options:
-    """How to run a sweep (the command line's choices)."""
+    """How to run a sweep. Each field's docstring is also its ``tcmdp sweep`` option's help (:mod:`tcmdp.options`)."""
 
-    workers: int | None = None  # tasks side by side at most (a local instance's CPUs; default: every slot)
-    address: str | None = None  # join this cluster instead ("auto" or HOST:PORT)
+    workers: int | None = None
+    """Tasks side by side at most; a local instance gets N CPUs (default: the cores)."""
+    address: str | None = None
+    """Join a running Ray cluster: 'auto' or HOST:PORT (see 'ray start')."""
     device: str = "cpu"
+    """cpu or cuda."""
     gpus_per_run: float = 0.0
+    """GPU share of a task, e.g. 0.25 (cuda)."""
     max_retries: int = 3
+    """Retries of a task whose worker died."""
     progress: bool = True
+    """A progress line."""
+
+    def __post_init__(self) -> None:
+        if self.workers is not None and self.workers < 1:
+            raise ValueError(f"workers must be >= 1, got {self.workers}")
+        if not 0 <= self.gpus_per_run <= 1:
+            raise ValueError(f"gpus_per_run must be in [0, 1], got {self.gpus_per_run}")
+        if self.gpus_per_run and not self.device.startswith("cuda"):
+            raise ValueError(f"gpus_per_run {self.gpus_per_run} needs device cuda, got device {self.device!r}")
+        if self.max_retries < 0:
+            raise ValueError(f"max_retries must be >= 0, got {self.max_retries}")
 
 
 def fingerprint(*parts: Any) -> str:
@@ -212,7 +228,7 @@ class Sweep:
             disable=not self.options.progress,
             smoothing=0.1,
         )
-        options = self.spec.evaluation()
+        sizes = self.spec.evaluation()
         try:
             while True:
                 self._block_failed_dependents()
@@ -236,7 +252,7 @@ class Sweep:
                     else:
                         protocol = "static" if task.kind == "static-chunk" else task.kind
                         ref = eval_fn.options(**resources).remote(
-                            out, task.id, task.run.key, protocol, options, self.options.device, task.chunk
+                            out, task.id, task.run.key, protocol, sizes, self.options.device, task.chunk
                         )
                     task.state, task.started = "running", time.time()
                     in_flight[ref] = task
@@ -310,3 +326,25 @@ def check_out_writable(out: Path) -> None:
         probe.unlink()
     except OSError as exc:
         raise ValueError(f"--out {str(out)!r} cannot be written: {exc.strerror or exc}") from exc
+
+
+def start_ray(options: Options, dashboard: bool = False) -> bool:
+    """Connect to ``options.address`` or start a local instance; returns whether this call started Ray (and so
+    must shut it down). An instance already initialised in this process (tests) is used as it is."""
+    import ray
+
+    if ray.is_initialized():
+        return False
+    quiet = {"log_to_driver": False, "logging_level": logging.WARNING}
+    if options.address is not None:
+        ray.init(address=options.address, **quiet)
+        return True
+    workers = options.workers or len(os.sched_getaffinity(0))
+    gpus = None
+    if options.device.startswith("cuda"):
+        import torch
+
+        gpus = torch.cuda.device_count()
+    # address="local": always a fresh instance of our own, never a cluster someone started on this machine.
+    ray.init(address="local", num_cpus=workers, num_gpus=gpus, include_dashboard=dashboard, **quiet)
+    return True

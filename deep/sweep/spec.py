@@ -11,7 +11,7 @@ A TOML spec (every key but ``envs``, ``methods`` and ``seeds`` optional)::
     radius = [0.001, 0.1]
     [td3]                        # any TD3Config field; a list sweeps it
     learning_starts = 1000
-    [eval]                       # the options of 'tcmdp evaluate', underscored; unset ones keep its defaults
+    [eval]                       # any ProtocolSizes field ('tcmdp evaluate' sizes, underscored)
     protocols = ["static", "fixed", "tc-worst"]
     grid_size = 10
     episodes = 5
@@ -27,7 +27,6 @@ a run that two grids share (the same config) is trained once, under its first gr
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import itertools
 import sys
@@ -41,24 +40,21 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 from tcmdp.deep.agents import TD3Config
-from tcmdp.deep.evaluation import cli as evaluation_cli
+from tcmdp.deep.evaluation.api import ProtocolSizes
+from tcmdp.deep.evaluation.protocol import PROTOCOLS
 from tcmdp.deep.methods import resolve_method
 from tcmdp.deep.train import TrainConfig
 
-from tcmdp.uncertainty_sets import ENV_NAMES
+from tcmdp.env_registry import ENV_NAMES
 
 TRAIN_FIELDS = tuple(f.name for f in dataclasses.fields(TrainConfig) if f.name not in ("env", "method", "seed", "td3"))
 TD3_FIELDS = tuple(f.name for f in dataclasses.fields(TD3Config))
-# 'tcmdp evaluate' options a spec may not set: the sweep decides them per task (the --policy options evaluate a
-# saved model instead of the sweep's runs).
-_EVAL_OWN = ("run_dir", "protocol", "step", "device", "static_chunk", "policy", "env", "variant", "out")
 
 
 def eval_defaults() -> dict[str, Any]:
-    """The defaults of every ``tcmdp evaluate`` option a spec may set (its own parser's, so they cannot drift)."""
-    parser = argparse.ArgumentParser()
-    evaluation_cli.add_arguments(parser)
-    return {k: v for k, v in vars(parser.parse_args(["."])).items() if k not in _EVAL_OWN}
+    """The evaluation sizes a spec's ``[eval]`` table may set, with their defaults: the fields of
+    :class:`~tcmdp.deep.evaluation.api.ProtocolSizes` (the sweep decides the other options per task)."""
+    return dataclasses.asdict(ProtocolSizes())
 
 
 @dataclass(frozen=True)
@@ -103,8 +99,8 @@ class Grid:
 
 
 @dataclass(frozen=True)
-class Run:
-    """One training run of a sweep: where it lives, and its config as ``TrainConfig`` keyword arguments (the
+class SweepRun:
+    """A run a sweep plans to train: where it lives, and its config as ``TrainConfig`` keyword arguments (the
     config is built in the task, so a bad one fails that task alone)."""
 
     key: str  # "ENV/METHOD[/FIELD=VALUE...]/seed-S", its path under DIR/runs
@@ -124,26 +120,26 @@ class SweepSpec:
     name: str
     grids: tuple[Grid, ...]
     eval: dict[str, Any] = field(default_factory=dict)
-    protocols: tuple[str, ...] = evaluation_cli.PROTOCOLS
+    protocols: tuple[str, ...] = PROTOCOLS
 
     def __post_init__(self) -> None:
         unknown = sorted(set(self.eval) - set(eval_defaults()))
         if unknown:
             raise ValueError(f"eval: {unknown} are not options of 'tcmdp evaluate'; known: {sorted(eval_defaults())}")
-        bad = [p for p in self.protocols if p not in evaluation_cli.PROTOCOLS]
+        bad = [p for p in self.protocols if p not in PROTOCOLS]
         if bad:
-            raise ValueError(f"eval.protocols must be a list of {list(evaluation_cli.PROTOCOLS)} (or []), got {bad}")
+            raise ValueError(f"eval.protocols must be a list of {list(PROTOCOLS)} (or []), got {bad}")
         if len({g.name for g in self.grids}) != len(self.grids):
             raise ValueError(f"grid names must differ, got {[g.name for g in self.grids]}")
 
     def evaluation(self) -> dict[str, Any]:
-        """Every ``tcmdp evaluate`` option, the spec's values over the command's defaults."""
+        """Every evaluation size, the spec's values over :class:`~tcmdp.deep.evaluation.api.ProtocolSizes`' defaults."""
         return {**eval_defaults(), **self.eval}
 
-    def runs(self) -> list[Run]:
+    def runs(self) -> list[SweepRun]:
         """Every distinct run, in grid order (a config that two grids share is listed once, first name)."""
-        seen: dict[str, Run] = {}
-        out: list[Run] = []
+        seen: dict[str, SweepRun] = {}
+        out: list[SweepRun] = []
         for grid in self.grids:
             swept = grid.swept()
             fixed_train = {k: v for k, v in grid.train.items() if not isinstance(v, list | tuple)}
@@ -162,14 +158,14 @@ class SweepSpec:
                     out.append(dataclasses.replace(run, grid=grid.name, labels=labels))
                     continue
                 parts = [env, method, *(f"{k}={v}" for k, v in labels), f"seed-{seed}"]
-                run = Run("/".join(parts), config, grid.name, labels)
+                run = SweepRun("/".join(parts), config, grid.name, labels)
                 seen[ident] = run
                 out.append(run)
         return out
 
-    def unique_runs(self) -> list[Run]:
+    def unique_runs(self) -> list[SweepRun]:
         """:meth:`runs` with each run directory once."""
-        first: dict[str, Run] = {}
+        first: dict[str, SweepRun] = {}
         for run in self.runs():
             first.setdefault(run.key, run)
         return list(first.values())
@@ -204,7 +200,7 @@ def spec_from_toml(path: str | Path) -> SweepSpec:
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"spec {str(path)!r} is not valid TOML: {exc}") from exc
     evaluation = dict(data.pop("eval", {}))
-    protocols = tuple(_as_list(evaluation.pop("protocols", list(evaluation_cli.PROTOCOLS))))
+    protocols = tuple(_as_list(evaluation.pop("protocols", list(PROTOCOLS))))
     tables = data.pop("grid", [])
     name = data.pop("name", path.stem)
     grids = [_grid(t.get("name", f"grid-{i}"), t, data) for i, t in enumerate(tables, 1)] if tables else []
