@@ -3,6 +3,7 @@ machine is shared and timings vary), and a fixed derandomised profile so propert
 
 import os
 
+import pytest
 from hypothesis import settings
 
 if os.environ.get("PYTEST_XDIST_WORKER"):
@@ -11,3 +12,20 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
 
 settings.register_profile("tcmdp", deadline=None, derandomize=True, print_blob=True)
 settings.load_profile("tcmdp")
+
+
+@pytest.fixture(scope="session")
+def learning_seed() -> int:
+    """The seed of a learning test (``floatpath``-marked, asserting what training reaches): 0, or the value of
+    ``TCMDP_LEARNING_SEED``. ``benchmarks/learning_seeds.py`` runs every learning test under seeds 0-9 and each
+    float path, and each must pass for all of them at its margin: no test relies on a chosen seed."""
+    return int(os.environ.get("TCMDP_LEARNING_SEED", "0"))
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    # A test that takes learning_seed is a learning test: it is tabled over seeds (marker learning) and rerun on
+    # the other float paths (marker floatpath), without a mark of its own to forget.
+    for item in items:
+        if "learning_seed" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.learning)
+            item.add_marker(pytest.mark.floatpath)

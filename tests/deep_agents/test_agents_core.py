@@ -146,11 +146,11 @@ def test_buffer_stores_psi_pairs_and_wraps():
         ReplayBuffer(0, 3, 1, space, torch.device("cpu"))
 
 
-def test_tc_m2td3_adversary_is_trained_and_lowers_q(tmp_path):
-    cfg = tiny_config(method="TC-M2TD3", steps=600, radius=0.5, learning_starts=200)
+def test_tc_m2td3_adversary_is_trained_and_lowers_q(tmp_path, learning_seed, record_property):
+    cfg = tiny_config(method="TC-M2TD3", steps=600, radius=0.5, learning_starts=200, seed=learning_seed)
     trainer = train(cfg, tmp_path / "run", callback=None)
     agent = trainer.agent
-    untrained = tiny_config(method="TC-M2TD3", steps=1, radius=0.5)  # never run: its agent as initialised
+    untrained = tiny_config(method="TC-M2TD3", steps=1, radius=0.5, seed=learning_seed)  # as initialised
     fresh = Trainer(untrained, prepare_run_dir(tmp_path / "fresh", untrained), progress=False).agent
     for trained, initial in zip(agent.adversary.parameters(), fresh.adversary.parameters()):
         assert not torch.equal(trained, initial)  # same seed, so only training changed them
@@ -161,6 +161,7 @@ def test_tc_m2td3_adversary_is_trained_and_lowers_q(tmp_path):
         u_adv = agent.step_u(b.u, agent.adversary_x(b.obs, a, b.u))
         q_adv = agent.core.critic.q1(torch.cat([b.obs, a, u_adv], 1)).mean()
         q_zero = agent.core.critic.q1(torch.cat([b.obs, a, b.u], 1)).mean()  # b = 0: psi stays
+    record_property("margin", float(q_zero - q_adv))
     assert q_adv < q_zero
 
 

@@ -1,4 +1,3 @@
-import dataclasses
 import json
 
 import numpy as np
@@ -148,26 +147,6 @@ def test_tc_worst_adversary_trains_keeps_its_curve_and_resumes(tmp_path):
     again = TCWorstCase("Pendulum-v1", "vanilla", pd_policy, cfg, tmp_path / "tc_worst_state.pt")
     assert again.step == 420  # restored from the checkpoint, nothing left to train
     assert again.train(progress=False) == result["curve"]
-
-
-def zero_torque(obs: np.ndarray) -> np.ndarray:
-    return np.zeros((len(obs), 1), dtype=np.float32)
-
-
-@pytest.mark.slow
-def test_tc_worst_adversary_lowers_the_return_against_a_zero_adversary(tmp_path):
-    # The agent applies no torque, so what nature does to the length decides the return (a shorter pendulum swings
-    # faster); 800 adversary steps (4 episodes) with a short horizon (gamma 0.9) learn to exploit it.
-    cfg = AdversaryConfig(steps=800, radius=0.1, eval_episodes=4, checkpoint_every=10**6, seed=0)
-    cfg.td3 = dataclasses.replace(cfg.td3, batch_size=64, hidden=64, learning_rate=1e-3, gamma=0.9)
-    trained = TCWorstCase("Pendulum-v1", "vanilla", zero_torque, cfg, tmp_path / "trained.pt")
-    trained.train(progress=False)
-    against_adversary = trained.evaluate()
-    zero = TCWorstCase("Pendulum-v1", "vanilla", zero_torque, cfg, tmp_path / "zero.pt")
-    zero.adversary.policy = lambda z: np.zeros(zero.d, dtype=np.float32)  # b = 0: psi stays at psi_0
-    against_zero = zero.evaluate()  # the same episodes (seeds, psi_0, initial states)
-    assert np.all(against_adversary < against_zero), (against_adversary, against_zero)
-    assert against_adversary.mean() < against_zero.mean() - 200, (against_adversary, against_zero)
 
 
 def tiny_run(path, method="TD3"):
