@@ -9,7 +9,7 @@ OUT ?= runs/demo
 $(BIN)/tcmdp: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	# The CPU build of torch first: with it installed, the project's pin installs nothing more.
+	# The CPU build of torch first: it meets the deep extra's lower bound, so pip keeps it.
 	$(BIN)/pip install --quiet torch==2.13.0
 	$(BIN)/pip install --quiet -e ".[all,dev]"
 	touch $(BIN)/tcmdp
@@ -23,10 +23,19 @@ demo: setup
 	$(BIN)/tcmdp schedules --out $(OUT)/schedules
 	$(BIN)/tcmdp sweep demo --out $(OUT)
 
+# The float code paths of the other CPU kinds, for the learning and numeric torch tests (marker floatpath): torch's
+# generic kernels, and an AMD EPYC's AVX2 paths in ATen, oneDNN and MKL.
+FLOAT_PATHS := "ATEN_CPU_CAPABILITY=default" \
+	"ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2 MKL_ENABLE_INSTRUCTIONS=AVX2"
+
 test: setup
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile
+	@for path in $(FLOAT_PATHS); do \
+		echo "floatpath tests under $$path"; \
+		env $$path $(BIN)/python -m pytest -q -n 2 --dist loadfile -m floatpath || exit 1; \
+	done
 
 lint: setup
 	$(BIN)/ruff check .

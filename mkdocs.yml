@@ -27,9 +27,11 @@ nav:
   - Sweeps: sweep.md
   - Notebooks: notebooks.md
   - Installing: install.md
+  - Reproducibility: reproducibility.md
   - Ecosystem: ecosystem.md
   - Reliability: reliability.md
   - Benchmarks: benchmarks.md
+  - Learning tests over seeds: learning_seeds.md
 plugins:
   - search
   - mkdocstrings:

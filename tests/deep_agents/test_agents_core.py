@@ -31,6 +31,7 @@ def test_twin_critic_is_two_independent_mlps():
     assert not torch.allclose(q[0], q[1])  # independently initialised
 
 
+@pytest.mark.floatpath
 @pytest.mark.parametrize("maximize", [False, True])
 def test_fused_adam_is_torch_adam(maximize):
     torch.manual_seed(0)
@@ -66,6 +67,7 @@ def _adam_steps(opt_cls, maximize, steps=5, state=None):
     return net, opt
 
 
+@pytest.mark.floatpath
 @pytest.mark.parametrize("maximize", [False, True])
 def test_public_adam_fallback_is_the_fused_adam(maximize):
     ours, fused = _adam_steps(FusedAdam, maximize)
@@ -106,6 +108,7 @@ def test_make_adam_falls_back_to_the_public_optimiser_without_the_private_op(mon
     assert fallback.critic_opt.steps[0] == 3
 
 
+@pytest.mark.floatpath
 @given(
     norm=st.sampled_from(["inf", "2"]),
     units=st.sampled_from(["normalized", "raw"]),
@@ -179,6 +182,7 @@ def test_m2td3_candidates_move_and_choose_episode_psi(tmp_path):
     assert len(np.unique(psi_buf.round(6), axis=0)) == trainer.episodes + 1  # one omega per episode
 
 
+@pytest.mark.floatpath
 def test_m2td3_candidate_steps_are_torch_adam_on_each_candidate(tmp_path):
     """The hand-written Adam on the candidates' logits: each candidate its own torch.optim.Adam (lr
     ``hatomega_lr``) stepped on ``-grad`` when it is the batch's worst, untouched otherwise."""

@@ -22,6 +22,7 @@ def _params(trainer) -> list[torch.Tensor]:
     return [p.detach().clone() for p in agent.core.actor.parameters()]
 
 
+@pytest.mark.floatpath
 def test_same_seed_same_run_on_cpu(tmp_path):
     runs = [train(tiny_config(method="TC-RARL", steps=300, seed=s), tmp_path / str(i)) for i, s in enumerate([4, 4, 5])]
     a, b, c = runs
@@ -33,6 +34,7 @@ def test_same_seed_same_run_on_cpu(tmp_path):
     assert strip[0] == strip[1] != strip[2]
 
 
+@pytest.mark.floatpath
 def test_stopped_and_resumed_run_matches_uninterrupted(tmp_path):
     cfg = tiny_config(method="Stacked-TC-M2TD3", steps=400, checkpoint_every=100, log_every=50, metrics="jsonl")
     whole = train(cfg, tmp_path / "whole")
@@ -65,6 +67,7 @@ def _tensors(state) -> list[torch.Tensor]:
     return []
 
 
+@pytest.mark.floatpath
 def test_a_run_resumed_between_episodes_is_the_uninterrupted_run(tmp_path):
     # Pendulum-v1 episodes last 200 steps: a checkpoint at step 200 falls between two episodes.
     cfg = tiny_config(method="TC-RARL", steps=400, checkpoint_every=200, log_every=100)

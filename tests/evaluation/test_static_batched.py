@@ -23,6 +23,7 @@ def td3_agent(name, variant="vanilla", seed=0):
     )
 
 
+@pytest.mark.floatpath
 @pytest.mark.parametrize(
     ("name", "variant"), [("Hopper-v5", "vanilla"), ("Hopper-v5", "stacked"), ("Pendulum-v1", "oracle")]
 )
@@ -49,6 +50,7 @@ def one_at_a_time(agent, name, variant, grid, seed, episodes, steps):
     return returns
 
 
+@pytest.mark.floatpath
 @pytest.mark.parametrize("variant", ["vanilla", "stacked", "oracle"])
 def test_static_grid_equals_one_episode_at_a_time_whatever_the_batching(tmp_path, variant):
     agent = td3_agent("Hopper-v5", variant)
