@@ -21,3 +21,35 @@ def train(cfg: TrainConfig, out: Path, callback=None) -> Trainer:
     trainer = Trainer(cfg, prepare_run_dir(out, cfg), progress=False)
     trainer.run(callback)
     return trainer
+
+
+LEARNED = -400  # a mean return of 1000 steps above this: the pendulum is swung up and held in most episodes
+
+
+def train_until_learned(out, method: str, steps: int, seed: int) -> tuple[Trainer, list[float]]:
+    """``method`` on Pendulum-v1 until the mean return of 1000 steps passes ``LEARNED`` (at most ``steps``): the
+    trainer and every logged window's mean return (5 episodes each, played against the method's own nature)."""
+    # The paper's TD3 except a smaller network and batch (speed) and learning_starts 1000 (Pendulum is short).
+    # The TC methods move psi by at most a tenth of each range per step.
+    td3 = TD3Config(learning_starts=1000, hidden=64, batch_size=128)
+    cfg = TrainConfig(
+        env="Pendulum-v1",
+        method=method,
+        steps=steps,
+        log_every=1000,
+        checkpoint_every=steps,
+        td3=td3,
+        seed=seed,
+        radius=0.1,
+        radius_units="normalized",
+    )
+    trainer = Trainer(cfg, prepare_run_dir(out, cfg), progress=False)
+    means: list[float] = []
+
+    def stop_when_learned(t, row):
+        means.append(row["return_mean"])
+        if row["return_mean"] > LEARNED:
+            t.stop()
+
+    trainer.run(callback=stop_when_learned)
+    return trainer, means

@@ -16,11 +16,10 @@ import dataclasses
 import numpy as np
 import pytest
 import torch
-from agents_helpers import tiny_config
-from tcmdp.deep.agents import TD3Config
+from agents_helpers import LEARNED, tiny_config, train_until_learned
 from tcmdp.deep.envs import make_env
 from tcmdp.deep.evaluation.tc_worst import AdversaryConfig, TCWorstCase
-from tcmdp.deep.train import TrainConfig, Trainer, prepare_run_dir
+from tcmdp.deep.train import Trainer, prepare_run_dir
 
 from tcmdp import Ball
 
@@ -31,36 +30,15 @@ EVAL_EPISODES = range(100, 106)  # the seeds of the held-out episodes every comp
 
 @pytest.fixture(scope="module")
 def learned(tmp_path_factory, learning_seed):
-    """TD3 on Pendulum-v1 until the mean return of 1000 steps passes -400 (at most 15k steps): the trainer and
-    every logged window's mean return."""
-    # The paper's TD3 except a smaller network and batch (speed) and learning_starts 1000 (Pendulum is short).
-    td3 = TD3Config(learning_starts=1000, hidden=64, batch_size=128)
-    cfg = TrainConfig(
-        env="Pendulum-v1",
-        method="TD3",
-        steps=15_000,
-        log_every=1000,
-        checkpoint_every=15_000,
-        td3=td3,
-        seed=learning_seed,
-    )
-    trainer = Trainer(cfg, prepare_run_dir(tmp_path_factory.mktemp("td3"), cfg), progress=False)
-    means: list[float] = []
-
-    def stop_when_learned(t, row):
-        means.append(row["return_mean"])  # mean episodic return of the last 1000 steps (5 episodes)
-        if row["return_mean"] > -400:
-            t.stop()
-
-    trainer.run(callback=stop_when_learned)
-    return trainer, means
+    """TD3 on Pendulum-v1, trained until learned (at most 15k steps)."""
+    return train_until_learned(tmp_path_factory.mktemp("td3"), "TD3", 15_000, learning_seed)
 
 
 def test_td3_learns_pendulum(learned, record_property):
     _, means = learned
-    record_property("margin", float(means[-1] + 400))
+    record_property("margin", float(means[-1] - LEARNED))
     # The first window is the random actions before learning starts (about -1200 on Pendulum-v1).
-    assert means[0] < -900 and means[-1] > -400, means
+    assert means[0] < -900 and means[-1] > LEARNED, means
 
 
 def actor_policy(actor: torch.nn.Module):
