@@ -17,9 +17,10 @@ Public API:
   :func:`l1_worst`, :func:`kl_worst`, :func:`matrix_game` and :class:`PsiNeighbourhood` (the min-filter);
 - formulations for the solvers: :class:`PerPsi` (nominal at every psi; "static" is its min over psi),
   :class:`PsiRect`, :class:`TC`, :class:`SaRect`, and :func:`covering_l1_radius`;
-- solvers: :func:`solve` (grid refinement on the pendulum, :func:`solve_refined`, then per grid
-  :func:`safeguarded_mpi` or, on small chains at gamma >= 0.995, :func:`policy_iteration`), :func:`value_iteration`,
-  :func:`evaluate_policy` (exact, per psi), :func:`evaluate_chain`;
+- solvers (:mod:`tcmdp.theory.solvers`): :func:`solve` (grid refinement on the pendulum,
+  :func:`solve_refined`, then per grid :func:`safeguarded_mpi` or, on small chains at gamma >= 0.995,
+  :func:`policy_iteration`), :func:`value_iteration`, :func:`evaluate_policy` (exact, per psi),
+  :func:`evaluate_chain`;
 - worst-case values of the paper's agents (:mod:`tcmdp.theory.worst_case`): :func:`worst_case_oracle`,
   :func:`worst_case_vanilla`, :func:`worst_case_stacked`, :func:`start_value`;
 - policy search (:mod:`tcmdp.theory.policy_search`): :func:`best_vanilla_policy`, :func:`best_stacked_policy`;

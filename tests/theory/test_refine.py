@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from tcmdp.theory.formulations import TC, PsiRect
 from tcmdp.theory.models import PendulumConfig, make_pendulum, random_factor_mdp
-from tcmdp.theory.refine import coarser, coarser_config, upsample_value
 from tcmdp.theory.solvers import lower_solution, safeguarded_mpi, solve
+from tcmdp.theory.solvers.refine import coarser, coarser_config, upsample_value
 
 from tcmdp import Ball
 
