@@ -11,13 +11,14 @@ Typical use::
 
 Public API:
 
-- model: :class:`ParametricMDP` (dense or block-diagonal CSR kernel, validated on construction);
+- model: :class:`ParametricMDP` (dense or block-diagonal CSR kernel, validated on construction), with the
+  :class:`Coarsening` a model may offer for grid refinement;
 - operators (pure functions, :mod:`tcmdp.theory.operators`): :func:`bellman`, :func:`policy_bellman`, :func:`psi_rect`,
   :func:`tc` (timings ``"sa"``/``"s"``), :func:`tc_policy`, :func:`sa_rect` (L1 / KL), with the inner solvers
   :func:`l1_worst`, :func:`kl_worst`, :func:`matrix_game` and :class:`PsiNeighbourhood` (the min-filter);
 - formulations for the solvers: :class:`PerPsi` (nominal at every psi; "static" is its min over psi),
   :class:`PsiRect`, :class:`TC`, :class:`SaRect`, and :func:`covering_l1_radius`;
-- solvers (:mod:`tcmdp.theory.solvers`): :func:`solve` (grid refinement on the pendulum,
+- solvers (:mod:`tcmdp.theory.solvers`): :func:`solve` (grid refinement where the model offers a coarser grid,
   :func:`solve_refined`, then per grid :func:`safeguarded_mpi` or, on small chains at gamma >= 0.995,
   :func:`policy_iteration`), :func:`value_iteration`, :func:`evaluate_policy` (exact, per psi),
   :func:`evaluate_chain`;
@@ -45,7 +46,7 @@ from tcmdp.theory.lipschitz import (
     robust_theorem2_check,
     theorem2_check,
 )
-from tcmdp.theory.mdp import ParametricMDP
+from tcmdp.theory.mdp import Coarsening, ParametricMDP
 from tcmdp.theory.models import (
     PendulumConfig,
     PendulumGrid,
@@ -73,6 +74,7 @@ from tcmdp.theory.solvers import (
 from tcmdp.theory.worst_case import StackedValue, start_value, worst_case_oracle, worst_case_stacked, worst_case_vanilla
 
 __all__ = [
+    "Coarsening",
     "MDPSequence",
     "MPIConfig",
     "PaddedRows",

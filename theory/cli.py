@@ -64,8 +64,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--solver",
         choices=["auto", *sorted(SOLVERS)],
         default="auto",
-        help="auto (default): grid refinement for TC on pendulums of 21x21 states or more; per grid policy iteration "
-        "from gamma 0.995 on small chains, safeguarded MPI otherwise",
+        help="auto (default): grid refinement for TC where the model offers a coarser grid (pendulums of 21x21 states "
+        "or more); per grid policy iteration from gamma 0.995 on small chains, safeguarded MPI otherwise",
     )
     p.add_argument(
         "--max-seconds",

@@ -12,6 +12,7 @@ run 10x faster (measured); arrays are still exposed as ``W[g, s, a]`` (a transpo
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -25,6 +26,27 @@ ROW_SUM_TOL = 1e-9
 
 def _index(flat: int, shape: tuple[int, ...]) -> tuple[int, ...]:
     return tuple(int(i) for i in np.unravel_index(int(flat), shape))
+
+
+@dataclass(frozen=True)
+class Coarsening:
+    """A coarser grid of the same model, and the map of its values onto this one's states (for grid refinement).
+
+    A model that offers one is solved by :func:`tcmdp.theory.solvers.solve` from its coarser grid's answer
+    (:func:`tcmdp.theory.solvers.solve_refined`): the coarser model has the same actions, psi grid and gamma on
+    fewer states, and may offer a coarser grid of its own.
+
+    Parameters
+    ----------
+    build : callable
+        ``build() -> ParametricMDP``: the coarser model, built only when refinement runs.
+    upsample : callable
+        ``upsample(coarse, v, fine) -> ndarray``: a value ``v[g, s]`` of the model ``coarse`` (what ``build``
+        returned), mapped onto the states of ``fine`` (the model offering this coarsening), shape ``(G, S_fine)``.
+    """
+
+    build: Callable[[], ParametricMDP]
+    upsample: Callable[[ParametricMDP, np.ndarray, ParametricMDP], np.ndarray]
 
 
 @dataclass(eq=False)
@@ -54,6 +76,9 @@ class ParametricMDP:
         min-filter TC adversary); ``None`` for an irregular set of points.
     info : dict, optional
         Model-specific metadata (state grids, torque values, ...).
+    coarsening : Coarsening, optional
+        A coarser grid of this model, which :func:`tcmdp.theory.solvers.solve` refines from (the pendulum offers
+        one); None: solved on this grid alone.
     """
 
     space: ParamSpace
@@ -64,6 +89,7 @@ class ParametricMDP:
     start: np.ndarray | None = None
     grid_shape: tuple[int, ...] | None = None
     info: dict[str, Any] = field(default_factory=dict)
+    coarsening: Coarsening | None = None
 
     def __post_init__(self) -> None:
         points = np.asarray(self.points, dtype=float)
@@ -121,7 +147,7 @@ class ParametricMDP:
         kernel, reward, gamma :
             As for the class.
         **kwargs
-            ``start``, ``info``.
+            ``start``, ``info``, ``coarsening``.
 
         Returns
         -------

@@ -1,11 +1,15 @@
 """Grid refinement: a lower solution from any guess, and a refined solve that meets the same tolerance."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from tcmdp.theory.formulations import TC, PsiRect
+from tcmdp.theory.mdp import ParametricMDP
 from tcmdp.theory.models import PendulumConfig, make_pendulum, random_factor_mdp
+from tcmdp.theory.models.pendulum import coarser_config, upsample_value
 from tcmdp.theory.solvers import lower_solution, safeguarded_mpi, solve
-from tcmdp.theory.solvers.refine import coarser, coarser_config, upsample_value
+from tcmdp.theory.solvers.refine import coarsening_of, coarser
 
 from tcmdp import Ball
 
@@ -37,12 +41,32 @@ def test_coarser_halves_the_pendulum_grid_down_to_eleven_points_and_only_for_the
     coarse = coarser(problem)
     assert coarse.mdp.info["config"] == PendulumConfig(21, 11, 3, 3, gamma=0.9)
     assert coarse.nbhd is problem.nbhd and coarse.timing == "s"
-    assert coarser(coarse) is None  # 11 speeds would become 6
-    assert coarser(PsiRect(mdp)) is None and coarser_config(PsiRect(mdp)) is None
-    assert coarser_config(problem) == coarse.mdp.info["config"]
+    assert coarser(coarse) is None and coarse.mdp.coarsening is None  # 11 speeds would become 6
+    assert coarser_config(PendulumConfig(21, 11, 3, 3, gamma=0.9)) is None
+    assert coarser_config(mdp.info["config"]) == coarse.mdp.info["config"]
+    assert coarser(PsiRect(mdp)) is None and coarsening_of(PsiRect(mdp)) is None
+    assert coarsening_of(problem) is mdp.coarsening
     assert coarser(TC(mdp, Ball(0.5), policy=np.zeros(mdp.S, dtype=int))) is None
     factor = random_factor_mdp(np.random.default_rng(0), 6, 3, 2, 3, gamma=0.9)
-    assert coarser(TC(factor, Ball(0.5))) is None
+    assert factor.coarsening is None and coarser(TC(factor, Ball(0.5))) is None
+
+
+def test_a_model_refines_through_the_coarsening_it_offers():
+    mdp = make_pendulum(PendulumConfig(21, 21, 5, 3, gamma=0.99))
+    calls = []
+
+    def upsample(coarse, v, fine):
+        calls.append((coarse.S, fine.S))
+        return mdp.coarsening.upsample(coarse, v, fine)
+
+    offered = replace(mdp.coarsening, upsample=upsample)
+    same = ParametricMDP(mdp.space, mdp.points, mdp.kernel, mdp.reward, mdp.gamma, mdp.start, mdp.grid_shape, mdp.info)
+    assert same.coarsening is None and solve(TC(same, Ball(0.5)), tol=1e-6).levels == []
+    same.coarsening = offered
+    refined = solve(TC(same, Ball(0.5)), tol=1e-6)
+    direct = safeguarded_mpi(TC(mdp, Ball(0.5)), tol=1e-6)
+    assert calls == [(11 * 11, 21 * 21)] and [level.v.shape for level in refined.levels] == [(9, 11 * 11)]
+    assert refined.converged and np.abs(refined.v - direct.v).max() <= 2e-6
 
 
 def test_upsampling_keeps_a_value_that_is_bilinear_in_speed_and_refuses_another_psi_grid():

@@ -26,17 +26,22 @@ Discretisation (our choices, documented here and in docs/theory.md):
   the nominal-psi policies of the notebooks) takes the grid point nearest to it: with the default 11 points
   (spacing 0.15) that is ``(0.95, 0.95)``, 0.05 below the nominal in each dimension (a third of a grid step,
   1/30 of the range), while deep's TD3 trains at ``(1, 1)`` itself. ``n_psi=10`` or ``13`` puts ``(1, 1)`` on
-  the grid; the default stays 11 because the benchmarks, notebooks and sweep are measured on it.
+  the grid; the default stays 11 because the benchmarks, notebooks and sweep are measured on it;
+- grid refinement: the model offers a coarser grid of itself (:class:`tcmdp.theory.mdp.Coarsening`), with
+  ``(n - 1) // 2 + 1`` points per state axis (:func:`coarser_config`, down to ``MIN_POINTS``), whose values reach
+  the finer grid by bilinear interpolation (:func:`upsample_value`), so that ``solve`` can start from its answer.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from functools import partial
 
 import numpy as np
 import scipy.sparse as sp
-from tcmdp.theory.mdp import ParametricMDP, require_memory
+from scipy.interpolate import RegularGridInterpolator
+from tcmdp.theory.mdp import Coarsening, ParametricMDP, require_memory
 
 from tcmdp import param_space
 
@@ -192,8 +197,8 @@ def make_pendulum(config: PendulumConfig | None = None) -> ParametricMDP:
     Returns
     -------
     ParametricMDP
-        The model on ``param_space("Pendulum-v1")``; ``info["grid"]`` is its :class:`PendulumGrid` and
-        ``info["config"]`` the config.
+        The model on ``param_space("Pendulum-v1")``; ``info["grid"]`` is its :class:`PendulumGrid`,
+        ``info["config"]`` the config, and ``coarsening`` the grid of :func:`coarser_config` (None if there is none).
 
     Raises
     ------
@@ -234,6 +239,7 @@ def make_pendulum(config: PendulumConfig | None = None) -> ParametricMDP:
     if not start.any():  # Pendulum-v1 starts at |thdot| <= 1
         raise ValueError(f"n_thdot={cfg.n_thdot} puts no speed grid point in [-1, 1] for the start distribution")
     start /= start.sum()
+    coarse = coarser_config(cfg)
     return ParametricMDP(
         space,
         points,
@@ -243,10 +249,57 @@ def make_pendulum(config: PendulumConfig | None = None) -> ParametricMDP:
         start=start,
         grid_shape=n_psi,
         info={"model": "pendulum", "grid": grid, "config": cfg},
+        coarsening=None if coarse is None else Coarsening(partial(make_pendulum, coarse), upsample_value),
     )
 
 
 _CHUNK_ROWS = 1 << 16  # kernel rows built per chunk (a few MB of temporaries)
+
+MIN_POINTS = 11  # the coarsest state grid per axis that grid refinement solves (docs/theory.md: why 11)
+
+
+def coarser_config(config: PendulumConfig) -> PendulumConfig | None:
+    """The config of the pendulum's coarser grid for grid refinement, or None below ``MIN_POINTS`` points per axis.
+
+    Parameters
+    ----------
+    config : PendulumConfig
+        The fine grid's config.
+
+    Returns
+    -------
+    PendulumConfig or None
+        ``config`` with ``(n - 1) // 2 + 1`` points per state axis (same torques, psi grid and gamma).
+    """
+    a, b = ((int(n) - 1) // 2 + 1 for n in (config.n_theta, config.n_thdot))
+    return replace(config, n_theta=a, n_thdot=b) if min(a, b) >= MIN_POINTS else None
+
+
+def upsample_value(coarse: ParametricMDP, v: np.ndarray, fine: ParametricMDP) -> np.ndarray:
+    """A pendulum value on ``coarse``'s state grid, interpolated bilinearly onto ``fine``'s (same psi grid).
+
+    ``v_fine[g, (theta, thdot)] = bilinear(v[g])(theta, thdot)``, periodic in theta.
+
+    Parameters
+    ----------
+    coarse, fine : ParametricMDP
+        Pendulums from :func:`make_pendulum` with the same psi grid.
+    v : ndarray, shape ``(G, S_coarse)``
+        The value on ``coarse``.
+
+    Returns
+    -------
+    ndarray, shape ``(G, S_fine)``
+        The interpolated value.
+    """
+    if coarse.G != fine.G:
+        raise ValueError(f"the two pendulums must share their psi grid, got G={coarse.G} and G={fine.G}")
+    gc, gf = coarse.info["grid"], fine.info["grid"]
+    v = np.asarray(v, dtype=float).reshape(coarse.G, len(gc.theta), len(gc.thdot))
+    theta = np.append(gc.theta, gc.theta[0] + 2 * np.pi)  # wrap: the last column interpolates towards the first
+    th, w = np.meshgrid(gf.theta, gf.thdot, indexing="ij")
+    points = np.stack([th.ravel(), w.ravel()], axis=1)
+    return np.stack([RegularGridInterpolator((theta, gc.thdot), np.concatenate([vg, vg[:1]]))(points) for vg in v])
 
 
 def pendulum_bytes(config: PendulumConfig) -> int:

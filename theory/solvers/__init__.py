@@ -9,7 +9,7 @@ One job per module:
 - :mod:`~tcmdp.theory.solvers.mpi`: :func:`safeguarded_mpi` (robust modified policy iteration);
 - :mod:`~tcmdp.theory.solvers.pi`: :func:`policy_iteration` (robust policy iteration);
 - :mod:`~tcmdp.theory.solvers.choice`: ``SOLVERS`` by name and :func:`auto_method`, the choice between them;
-- :mod:`~tcmdp.theory.solvers.refine`: :func:`solve_refined`, grid refinement on the pendulum;
+- :mod:`~tcmdp.theory.solvers.refine`: :func:`solve_refined`, grid refinement on models that offer a coarser grid;
 - :mod:`~tcmdp.theory.solvers.chain`: Markov chains, by BiCGSTAB (:func:`bicgstab_sup`, :class:`ChainSolver`) or
   a sparse LU (:func:`evaluate_chain`), and exact policy evaluation (:func:`evaluate_policy`).
 """
@@ -23,7 +23,7 @@ from tcmdp.theory.solvers.chain import ChainSolver, bicgstab_sup, evaluate_chain
 from tcmdp.theory.solvers.choice import SOLVERS, auto_method
 from tcmdp.theory.solvers.mpi import MPIConfig, safeguarded_mpi
 from tcmdp.theory.solvers.pi import PIConfig, policy_iteration
-from tcmdp.theory.solvers.refine import coarser_config, solve_refined
+from tcmdp.theory.solvers.refine import coarsening_of, solve_refined
 from tcmdp.theory.solvers.result import SolveResult
 from tcmdp.theory.solvers.stopping import check_tol, iteration_cap, lower_solution, lower_start, tol_floor
 from tcmdp.theory.solvers.vi import value_iteration
@@ -32,14 +32,14 @@ from tcmdp.theory.solvers.vi import value_iteration
 def solve(problem: Formulation, tol: float = 1e-6, method: str = "auto", **kwargs: Any) -> SolveResult:
     """Solve a formulation with the solver ``method`` of ``SOLVERS``, or the faster one for it (``"auto"``).
 
-    ``"auto"`` solves the optimal TC operator on a pendulum of at least 21x21 states by grid refinement
-    (:func:`solve_refined`: coarser grids first, each answer the next one's start), unless a start ``v0`` is given;
-    every grid, and every other problem, gets :func:`auto_method`'s solver: :func:`policy_iteration` when
-    ``gamma >= AUTO_PI_GAMMA`` on a small chain (each evaluation is then a sparse LU), :func:`safeguarded_mpi`
-    otherwise. An LU's cost does not depend on gamma, while the sweeps and backups of the other two grow like
-    ``1 / (1 - gamma)``; on large chains the LU fills in and BiCGSTAB's iterations grow with ``1 / (1 - gamma)``
-    too. ``benchmarks/bench_theory.py`` measures the default against value iteration (docs/theory.md gives the
-    measurements).
+    ``"auto"`` solves the optimal TC operator by grid refinement (:func:`solve_refined`: coarser grids first, each
+    answer the next one's start) where its model offers a coarser grid (the pendulum from 21x21 states on), unless
+    a start ``v0`` is given; every grid, and every other problem, gets :func:`auto_method`'s solver:
+    :func:`policy_iteration` when ``gamma >= AUTO_PI_GAMMA`` on a small chain (each evaluation is then a sparse
+    LU), :func:`safeguarded_mpi` otherwise. An LU's cost does not depend on gamma, while the sweeps and backups of
+    the other two grow like ``1 / (1 - gamma)``; on large chains the LU fills in and BiCGSTAB's iterations grow
+    with ``1 / (1 - gamma)`` too. ``benchmarks/bench_theory.py`` measures the default against value iteration
+    (docs/theory.md gives the measurements).
 
     Parameters
     ----------
@@ -59,7 +59,7 @@ def solve(problem: Formulation, tol: float = 1e-6, method: str = "auto", **kwarg
         The solver's answer.
     """
     if method == "auto":
-        if kwargs.get("v0") is None and coarser_config(problem) is not None:
+        if kwargs.get("v0") is None and coarsening_of(problem) is not None:
             return solve_refined(problem, tol=tol, **kwargs)
         method = auto_method(problem, kwargs.get("config"))
     if method not in SOLVERS:

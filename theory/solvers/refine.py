@@ -1,12 +1,11 @@
-"""Grid refinement (cascadic multigrid): solve coarser pendulum grids first, each answer the next one's start.
+"""Grid refinement (cascadic multigrid): solve a model's coarser grids first, each answer the next one's start.
 
-The solution on ``n x n`` states, interpolated onto ``2n - 1`` (bilinear in angle and speed, periodic in angle, per
-psi), is not close to the fine grid's ``v*``, but its backup's decisions are nearly the fine grid's optimal ones,
-which is what the fast solvers need. :func:`solve_refined` shifts it down to a lower solution
-(:func:`tcmdp.theory.solvers.lower_solution`), which starts the safeguarded solvers' monotone phase: their guarantee
-and stopping rule are those of a start from ``min r / (1 - gamma)``, only the number of backups and sweeps changes.
-The geometry: which coarser problem to solve (:func:`coarser_config`, :func:`coarser`) and how its answer reaches
-the finer grid (:func:`upsample_value`).
+A model offers a coarser grid of itself through its :class:`tcmdp.theory.mdp.Coarsening` (the pendulum of
+:func:`tcmdp.theory.models.make_pendulum` does: about half the points per state axis, the same torques, psi grid
+and gamma). The coarser answer, mapped onto the finer grid, is not close to the finer ``v*``, but its backup's
+decisions are nearly the fine grid's optimal ones, which is what the fast solvers need. It is shifted down to a
+lower solution (:func:`tcmdp.theory.solvers.lower_solution`), which starts the safeguarded solvers' monotone phase:
+their guarantee and stopping rule are those of a start from ``min r / (1 - gamma)``, only the work changes.
 """
 
 from __future__ import annotations
@@ -15,26 +14,20 @@ import time
 from dataclasses import replace
 from typing import Any
 
-import numpy as np
-from scipy.interpolate import RegularGridInterpolator
 from tcmdp.theory.formulations import TC, Formulation
-from tcmdp.theory.mdp import ParametricMDP
-from tcmdp.theory.models.pendulum import PendulumConfig, make_pendulum
+from tcmdp.theory.mdp import Coarsening
 from tcmdp.theory.solvers.choice import SOLVERS, auto_method
 from tcmdp.theory.solvers.mpi import MPIConfig
 from tcmdp.theory.solvers.result import SolveResult
 from tcmdp.theory.solvers.stopping import lower_solution
 
-MIN_POINTS = 11  # the coarsest grid per state axis (docs/theory.md: why 11)
 
+def coarsening_of(problem: Formulation) -> Coarsening | None:
+    """The coarsening grid refinement uses for ``problem``, or None where it does not apply (builds nothing).
 
-def coarser_config(problem: Formulation) -> PendulumConfig | None:
-    """The pendulum config of :func:`coarser`'s problem, or None where refinement does not apply (builds nothing).
-
-    Refinement applies to the optimal TC operator (``policy=None``, either timing) on a model of
-    :func:`tcmdp.theory.models.make_pendulum` whose coarser grid keeps at least ``MIN_POINTS`` points per axis.
-    Other formulations and models give None: their values have no grid geometry to interpolate on, or (a fixed
-    policy) one that does not carry over.
+    Refinement applies to the optimal TC operator (``policy=None``, either timing) on a model that offers a
+    :class:`tcmdp.theory.mdp.Coarsening`. Other formulations give None: a fixed policy does not carry over to
+    another grid, and the other operators are solved directly.
 
     Parameters
     ----------
@@ -43,19 +36,16 @@ def coarser_config(problem: Formulation) -> PendulumConfig | None:
 
     Returns
     -------
-    PendulumConfig or None
-        The fine config with ``(n - 1) // 2 + 1`` points per state axis.
+    Coarsening or None
+        The model's coarsening.
     """
-    if not isinstance(problem, TC) or problem.policy is not None or problem.mdp.info.get("model") != "pendulum":
+    if not isinstance(problem, TC) or problem.policy is not None:
         return None
-    config = problem.mdp.info["config"]
-    a, b = ((int(n) - 1) // 2 + 1 for n in (config.n_theta, config.n_thdot))
-    return replace(config, n_theta=a, n_thdot=b) if min(a, b) >= MIN_POINTS else None
+    return problem.mdp.coarsening
 
 
 def coarser(problem: Formulation) -> TC | None:
-    """The same TC problem on the pendulum of :func:`coarser_config` (same torques, psi grid, neighbourhood and
-    gamma), or None.
+    """The same TC problem on the model's coarser grid (same neighbourhood and timing), or None.
 
     Parameters
     ----------
@@ -67,35 +57,8 @@ def coarser(problem: Formulation) -> TC | None:
     TC or None
         The coarser problem, its model built.
     """
-    config = coarser_config(problem)
-    return None if config is None else TC(make_pendulum(config), problem.nbhd, problem.timing)
-
-
-def upsample_value(coarse: ParametricMDP, v: np.ndarray, fine: ParametricMDP) -> np.ndarray:
-    """A pendulum value on ``coarse``'s state grid, interpolated bilinearly onto ``fine``'s (same psi grid).
-
-    ``v_fine[g, (theta, thdot)] = bilinear(v[g])(theta, thdot)``, periodic in theta.
-
-    Parameters
-    ----------
-    coarse, fine : ParametricMDP
-        Pendulums from :func:`make_pendulum` with the same psi grid.
-    v : ndarray, shape ``(G, S_coarse)``
-        The value on ``coarse``.
-
-    Returns
-    -------
-    ndarray, shape ``(G, S_fine)``
-        The interpolated value.
-    """
-    if coarse.G != fine.G:
-        raise ValueError(f"the two pendulums must share their psi grid, got G={coarse.G} and G={fine.G}")
-    gc, gf = coarse.info["grid"], fine.info["grid"]
-    v = np.asarray(v, dtype=float).reshape(coarse.G, len(gc.theta), len(gc.thdot))
-    theta = np.append(gc.theta, gc.theta[0] + 2 * np.pi)  # wrap: the last column interpolates towards the first
-    th, w = np.meshgrid(gf.theta, gf.thdot, indexing="ij")
-    points = np.stack([th.ravel(), w.ravel()], axis=1)
-    return np.stack([RegularGridInterpolator((theta, gc.thdot), np.concatenate([vg, vg[:1]]))(points) for vg in v])
+    coarsening = coarsening_of(problem)
+    return None if coarsening is None else TC(coarsening.build(), problem.nbhd, problem.timing)
 
 
 def refined_mpi_config(gamma: float) -> MPIConfig:
@@ -128,10 +91,10 @@ def solve_refined(
 ) -> SolveResult:
     """Solve ``problem`` from the answers of a cascade of coarser state grids (grid refinement).
 
-    The chain ``problem, coarser(problem), coarser(coarser(problem)), ...`` (:func:`coarser`, each grid with about
-    half the points per axis) is solved coarsest first, each level to ``max(tol,
+    The chain ``problem, coarser(problem), coarser(coarser(problem)), ...`` (:func:`coarser`, each grid the one its
+    model's :class:`tcmdp.theory.mdp.Coarsening` builds) is solved coarsest first, each level to ``max(tol,
     coarse_tol)`` and the fine one to ``tol``, by :func:`tcmdp.theory.solvers.auto_method`'s solver. Each finer
-    level starts from the coarser answer interpolated onto its grid (:func:`upsample_value`) and shifted down to a
+    level starts from the coarser answer mapped onto its grid (the coarsening's ``upsample``) and shifted down to a
     lower solution (:func:`tcmdp.theory.solvers.lower_solution`), so its solve keeps the guarantee
     ``||v - v*||_inf <= tol`` of a start from :func:`tcmdp.theory.solvers.lower_start`, and its monotone phase.
     What changes is the work. The coarser value is not close to the finer one (the grids' discretisation
@@ -170,7 +133,8 @@ def solve_refined(
         if k == len(chain) - 1:
             v0 = None
         else:
-            v0 = lower_solution(level, upsample_value(chain[k + 1].mdp, results[-1].v, level.mdp))
+            upsample = level.mdp.coarsening.upsample
+            v0 = lower_solution(level, upsample(chain[k + 1].mdp, results[-1].v, level.mdp))
             chain[k + 1] = None  # free the coarser model before the finer solve (the fine one's memory governs)
         method = auto_method(level, kwargs.get("config"))
         if method == "mpi" and v0 is not None:
