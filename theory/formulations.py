@@ -123,7 +123,7 @@ def _frozen_rows(mdp: ParametricMDP, out: np.ndarray, krow: np.ndarray, weight: 
         K, width = mdp.csr, mdp.row_width
         if width:
             # Every row has the same number of entries (the pendulum's 4): gather them as a block.
-            # np.take, not [krow]: measured 9x faster for these short rows.
+            # np.take, not [krow]: much faster for these short rows (docs/theory.md, Performance).
             data = np.take(K.data.reshape(-1, width), krow, axis=0).ravel()
             cols = np.take(K.indices.reshape(-1, width), krow, axis=0).ravel()
             indptr = np.arange(0, data.size + 1, width)

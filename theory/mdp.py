@@ -6,7 +6,7 @@ The kernel is stored either dense, ``P[g, s, a, s']`` of shape ``(G, S, A, S)``,
 ``g*S + s'``. The CSR form is block-diagonal in g, so ``K @ v.ravel()`` computes ``P_g v_g`` for every psi at
 once (one mat-vec): this is why the augmented TC game costs barely more than the per-psi backups. Rows are
 ordered (g, a, s) rather than (g, s, a) because the backups reduce over a: with S contiguous those reductions
-run 10x faster (measured); arrays are still exposed as ``W[g, s, a]`` (a transposed view).
+run several times faster (docs/theory.md); arrays are still exposed as ``W[g, s, a]`` (a transposed view).
 """
 
 from __future__ import annotations

@@ -242,7 +242,7 @@ def _first_argmax(x: np.ndarray, top: np.ndarray, out: np.ndarray, hit: np.ndarr
 
     The last axis is walked backwards, each index where ``x`` equals ``top`` overwriting the later ones. A TC
     backup's ``W`` lies in (g, a, s) memory, so its action axis is strided, and numpy's ``argmax`` over a strided
-    axis copies the array first: measured 1.7x slower on a 21x1681x9 slab.
+    axis copies the array first, which is slower (docs/theory.md, Performance).
     """
     for a in range(x.shape[-1] - 1, -1, -1):
         np.equal(x[..., a], top, out=hit)
@@ -260,8 +260,8 @@ def _eroded_slabs(x: np.ndarray, k: tuple[int, ...]):
 
     Works slab by slab along the first axis: each slab ``x[j]`` is eroded over the remaining axes once, while it
     is in cache, and kept only while a window still needs it; ``E[i]`` is the min of the window's eroded slabs.
-    Every element of ``x`` is read from memory once (measured 1.6x faster than whole-array passes on the
-    pendulum's 15 MB backups), and a caller that reduces ``E[i]`` at once never writes ``E`` to memory.
+    Every element of ``x`` is read from memory once (faster than whole-array passes on backups larger than
+    the cache, docs/theory.md), and a caller that reduces ``E[i]`` at once never writes ``E`` to memory.
     """
     n0, k0, rest = x.shape[0], k[0], k[1:]
     eroded: dict[int, np.ndarray] = {}
