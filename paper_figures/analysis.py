@@ -26,9 +26,9 @@ from tcmdp.theory import (
     best_stacked_policy,
     best_vanilla_policy,
     covering_l1_radius,
-    evaluate_policy,
     lipschitz_constants,
     lipschitz_prime,
+    policy_value,
     solve,
     start_value,
     worst_case_oracle,
@@ -144,7 +144,7 @@ def evaluate_policies(
     and its exact worst case against the optimal TC adversary at each ``L`` (nature also picks psi_0)."""
     rows = []
     for p in policies:
-        per_g = evaluate_policy(mdp, p.actions) @ mdp.start
+        per_g = policy_value(mdp, p.actions) @ mdp.start
         row = {
             "policy": p.name,
             "observes psi": p.observes_psi,
@@ -309,7 +309,7 @@ def deep_against_theory(mdp: ParametricMDP, policies: dict[str, np.ndarray], L: 
     policies = {"exact psi-rect policy (vanilla)": pr.decision[0], **policies}
     for name, pi in policies.items():
         res = worst_case_oracle(mdp, Ball(L), pi, tol=tol)
-        rows.append(_theory_row(mdp, name, start_value(mdp, res.v), res.v, evaluate_policy(mdp, pi) @ mdp.start))
+        rows.append(_theory_row(mdp, name, start_value(mdp, res.v), res.v, policy_value(mdp, pi) @ mdp.start))
     return rows, opt
 
 

@@ -34,8 +34,8 @@ from tcmdp.theory import (
     TC,
     PendulumConfig,
     PsiRect,
-    evaluate_policy,
     make_pendulum,
+    policy_value,
     solve,
     start_value,
     worst_case_oracle,
@@ -109,7 +109,7 @@ def agent_rows(
     """One policy's rows, one per radius of ``references`` (from :func:`exact_references`): its exact TC worst
     case ``min over nature of J(pi)`` beside the exact optima, and its exact static worst and mean values."""
     psi_rect, optimum = references
-    static = evaluate_policy(mdp, pi) @ mdp.start
+    static = policy_value(mdp, pi) @ mdp.start
     rows = []
     for L, best in optimum.items():
         agent = start_value(mdp, worst_case_oracle(mdp, Ball(L), pi, tol=tol).v)

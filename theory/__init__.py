@@ -20,7 +20,7 @@ Public API:
   :class:`PsiRect`, :class:`TC`, :class:`SaRect`, and :func:`covering_l1_radius`;
 - solvers (:mod:`tcmdp.theory.solvers`): :func:`solve` (grid refinement where the model offers a coarser grid,
   :func:`solve_refined`, then per grid :func:`safeguarded_mpi` or, on small chains at gamma >= 0.995,
-  :func:`policy_iteration`), :func:`value_iteration`, :func:`evaluate_policy` (exact, per psi),
+  :func:`policy_iteration`), :func:`value_iteration`, :func:`policy_value` (exact policy evaluation, per psi),
   :func:`evaluate_chain`;
 - worst-case values of the paper's agents (:mod:`tcmdp.theory.worst_case`): :func:`worst_case_oracle`,
   :func:`worst_case_vanilla`, :func:`worst_case_stacked`, :func:`start_value`;
@@ -64,8 +64,8 @@ from tcmdp.theory.solvers import (
     PIConfig,
     SolveResult,
     evaluate_chain,
-    evaluate_policy,
     policy_iteration,
+    policy_value,
     safeguarded_mpi,
     solve,
     solve_refined,
@@ -97,7 +97,6 @@ __all__ = [
     "best_vanilla_policy",
     "covering_l1_radius",
     "evaluate_chain",
-    "evaluate_policy",
     "kl_worst",
     "l1_worst",
     "lipschitz_constants",
@@ -108,6 +107,7 @@ __all__ = [
     "model_sequence",
     "policy_bellman",
     "policy_iteration",
+    "policy_value",
     "psi_rect",
     "random_factor_mdp",
     "random_lipschitz_sequence",

@@ -22,7 +22,7 @@ import numpy as np
 from tcmdp.theory.mdp import ParametricMDP
 from tcmdp.theory.neighbourhood import PsiNeighbourhood
 from tcmdp.theory.operators import as_policy
-from tcmdp.theory.solvers import evaluate_policy
+from tcmdp.theory.solvers import policy_value
 
 from tcmdp import Ball, neighbours
 
@@ -409,7 +409,7 @@ def robust_theorem2_check(
         J^R(pi, t0 + t)[g0] = min_{g in N^t(g0)} J(pi, M_g),
 
     the minimum over the ``t``-step reach of nature, computed exactly: ``J(pi, M_g) = mu . v^pi_g`` at every grid
-    point by a sparse solve (:func:`tcmdp.theory.solvers.evaluate_policy`), then ``t`` min-filters of the TC
+    point by a sparse solve (:func:`tcmdp.theory.solvers.policy_value`), then ``t`` min-filters of the TC
     adversary's neighbourhood (:class:`tcmdp.theory.neighbourhood.PsiNeighbourhood`), which also record a
     minimising sequence. The drift is checked between every pair of times ``t1 < t1 + t <= t0 + horizon`` and every
     start; ``J^R`` is non-increasing in ``t`` (nature may stay) and reaches the static worst case
@@ -466,7 +466,7 @@ def robust_theorem2_check(
         L_prime = lipschitz_prime(mdp.gamma, *lipschitz_constants(mdp, ball))
     elif not L_prime >= 0:
         raise ValueError(f"L_prime must be >= 0, got {L_prime!r}")
-    J = evaluate_policy(mdp, pi) @ mdp.start
+    J = policy_value(mdp, pi) @ mdp.start
     nbhd = PsiNeighbourhood(mdp, ball)
     J_R, first_step = [J], []
     for _ in range(horizon):

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from tcmdp.theory import ParametricMDP, evaluate_policy, start_value
+from tcmdp.theory import ParametricMDP, policy_value, start_value
 from tcmdp.theory.lipschitz import (
     MDPSequence,
     lipschitz_constants,
@@ -101,7 +101,7 @@ def test_robust_theorem2_holds_with_exact_worst_sequences(mdp, L, seed):
     # The kernel's share of L' is attainable only halfway: a one-step change moves J by at most
     # L_r / (1 - gamma) + gamma L_P span(v) / (2 (1 - gamma)), and span(v) <= 1 / (1 - gamma).
     assert check.drift[0] <= lipschitz_prime(mdp.gamma, L_P / 2, L_r) + check.tol
-    J = evaluate_policy(mdp, pi) @ mdp.start
+    J = policy_value(mdp, pi) @ mdp.start
     # J^R is the min over every time-constrained sequence from psi_t0, enumerated here path by path.
     assert np.allclose(check.J_R, brute_force_robust_objective(mdp, ball, J, 3), rtol=0, atol=1e-12)
     assert np.all(np.diff(check.J_R, axis=0) <= 0)  # nature may stay, so the worst case only grows
@@ -148,7 +148,7 @@ def test_robust_objective_reaches_the_static_worst_case_and_matches_the_sequence
     mdp = river_swim(n_states=5, n_psi=5, gamma=0.9)
     ball, pi = Ball(0.25), np.ones(5, dtype=int)
     check = robust_theorem2_check(mdp, ball, pi, horizon=4)
-    static = start_value(mdp, evaluate_policy(mdp, pi), "worst")
+    static = start_value(mdp, policy_value(mdp, pi), "worst")
     assert np.allclose(check.J_R[4], static)  # four steps reach every current from any start
     g0 = int(np.argmax(check.J_R[0]))
     path = check.worst_sequence(4, g0)

@@ -9,7 +9,7 @@ from tcmdp.theory.mdp import ParametricMDP
 from tcmdp.theory.models import random_factor_mdp
 from tcmdp.theory.neighbourhood import PsiNeighbourhood
 from tcmdp.theory.operators import as_policy, psi_rect, tc, tc_policy
-from tcmdp.theory.solvers import MPIConfig, evaluate_policy, safeguarded_mpi, solve, value_iteration
+from tcmdp.theory.solvers import MPIConfig, policy_value, safeguarded_mpi, solve, value_iteration
 from theory_strategies import factor_mdps
 
 from tcmdp import Ball, ParamSpace, neighbours
@@ -185,7 +185,7 @@ def test_worst_case_of_policies(mdp, seed):
     assert _sup(vi - fast) <= 2e-10
     # L = 0: nature cannot move, so the worst case is plain policy evaluation at each psi.
     v0 = solve(TC(mdp, Ball(0.0), policy=stochastic), tol=1e-11).v
-    np.testing.assert_allclose(v0, evaluate_policy(mdp, stochastic), atol=1e-9)
+    np.testing.assert_allclose(v0, policy_value(mdp, stochastic), atol=1e-9)
 
 
 def test_policy_validation():

@@ -11,7 +11,7 @@ One job per module:
 - :mod:`~tcmdp.theory.solvers.choice`: ``SOLVERS`` by name and :func:`auto_method`, the choice between them;
 - :mod:`~tcmdp.theory.solvers.refine`: :func:`solve_refined`, grid refinement on models that offer a coarser grid;
 - :mod:`~tcmdp.theory.solvers.chain`: Markov chains, by BiCGSTAB (:func:`bicgstab_sup`, :class:`ChainSolver`) or
-  a sparse LU (:func:`evaluate_chain`), and exact policy evaluation (:func:`evaluate_policy`).
+  a sparse LU (:func:`evaluate_chain`), and exact policy evaluation (:func:`policy_value`).
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from __future__ import annotations
 from typing import Any
 
 from tcmdp.theory.formulations import Formulation
-from tcmdp.theory.solvers.chain import ChainSolver, bicgstab_sup, evaluate_chain, evaluate_policy
+from tcmdp.theory.solvers.chain import ChainSolver, bicgstab_sup, evaluate_chain, policy_value
 from tcmdp.theory.solvers.choice import SOLVERS, auto_method
 from tcmdp.theory.solvers.mpi import MPIConfig, safeguarded_mpi
 from tcmdp.theory.solvers.pi import PIConfig, policy_iteration
@@ -77,11 +77,11 @@ __all__ = [
     "bicgstab_sup",
     "check_tol",
     "evaluate_chain",
-    "evaluate_policy",
     "iteration_cap",
     "lower_solution",
     "lower_start",
     "policy_iteration",
+    "policy_value",
     "safeguarded_mpi",
     "solve",
     "solve_refined",

@@ -210,8 +210,8 @@ def evaluate_chain(r_d: np.ndarray, P_d: sp.spmatrix, gamma: float, n: int | Non
     return spla.spsolve(M.tocsc(), np.asarray(r_d, dtype=float))
 
 
-def evaluate_policy(mdp: ParametricMDP, policy: np.ndarray) -> np.ndarray:
-    """Exact ``v^pi_g = (I - gamma P_g^pi)^{-1} r_g^pi`` at every grid psi (psi fixed for the whole episode).
+def policy_value(mdp: ParametricMDP, policy: np.ndarray) -> np.ndarray:
+    """Exact policy evaluation: ``v^pi_g = (I - gamma P_g^pi)^{-1} r_g^pi`` at every grid psi (psi fixed all episode).
 
     The system is block-diagonal in g, so one sparse LU solves all psi at once.
 
