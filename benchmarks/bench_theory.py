@@ -51,8 +51,8 @@ def _median_times(fns: dict, repeats: int) -> dict:
     return {k: float(np.median(v)) for k, v in times.items()}
 
 
-def _l1_lp(p0: np.ndarray, v: np.ndarray, radius: float) -> float:
-    """``min v.p s.t. sum |p - p0| <= radius, sum p = 1, p >= 0`` as an LP in (p, t), t >= |p - p0| (sparse)."""
+def _l1_lp(p0: np.ndarray, v: np.ndarray, budget: float) -> float:
+    """``min v.p s.t. sum |p - p0| <= budget, sum p = 1, p >= 0`` as an LP in (p, t), t >= |p - p0| (sparse)."""
     S = len(v)
     eye = sp.identity(S, format="csr")
     c = np.concatenate([v, np.zeros(S)])
@@ -60,7 +60,7 @@ def _l1_lp(p0: np.ndarray, v: np.ndarray, radius: float) -> float:
         [sp.hstack([eye, -eye]), sp.hstack([-eye, -eye]), sp.hstack([sp.csr_matrix((1, S)), np.ones((1, S))])],
         format="csr",
     )
-    b_ub = np.concatenate([p0, -p0, [radius]])
+    b_ub = np.concatenate([p0, -p0, [budget]])
     A_eq = np.concatenate([np.ones(S), np.zeros(S)])[None]
     res = linprog(c, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=[1.0], bounds=[(0, None)] * (2 * S), method="highs")
     return float(res.fun)
@@ -249,16 +249,16 @@ def backup_ratios(args: argparse.Namespace, n_torque: int) -> dict:
     )
 
     # 3. sa-rect L1 backup vs HiGHS LPs on a sample of rows.
-    radius = 0.2
-    l1 = SaRect(mdp, "l1", radius)
+    budget = 0.2
+    l1 = SaRect(mdp, "l1", budget)
     v_s = v[0]
     med = _median_times({"l1": lambda: l1.backup(v_s)}, args.repeats)
     rows = np.random.default_rng(1).choice(mdp.S * mdp.A, size=args.lp_sample, replace=False)
     dense = l1.rows.to_csr()[rows].toarray()
     t = time.perf_counter()
-    lp_values = np.array([_l1_lp(p0, v_s, radius) for p0 in dense])
+    lp_values = np.array([_l1_lp(p0, v_s, budget) for p0 in dense])
     lp_s = (time.perf_counter() - t) / len(rows)
-    ours = l1_worst(PaddedRows(l1.rows.idx[rows], l1.rows.prob[rows], mdp.S), v_s, radius)[0]
+    ours = l1_worst(PaddedRows(l1.rows.idx[rows], l1.rows.prob[rows], mdp.S), v_s, budget)[0]
     scaled = lp_s * mdp.S * mdp.A
     lp_ratio = scaled / med["l1"]
     print(

@@ -25,7 +25,7 @@ from tcmdp.theory import (
     SaRect,
     best_stacked_policy,
     best_vanilla_policy,
-    covering_l1_radius,
+    covering_l1_budget,
     lipschitz_constants,
     lipschitz_prime,
     policy_value,
@@ -118,10 +118,10 @@ class FormulationPolicy:
 
 
 def formulation_policies(mdp: ParametricMDP, radii: list[float], tol: float = 1e-2) -> list[FormulationPolicy]:
-    """Optimal policies of sa-rect L1 (the covering radius: its set holds every ``P_psi``), psi-rect, TC(L) for
+    """Optimal policies of sa-rect L1 (the covering budget: its set holds every ``P_psi``), psi-rect, TC(L) for
     each ``L > 0`` in ``radii``, static (the per-psi optimum, ``= TC(0)``) and the nominal-psi optimum."""
     out = []
-    sa = solve(SaRect(mdp, "l1", covering_l1_radius(mdp)), tol=tol)
+    sa = solve(SaRect(mdp, "l1", covering_l1_budget(mdp)), tol=tol)
     out.append(FormulationPolicy("sa-rect L1", sa.decision[0], start_value(mdp, sa.v)))
     pr = solve(PsiRect(mdp), tol=tol)
     out.append(FormulationPolicy("psi-rect", pr.decision[0], start_value(mdp, pr.v)))

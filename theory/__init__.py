@@ -17,7 +17,7 @@ Public API:
   :func:`tc` (timings ``"sa"``/``"s"``), :func:`tc_policy`, :func:`sa_rect` (L1 / KL), with the inner solvers
   :func:`l1_worst`, :func:`kl_worst`, :func:`matrix_game` and :class:`PsiNeighbourhood` (the min-filter);
 - formulations for the solvers: :class:`PerPsi` (nominal at every psi; "static" is its min over psi),
-  :class:`PsiRect`, :class:`TC`, :class:`SaRect`, and :func:`covering_l1_radius`;
+  :class:`PsiRect`, :class:`TC`, :class:`SaRect`, and :func:`covering_l1_budget`;
 - solvers (:mod:`tcmdp.theory.solvers`): :func:`solve` (grid refinement where the model offers a coarser grid,
   :func:`solve_refined`, then per grid :func:`safeguarded_mpi` or, on small chains at gamma >= 0.995,
   :func:`policy_iteration`), :func:`value_iteration`, :func:`policy_value` (exact policy evaluation, per psi),
@@ -33,7 +33,7 @@ Public API:
   :func:`machine_replacement`.
 """
 
-from tcmdp.theory.formulations import TC, PerPsi, PsiRect, SaRect, covering_l1_radius
+from tcmdp.theory.formulations import TC, PerPsi, PsiRect, SaRect, covering_l1_budget
 from tcmdp.theory.inner import PaddedRows, kl_worst, l1_worst, matrix_game
 from tcmdp.theory.lipschitz import (
     MDPSequence,
@@ -95,7 +95,7 @@ __all__ = [
     "bellman",
     "best_stacked_policy",
     "best_vanilla_policy",
-    "covering_l1_radius",
+    "covering_l1_budget",
     "evaluate_chain",
     "kl_worst",
     "l1_worst",

@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from tcmdp.theory.formulations import TC, PerPsi, PsiRect, SaRect, covering_l1_radius
+from tcmdp.theory.formulations import TC, PerPsi, PsiRect, SaRect, covering_l1_budget
 from tcmdp.theory.inner import matrix_game
 from tcmdp.theory.mdp import ParametricMDP
 from tcmdp.theory.models import MODELS, PendulumConfig, machine_replacement, make_pendulum, river_swim
@@ -54,11 +54,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--units", choices=UNITS, default="normalized")
     p.add_argument("--timing", choices=["sa", "s"], default="sa", help='TC adversary timing ("s": small models)')
     p.add_argument(
-        "--l1-radius",
+        "--l1-budget",
         default="covering",
-        help="sa-rect L1 radius: a number or 'covering' (the smallest ball holding every P_psi)",
+        help="sa-rect L1 budget (largest L1 distance from the nominal kernel's rows): a number or 'covering' (the "
+        "smallest set holding every P_psi)",
     )
-    p.add_argument("--kl-radius", type=float, default=0.05, help="sa-rect KL radius (default 0.05)")
+    p.add_argument(
+        "--kl-budget",
+        type=float,
+        default=0.05,
+        help="sa-rect KL budget (largest KL divergence from the nominal rows, default 0.05)",
+    )
     p.add_argument("--tol", type=float, default=1e-6, help="guaranteed sup-norm accuracy of every value")
     p.add_argument(
         "--solver",
@@ -97,15 +103,15 @@ def build_model(args: argparse.Namespace) -> ParametricMDP:
     return machine_replacement(n_psi=args.n_psi, gamma=args.gamma)
 
 
-def _l1_radius(text: str) -> float | str:
+def _l1_budget(text: str) -> float | str:
     if text == "covering":
         return text
     try:
         value = float(text)
     except ValueError as exc:
-        raise ValueError(f"--l1-radius must be a number or 'covering', got {text!r}") from exc
+        raise ValueError(f"--l1-budget must be a number or 'covering', got {text!r}") from exc
     if not value >= 0:
-        raise ValueError(f"--l1-radius must be >= 0, got {text!r}")
+        raise ValueError(f"--l1-budget must be >= 0, got {text!r}")
     return value
 
 
@@ -122,7 +128,7 @@ def check_args(args: argparse.Namespace) -> None:
     ValueError
         Naming the first invalid option.
     """
-    for name in ("tol", "kl_radius", "max_seconds"):
+    for name in ("tol", "kl_budget", "max_seconds"):
         if not getattr(args, name) > 0:
             raise ValueError(f"--{name.replace('_', '-')} must be > 0, got {getattr(args, name)!r}")
     if not 0 <= args.gamma < 1:
@@ -133,7 +139,7 @@ def check_args(args: argparse.Namespace) -> None:
     bad = [L for L in args.radii if not L >= 0]
     if bad:
         raise ValueError(f"--radii must be >= 0, got {bad[0]!r}")
-    _l1_radius(args.l1_radius)
+    _l1_budget(args.l1_budget)
 
 
 def estimate_s_timing(mdp: ParametricMDP, problem: TC) -> float:
@@ -179,11 +185,11 @@ def main(args: argparse.Namespace) -> int:
     mdp = build_model(args)
     built = time.perf_counter() - t0
     print(f"{args.model}: {mdp!r}, kernel {mdp.kernel_nbytes() / 2**20:.1f} MiB, built in {built:.2f} s")
-    l1 = _l1_radius(args.l1_radius)
-    l1 = covering_l1_radius(mdp) if l1 == "covering" else l1
+    l1 = _l1_budget(args.l1_budget)
+    l1 = covering_l1_budget(mdp) if l1 == "covering" else l1
     problems = [
         ("sa-rect L1", None, SaRect(mdp, "l1", l1)),
-        ("sa-rect KL", None, SaRect(mdp, "kl", args.kl_radius)),
+        ("sa-rect KL", None, SaRect(mdp, "kl", args.kl_budget)),
         ("psi-rect", None, PsiRect(mdp)),
     ]
     problems += [(f"TC L={L:g}", L, TC(mdp, Ball(L, args.norm, args.units), args.timing)) for L in args.radii]

@@ -280,10 +280,10 @@ class TC(Formulation):
 
 
 class SaRect(Formulation):
-    """Classic sa-rectangular robust MDP: an L1 or KL ball around the kernel at grid point ``g``.
+    """Classic sa-rectangular robust MDP: an L1 or KL set of a given budget around the kernel at grid point ``g``.
 
-    ``(T v)[s] = max_a r_g[s, a] + gamma min_{p in ball(P_g(.|s,a), radius)} p . v``. Rewards are those of
-    grid point ``g``.
+    ``(T v)[s] = max_a r_g[s, a] + gamma min_{p : d(p, P_g(.|s,a)) <= budget} p . v``, ``d`` the L1 distance or
+    ``KL(p || P_g(.|s,a))``. Rewards are those of grid point ``g``.
 
     Parameters
     ----------
@@ -291,8 +291,8 @@ class SaRect(Formulation):
         The model.
     kind : str
         ``"l1"`` or ``"kl"``.
-    radius : float or ndarray, shape ``(S, A)``
-        The ball's radius, one scalar or one per ``(s, a)``.
+    budget : float or ndarray, shape ``(S, A)``
+        The set's size ``budget`` (the largest ``d``), one scalar or one per ``(s, a)``.
     g : int, optional
         The grid point of the nominal kernel (default: :meth:`ParametricMDP.nominal_index`).
     actions : ndarray of int, shape ``(S,)``, optional
@@ -303,17 +303,17 @@ class SaRect(Formulation):
         self,
         mdp: ParametricMDP,
         kind: str,
-        radius: float | np.ndarray,
+        budget: float | np.ndarray,
         g: int | None = None,
         actions: np.ndarray | None = None,
     ) -> None:
         if kind not in BALL_KINDS:
             raise ValueError(f"kind must be one of {list(BALL_KINDS)}, got {kind!r}")
         self.mdp, self.gamma, self.shape, self.kind = mdp, mdp.gamma, (mdp.S,), kind
-        radius = np.asarray(radius, dtype=float)
-        if radius.shape not in ((), (mdp.S, mdp.A)):
-            raise ValueError(f"radius must be a scalar or have shape ({mdp.S}, {mdp.A}), got {radius.shape}")
-        self.radius = radius if radius.ndim == 0 else np.ascontiguousarray(radius.T).ravel()  # block row order
+        budget = np.asarray(budget, dtype=float)
+        if budget.shape not in ((), (mdp.S, mdp.A)):
+            raise ValueError(f"budget must be a scalar or have shape ({mdp.S}, {mdp.A}), got {budget.shape}")
+        self.budget = budget if budget.ndim == 0 else np.ascontiguousarray(budget.T).ravel()  # block row order
         self.name = f"sa-rect {kind}"
         self.g = mdp.nominal_index() if g is None else _grid_index(g, mdp.G)
         self.rows = PaddedRows.from_csr(mdp.block(self.g))
@@ -321,7 +321,7 @@ class SaRect(Formulation):
         self.actions = None if actions is None else _check_actions(actions, (mdp.S,), mdp.A)
 
     def backup(self, v, decisions=False):
-        tv, a, worst = sa_rect(self.rows, self.reward, self.gamma, v, self.radius, self.kind, self.actions)
+        tv, a, worst = sa_rect(self.rows, self.reward, self.gamma, v, self.budget, self.kind, self.actions)
         return tv, (a, worst)
 
     def against(self, decision):
@@ -352,10 +352,10 @@ def _check_actions(actions: np.ndarray, shape: tuple[int, ...], A: int) -> np.nd
     return a
 
 
-def covering_l1_radius(mdp: ParametricMDP, g: int | None = None) -> np.ndarray:
-    """Per-(s, a) L1 radius of the smallest sa-rectangular ball around ``P_g`` containing every ``P_g'``.
+def covering_l1_budget(mdp: ParametricMDP, g: int | None = None) -> np.ndarray:
+    """Per-(s, a) L1 budget of the smallest sa-rectangular set around ``P_g`` containing every ``P_g'``.
 
-    ``radius[s, a] = max_{g'} ||P_g'(. | s, a) - P_g(. | s, a)||_1``. With it, the sa-rect L1 set contains
+    ``budget[s, a] = max_{g'} ||P_g'(. | s, a) - P_g(. | s, a)||_1``. With it, the sa-rect L1 set contains
     the parametric set of *kernels*. Its robust value lower-bounds the psi-rectangular one only when the rewards do
     not depend on psi: :class:`SaRect` uses the rewards of grid point ``g``, while psi-rect nature also picks the
     worst reward (``random_factor_mdp(default_rng(0), 3, 2, d=1, n_psi=3, gamma=0.9)`` with psi-dependent rewards:
@@ -371,7 +371,7 @@ def covering_l1_radius(mdp: ParametricMDP, g: int | None = None) -> np.ndarray:
     Returns
     -------
     ndarray, shape ``(S, A)``
-        ``radius[s, a]``.
+        ``budget[s, a]``.
     """
     g = mdp.nominal_index() if g is None else _grid_index(g, mdp.G)
     ref = mdp.block(g)

@@ -81,10 +81,10 @@ class PaddedRows:
         return sp.csr_matrix((self.prob.ravel(), self.idx.ravel(), np.arange(0, R * k + 1, k)), (R, self.n_cols))
 
 
-def l1_worst(rows: PaddedRows, v: np.ndarray, radius: float | np.ndarray) -> tuple[np.ndarray, PaddedRows]:
-    """Exact ``min { p . v : p in simplex(S), ||p - p0||_1 <= radius }`` for every row ``p0``.
+def l1_worst(rows: PaddedRows, v: np.ndarray, budget: float | np.ndarray) -> tuple[np.ndarray, PaddedRows]:
+    """Exact ``min { p . v : p in simplex(S), ||p - p0||_1 <= budget }`` for every row ``p0``.
 
-    The minimiser moves ``eps = min(radius / 2, 1 - p0[i*])`` of mass onto ``i* = argmin v``, taking it from the
+    The minimiser moves ``eps = min(budget / 2, 1 - p0[i*])`` of mass onto ``i* = argmin v``, taking it from the
     successors with the largest ``v`` first (module docstring).
 
     Parameters
@@ -93,8 +93,8 @@ def l1_worst(rows: PaddedRows, v: np.ndarray, radius: float | np.ndarray) -> tup
         The nominal rows ``p0``.
     v : ndarray, shape ``(n_cols,)``
         The value the rows average.
-    radius : float or ndarray, shape ``(R,)``
-        The L1 radius, one scalar or one per row, finite and ``>= 0``.
+    budget : float or ndarray, shape ``(R,)``
+        The L1 budget (largest L1 distance from ``p0``), one scalar or one per row, finite and ``>= 0``.
 
     Returns
     -------
@@ -103,9 +103,9 @@ def l1_worst(rows: PaddedRows, v: np.ndarray, radius: float | np.ndarray) -> tup
         :class:`PaddedRows` of width ``k + 1`` (the row's successors and ``i*``).
     """
     v = np.asarray(v, dtype=float)
-    delta = np.broadcast_to(np.asarray(radius, dtype=float), (rows.idx.shape[0],))
+    delta = np.broadcast_to(np.asarray(budget, dtype=float), (rows.idx.shape[0],))
     if np.any(~np.isfinite(delta)) or np.any(delta < 0):
-        raise ValueError(f"radius must be finite and >= 0, got {np.asarray(radius)!r}")
+        raise ValueError(f"budget must be finite and >= 0, got {np.asarray(budget)!r}")
     i_star = int(np.argmin(v))
     vv = v[rows.idx]
     on_star = np.where(rows.idx == i_star, rows.prob, 0.0).sum(axis=1)
@@ -126,17 +126,17 @@ def l1_worst(rows: PaddedRows, v: np.ndarray, radius: float | np.ndarray) -> tup
 
 
 def kl_worst(
-    rows: PaddedRows, v: np.ndarray, radius: float | np.ndarray, iters: int = 80
+    rows: PaddedRows, v: np.ndarray, budget: float | np.ndarray, iters: int = 80
 ) -> tuple[np.ndarray, PaddedRows]:
-    """``min { p . v : KL(p || p0) <= radius }`` for every row, through the 1-D dual in ``beta``.
+    """``min { p . v : KL(p || p0) <= budget }`` for every row, through the 1-D dual in ``beta``.
 
-    The dual ``sup_{beta > 0} -beta log E_{p0}[exp(-v / beta)] - beta radius`` is attained where the tilted
-    distribution ``p_beta ∝ p0 exp(-v / beta)`` has ``KL(p_beta || p0) = radius``, and the minimum is then
+    The dual ``sup_{beta > 0} -beta log E_{p0}[exp(-v / beta)] - beta budget`` is attained where the tilted
+    distribution ``p_beta ∝ p0 exp(-v / beta)`` has ``KL(p_beta || p0) = budget``, and the minimum is then
     ``p_beta . v``. ``KL(p_beta || p0)`` decreases from ``-log p0(argmin v)`` (beta -> 0) to 0 (beta -> inf), so
-    bisection on ``t = log beta`` over ``[log span - 40, log span + 40 + |log radius| / 2]`` (``span`` = range of
+    bisection on ``t = log beta`` over ``[log span - 40, log span + 40 + |log budget| / 2]`` (``span`` = range of
     v on the row's support; ``iters`` halvings) finds it. Solving the optimality condition rather than
     maximising the flat dual keeps ``beta`` accurate to rounding, so value and distribution agree exactly.
-    A radius at or above ``-log p0(argmin v)`` gives ``min_{supp p0} v``.
+    A budget at or above ``-log p0(argmin v)`` gives ``min_{supp p0} v``.
 
     Parameters
     ----------
@@ -144,8 +144,8 @@ def kl_worst(
         The nominal rows ``p0``.
     v : ndarray, shape ``(n_cols,)``
         The value the rows average.
-    radius : float or ndarray, shape ``(R,)``
-        The KL radius, one scalar or one per row, finite and ``>= 0``.
+    budget : float or ndarray, shape ``(R,)``
+        The KL budget (largest divergence from ``p0``), one scalar or one per row, finite and ``>= 0``.
     iters : int
         Bisection halvings.
 
@@ -157,9 +157,9 @@ def kl_worst(
     """
     v = np.asarray(v, dtype=float)
     R = rows.idx.shape[0]
-    delta = np.broadcast_to(np.asarray(radius, dtype=float), (R,))
+    delta = np.broadcast_to(np.asarray(budget, dtype=float), (R,))
     if np.any(~np.isfinite(delta)) or np.any(delta < 0):
-        raise ValueError(f"radius must be finite and >= 0, got {np.asarray(radius)!r}")
+        raise ValueError(f"budget must be finite and >= 0, got {np.asarray(budget)!r}")
     support = rows.prob > 0
     vv = v[rows.idx]
     vmin = np.where(support, vv, np.inf).min(axis=1)

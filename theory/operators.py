@@ -295,14 +295,14 @@ def sa_rect(
     reward: np.ndarray,
     gamma: float,
     v: np.ndarray,
-    radius: float | np.ndarray,
+    budget: float | np.ndarray,
     kind: str = "l1",
     actions: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, PaddedRows]:
     """sa-rectangular robust operator around nominal rows ``p0(s, a)``.
 
-    ``(T v)[s] = max_a r[s, a] + gamma * min_{p in ball(p0(s,a), radius)} p . v`` with an L1 (exact, sort-based)
-    or KL (1-D dual) ball. With ``actions`` (one per state) the agent is fixed:
+    ``(T v)[s] = max_a r[s, a] + gamma * min_{p : d(p, p0(s,a)) <= budget} p . v`` with ``d`` the L1 distance
+    (exact, sort-based) or the KL divergence (1-D dual). With ``actions`` (one per state) the agent is fixed:
     ``(T^pi v)[s] = r[s, a(s)] + gamma min_p p . v``.
 
     Parameters
@@ -315,8 +315,8 @@ def sa_rect(
         Discount factor.
     v : ndarray, shape ``(S,)``
         The value.
-    radius : float or ndarray, shape ``(A*S,)``
-        The ball's radius, one scalar or one per row (in the rows' order).
+    budget : float or ndarray, shape ``(A*S,)``
+        The set's size (the largest ``d``), one scalar or one per row (in the rows' order).
     kind : str
         ``"l1"`` or ``"kl"``.
     actions : ndarray of int, shape ``(S,)``, optional
@@ -330,7 +330,7 @@ def sa_rect(
     if kind not in BALL_KINDS:
         raise ValueError(f"kind must be one of {list(BALL_KINDS)}, got {kind!r}")
     S, A = reward.shape
-    inner, worst = (l1_worst if kind == "l1" else kl_worst)(rows, v, radius)
+    inner, worst = (l1_worst if kind == "l1" else kl_worst)(rows, v, budget)
     q = reward + gamma * inner.reshape(A, S).T
     a = q.argmax(axis=1) if actions is None else actions
     return q[np.arange(S), a], a, worst

@@ -30,41 +30,41 @@ def _solve(problem):
 
 @settings(max_examples=30)
 @given(rows_and_values(), st.sampled_from([0.0, 0.05, 0.3, 1.0, 1.9, 2.5]))
-def test_l1_inner_problem_agrees_with_cvxpy(data, radius):
+def test_l1_inner_problem_agrees_with_cvxpy(data, budget):
     P, v = data
-    values, worst = l1_worst(PaddedRows.from_csr(sp.csr_matrix(P)), v, radius)
+    values, worst = l1_worst(PaddedRows.from_csr(sp.csr_matrix(P)), v, budget)
     W = worst.to_csr().toarray()
     for r, p0 in enumerate(P):
         p = cp.Variable(len(v))
-        ref = _solve(cp.Problem(cp.Minimize(v @ p), [cp.norm1(p - p0) <= radius, cp.sum(p) == 1, p >= 0]))
+        ref = _solve(cp.Problem(cp.Minimize(v @ p), [cp.norm1(p - p0) <= budget, cp.sum(p) == 1, p >= 0]))
         assert values[r] == pytest.approx(ref, abs=1e-6)
-        assert np.abs(W[r] - p0).sum() <= radius + 1e-9 and W[r].min() >= -1e-15
+        assert np.abs(W[r] - p0).sum() <= budget + 1e-9 and W[r].min() >= -1e-15
     np.testing.assert_allclose(W @ v, values, atol=1e-12)
 
 
 @settings(max_examples=30)
 @given(rows_and_values(), st.sampled_from([0.01, 0.1, 0.5, 2.0, 10.0]))
-def test_kl_inner_problem_agrees_with_cvxpy(data, radius):
+def test_kl_inner_problem_agrees_with_cvxpy(data, budget):
     P, v = data
-    values, worst = kl_worst(PaddedRows.from_csr(sp.csr_matrix(P)), v, radius)
+    values, worst = kl_worst(PaddedRows.from_csr(sp.csr_matrix(P)), v, budget)
     W = worst.to_csr().toarray()
     for r, p0 in enumerate(P):
         supp = p0 > 0
         q = cp.Variable(int(supp.sum()))
-        ref = _solve(cp.Problem(cp.Minimize(v[supp] @ q), [cp.sum(cp.kl_div(q, p0[supp])) <= radius, cp.sum(q) == 1]))
+        ref = _solve(cp.Problem(cp.Minimize(v[supp] @ q), [cp.sum(cp.kl_div(q, p0[supp])) <= budget, cp.sum(q) == 1]))
         assert values[r] == pytest.approx(ref, abs=1e-6)
         kl = np.sum(np.where(W[r] > 0, W[r] * np.log(np.where(W[r] > 0, W[r], 1) / np.where(supp, p0, 1)), 0))
-        assert kl <= radius + 1e-9
+        assert kl <= budget + 1e-9
     np.testing.assert_allclose(W @ v, values, atol=1e-12)
 
 
-def test_zero_radius_is_the_nominal_expectation():
+def test_zero_budget_is_the_nominal_expectation():
     P = np.array([[0.2, 0.3, 0.5], [1.0, 0.0, 0.0]])
     v = np.array([3.0, -1.0, 2.0])
     rows = PaddedRows.from_csr(sp.csr_matrix(P))
     for f in (l1_worst, kl_worst):
         np.testing.assert_allclose(f(rows, v, 0.0)[0], P @ v, atol=1e-12)
-    with pytest.raises(ValueError, match="radius must be finite and >= 0"):
+    with pytest.raises(ValueError, match="budget must be finite and >= 0"):
         l1_worst(rows, v, -0.1)
 
 

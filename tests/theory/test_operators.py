@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from tcmdp.theory.formulations import TC, PerPsi, PsiRect, SaRect, covering_l1_radius
+from tcmdp.theory.formulations import TC, PerPsi, PsiRect, SaRect, covering_l1_budget
 from tcmdp.theory.mdp import ParametricMDP
 from tcmdp.theory.models import random_factor_mdp
 from tcmdp.theory.neighbourhood import PsiNeighbourhood
@@ -104,13 +104,13 @@ def test_limiting_cases_of_design_section_1(mdp, norm):
 
 @FAST
 @given(factor_mdps())
-def test_covering_l1_ball_is_more_conservative_than_psi_rect(mdp):
-    radius = covering_l1_radius(mdp)
+def test_covering_l1_budget_is_more_conservative_than_psi_rect(mdp):
+    budget = covering_l1_budget(mdp)
     P = np.array([mdp.kernel_at(g) for g in range(mdp.G)])
     g0 = mdp.nominal_index()
-    np.testing.assert_allclose(radius, np.abs(P - P[g0]).sum(axis=3).max(axis=0), atol=1e-12)
+    np.testing.assert_allclose(budget, np.abs(P - P[g0]).sum(axis=3).max(axis=0), atol=1e-12)
     if np.ptp(mdp.reward_full, axis=0).max() == 0:
-        sa = solve(SaRect(mdp, "l1", radius), tol=1e-10).v
+        sa = solve(SaRect(mdp, "l1", budget), tol=1e-10).v
         rect = solve(PsiRect(mdp), tol=1e-10).v
         assert np.all(sa <= rect + 1e-8)
 
@@ -216,7 +216,7 @@ def test_bad_arguments_raise():
         value_iteration(PerPsi(mdp), tol=0)
     with pytest.raises(ValueError, match="method must be .auto. or one of"):
         solve(PerPsi(mdp), method="lu")
-    with pytest.raises(ValueError, match="radius must be a scalar or have shape"):
+    with pytest.raises(ValueError, match="budget must be a scalar or have shape"):
         SaRect(mdp, "l1", np.zeros(4))
     with pytest.raises(ValueError, match="v must have shape"):
         mdp.q_values(np.zeros(3))

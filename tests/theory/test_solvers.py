@@ -129,9 +129,9 @@ def test_clean_errors_for_grid_indices_value_shapes_and_complex_kernels():
 
 def test_sa_rect_covering_bound_needs_psi_independent_rewards():
     mdp = random_factor_mdp(np.random.default_rng(0), 3, 2, 1, 3, gamma=0.9)
-    from tcmdp.theory.formulations import covering_l1_radius
+    from tcmdp.theory.formulations import covering_l1_budget
 
-    sa = mdp.start @ solve(SaRect(mdp, "l1", covering_l1_radius(mdp)), tol=1e-9).v
+    sa = mdp.start @ solve(SaRect(mdp, "l1", covering_l1_budget(mdp)), tol=1e-9).v
     rect = mdp.start @ solve(PsiRect(mdp), tol=1e-9).v
     assert sa > rect + 1  # psi-dependent rewards: the documented exception (7.20 against 5.68)
 

@@ -47,8 +47,8 @@ def test_theory_solve_rejects_bad_arguments(capsys):
     assert exc.value.code == 2
     assert "--tol must be > 0" in capsys.readouterr().err
     with pytest.raises(SystemExit):
-        main(["theory", "solve", "--model", "river_swim", "--l1-radius", "wide"])
-    assert "--l1-radius must be a number or 'covering'" in capsys.readouterr().err
+        main(["theory", "solve", "--model", "river_swim", "--l1-budget", "wide"])
+    assert "--l1-budget must be a number or 'covering'" in capsys.readouterr().err
 
 
 def test_theory_solve_notes_a_radius_below_the_grid_spacing(capsys):
@@ -91,7 +91,7 @@ def test_theory_solve_refuses_s_timing_at_the_default_size_with_an_estimate(caps
 
 @pytest.mark.parametrize(
     "flag, value, message",
-    [("--l1-radius", "wide", "--l1-radius must be a number"), ("--radii", "-1", "--radii must be >= 0")],
+    [("--l1-budget", "wide", "--l1-budget must be a number"), ("--radii", "-1", "--radii must be >= 0")],
 )
 def test_theory_solve_option_errors_come_before_any_model_is_built(monkeypatch, capsys, flag, value, message):
     import tcmdp.theory.cli as cli

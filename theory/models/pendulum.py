@@ -22,7 +22,7 @@ Discretisation (our choices, documented here and in docs/theory.md):
   thdot ~ U(-1, 1));
 - nominal psi: Pendulum-v1's ``(mass, length) = (1, 1)``. The psi grid ``linspace(0.5, 2, n_psi)`` per dimension
   contains 1 only when ``n_psi - 1`` is a multiple of 3 (4, 7, 10, 13, ... points). Elsewhere
-  :meth:`ParametricMDP.nominal_index` (the nominal kernel of :class:`SaRect` and :func:`covering_l1_radius`, and
+  :meth:`ParametricMDP.nominal_index` (the nominal kernel of :class:`SaRect` and :func:`covering_l1_budget`, and
   the nominal-psi policies of the notebooks) takes the grid point nearest to it: with the default 11 points
   (spacing 0.15) that is ``(0.95, 0.95)``, 0.05 below the nominal in each dimension (a third of a grid step,
   1/30 of the range), while deep's TD3 trains at ``(1, 1)`` itself. ``n_psi=10`` or ``13`` puts ``(1, 1)`` on
