@@ -11,15 +11,17 @@ Typical use::
 
 Public API:
 
-- model: :class:`ParametricMDP` (dense or block-diagonal CSR kernel, validated on construction);
+- model: :class:`ParametricMDP` (dense or block-diagonal CSR kernel, validated on construction), with the
+  :class:`Coarsening` a model may offer for grid refinement;
 - operators (pure functions, :mod:`tcmdp.theory.operators`): :func:`bellman`, :func:`policy_bellman`, :func:`psi_rect`,
   :func:`tc` (timings ``"sa"``/``"s"``), :func:`tc_policy`, :func:`sa_rect` (L1 / KL), with the inner solvers
   :func:`l1_worst`, :func:`kl_worst`, :func:`matrix_game` and :class:`PsiNeighbourhood` (the min-filter);
 - formulations for the solvers: :class:`PerPsi` (nominal at every psi; "static" is its min over psi),
-  :class:`PsiRect`, :class:`TC`, :class:`SaRect`, and :func:`covering_l1_radius`;
-- solvers: :func:`solve` (grid refinement on the pendulum, :func:`solve_refined`, then per grid
-  :func:`safeguarded_mpi` or, on small chains at gamma >= 0.995, :func:`policy_iteration`), :func:`value_iteration`,
-  :func:`evaluate_policy` (exact, per psi), :func:`evaluate_chain`;
+  :class:`PsiRect`, :class:`TC`, :class:`SaRect`, and :func:`covering_l1_budget`;
+- solvers (:mod:`tcmdp.theory.solvers`): :func:`solve` (grid refinement where the model offers a coarser grid,
+  :func:`solve_refined`, then per grid :func:`safeguarded_mpi` or, on small chains at gamma >= 0.995,
+  :func:`policy_iteration`), :func:`value_iteration`, :func:`policy_value` (exact policy evaluation, per psi),
+  :func:`evaluate_chain`;
 - worst-case values of the paper's agents (:mod:`tcmdp.theory.worst_case`): :func:`worst_case_oracle`,
   :func:`worst_case_vanilla`, :func:`worst_case_stacked`, :func:`start_value`;
 - policy search (:mod:`tcmdp.theory.policy_search`): :func:`best_vanilla_policy`, :func:`best_stacked_policy`;
@@ -31,7 +33,7 @@ Public API:
   :func:`machine_replacement`.
 """
 
-from tcmdp.theory.formulations import TC, PerPsi, PsiRect, SaRect, covering_l1_radius
+from tcmdp.theory.formulations import TC, PerPsi, PsiRect, SaRect, covering_l1_budget
 from tcmdp.theory.inner import PaddedRows, kl_worst, l1_worst, matrix_game
 from tcmdp.theory.lipschitz import (
     MDPSequence,
@@ -44,7 +46,7 @@ from tcmdp.theory.lipschitz import (
     robust_theorem2_check,
     theorem2_check,
 )
-from tcmdp.theory.mdp import ParametricMDP
+from tcmdp.theory.mdp import Coarsening, ParametricMDP
 from tcmdp.theory.models import (
     PendulumConfig,
     PendulumGrid,
@@ -62,8 +64,8 @@ from tcmdp.theory.solvers import (
     PIConfig,
     SolveResult,
     evaluate_chain,
-    evaluate_policy,
     policy_iteration,
+    policy_value,
     safeguarded_mpi,
     solve,
     solve_refined,
@@ -72,6 +74,7 @@ from tcmdp.theory.solvers import (
 from tcmdp.theory.worst_case import StackedValue, start_value, worst_case_oracle, worst_case_stacked, worst_case_vanilla
 
 __all__ = [
+    "Coarsening",
     "MDPSequence",
     "MPIConfig",
     "PaddedRows",
@@ -92,9 +95,8 @@ __all__ = [
     "bellman",
     "best_stacked_policy",
     "best_vanilla_policy",
-    "covering_l1_radius",
+    "covering_l1_budget",
     "evaluate_chain",
-    "evaluate_policy",
     "kl_worst",
     "l1_worst",
     "lipschitz_constants",
@@ -105,6 +107,7 @@ __all__ = [
     "model_sequence",
     "policy_bellman",
     "policy_iteration",
+    "policy_value",
     "psi_rect",
     "random_factor_mdp",
     "random_lipschitz_sequence",
