@@ -31,11 +31,11 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import records
-from tcmdp.deep.envs import ENV_NAMES, make_env
-from tcmdp.deep.envs.physics import make_writer
 from tqdm import tqdm
 
 from tcmdp import PARAM_SPACES, Ball
+from tcmdp.deep.envs import ENV_NAMES, make_env
+from tcmdp.deep.envs.physics import make_writer
 
 TARGET_ENV, TARGET_OVERHEAD = "Hopper-v5", 0.10
 

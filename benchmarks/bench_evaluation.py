@@ -38,15 +38,15 @@ import mujoco
 import numpy as np
 import records
 import torch
+from tqdm import tqdm
+
+from tcmdp import Ball, param_space
 from tcmdp.deep.agents import METHODS, EnvInfo, make_agent
 from tcmdp.deep.agents.td3 import TD3Config
 from tcmdp.deep.envs import make_env, make_vector_env
 from tcmdp.deep.envs.vector import default_threads, evaluate_psis
 from tcmdp.deep.evaluation.policy import batched_policy, rowwise_policy
 from tcmdp.deep.train import load_agent
-from tqdm import tqdm
-
-from tcmdp import Ball, param_space
 
 ENV, TARGET = "Hopper-v5", 4.0
 

@@ -25,6 +25,7 @@ from pathlib import Path
 import ray
 import records
 import torch
+
 from tcmdp.deep.sweep.engine import Options, Sweep
 from tcmdp.deep.sweep.spec import Grid, SweepSpec
 from tcmdp.deep.train import TrainConfig, Trainer, prepare_run_dir

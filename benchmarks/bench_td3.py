@@ -40,11 +40,11 @@ from tempfile import TemporaryDirectory
 import records
 import torch
 from eager_td3 import EagerTD3
+
+from tcmdp import PARAM_SPACES
 from tcmdp.deep.agents import METHODS, ReplayBuffer, TD3Config
 from tcmdp.deep.envs import make_env
 from tcmdp.deep.train import TrainConfig, Trainer, prepare_run_dir
-
-from tcmdp import PARAM_SPACES
 
 TC_METHODS = [name for name, m in METHODS.items() if m.nature == "tc"]
 

@@ -29,12 +29,12 @@ import numpy as np
 import records
 import scipy.sparse as sp
 from scipy.optimize import linprog
+
+from tcmdp import Ball
 from tcmdp.theory import TC, PendulumConfig, SaRect, make_pendulum, solve, value_iteration
 from tcmdp.theory.inner import PaddedRows, l1_worst
 from tcmdp.theory.operators import bellman, tc
 from tcmdp.theory.solvers import auto_method
-
-from tcmdp import Ball
 
 CONFIGS = ["41x11@0.99", "41x21@0.99", "81x11@0.99", "41x11@0.999", "41x21@0.999", "81x11@0.999"]
 SMALL = ["11x3@0.99", "11x3@0.999"]

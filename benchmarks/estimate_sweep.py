@@ -21,7 +21,6 @@ from pathlib import Path
 
 from tcmdp.deep.sweep.presets import PRESETS
 from tcmdp.deep.sweep.spec import SweepSpec
-
 from tcmdp.env_registry import param_space
 
 

@@ -17,7 +17,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from tcmdp import Ball
 from tcmdp.deep.train.metrics import training_curve  # noqa: F401  (the notebooks' learning curves)
+from tcmdp.io import atomic_write_csv, atomic_write_json, atomic_write_text
+from tcmdp.markdown import markdown_table
+from tcmdp.plotting import save_figure
 from tcmdp.theory import (
     TC,
     PerPsi,
@@ -34,11 +39,6 @@ from tcmdp.theory import (
     worst_case_oracle,
 )
 from tcmdp.theory.mdp import ParametricMDP
-
-from tcmdp import Ball
-from tcmdp.io import atomic_write_csv, atomic_write_json, atomic_write_text
-from tcmdp.markdown import markdown_table
-from tcmdp.plotting import save_figure
 
 REPO = Path(__file__).resolve().parent.parent
 SIZES = ("small", "full")

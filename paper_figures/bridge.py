@@ -30,6 +30,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
+
+from paper_figures.analysis import deep_tabular_policy, to_gym_return, write_table
+from tcmdp import Ball
+from tcmdp.io import atomic_write_json
+from tcmdp.plotting import save_figure
 from tcmdp.theory import (
     TC,
     PendulumConfig,
@@ -41,12 +47,6 @@ from tcmdp.theory import (
     worst_case_oracle,
 )
 from tcmdp.theory.mdp import ParametricMDP
-from tqdm import tqdm
-
-from paper_figures.analysis import deep_tabular_policy, to_gym_return, write_table
-from tcmdp import Ball
-from tcmdp.io import atomic_write_json
-from tcmdp.plotting import save_figure
 
 FIELDS = [
     "agent",

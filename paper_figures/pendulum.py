@@ -31,10 +31,10 @@ from typing import Any
 
 import numpy as np
 from scipy import stats
+
 from tcmdp.deep.report.runs import collect_runs
 from tcmdp.deep.report.scores import iqm
 from tcmdp.deep.train.rundir import DONE
-
 from tcmdp.io import atomic_write_json, atomic_write_text, git_commit
 from tcmdp.markdown import markdown_table
 from tcmdp.plotting import save_figure

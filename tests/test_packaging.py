@@ -162,9 +162,8 @@ print(json.dumps({
 def test_the_bare_install_solves_a_tc_model_and_names_the_extra_it_lacks(tmp_path):
     import json
 
-    from tcmdp.theory import TC, river_swim, solve
-
     from tcmdp import Ball
+    from tcmdp.theory import TC, river_swim, solve
 
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)

@@ -13,15 +13,15 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from tcmdp import NORMS, UNITS, Ball
+from tcmdp.io import atomic_write_csv, atomic_write_json
 from tcmdp.theory.formulations import TC, PerPsi, PsiRect, SaRect, covering_l1_budget
 from tcmdp.theory.inner import matrix_game
 from tcmdp.theory.mdp import ParametricMDP
 from tcmdp.theory.models import MODELS, PendulumConfig, machine_replacement, make_pendulum, river_swim
 from tcmdp.theory.solvers import SOLVERS, check_tol, lower_start, solve
 from tcmdp.theory.worst_case import start_value
-
-from tcmdp import NORMS, UNITS, Ball
-from tcmdp.io import atomic_write_csv, atomic_write_json
 
 FIELDS = ["formulation", "L", "value", "value_mean_psi0", "iterations", "backups", "seconds", "error_bound"]
 

@@ -20,12 +20,12 @@ from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
+
+from tcmdp import Ball
 from tcmdp.theory.inner import PaddedRows
 from tcmdp.theory.mdp import ParametricMDP
 from tcmdp.theory.neighbourhood import PsiNeighbourhood
 from tcmdp.theory.operators import BALL_KINDS, as_policy, bellman, policy_bellman, psi_rect, sa_rect, tc, tc_policy
-
-from tcmdp import Ball
 
 
 class Formulation:

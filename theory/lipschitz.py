@@ -19,12 +19,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from tcmdp import Ball, neighbours
 from tcmdp.theory.mdp import ParametricMDP
 from tcmdp.theory.neighbourhood import PsiNeighbourhood
 from tcmdp.theory.operators import as_policy
 from tcmdp.theory.solvers import policy_value
-
-from tcmdp import Ball, neighbours
 
 
 def lipschitz_prime(gamma: float, L_P: float, L_r: float) -> float:

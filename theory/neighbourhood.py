@@ -20,9 +20,9 @@ import itertools
 
 import numpy as np
 from scipy import ndimage
-from tcmdp.theory.mdp import ParametricMDP
 
 from tcmdp import Ball, neighbours
+from tcmdp.theory.mdp import ParametricMDP
 
 _TOL = 1e-9  # the same relative tolerance as tcmdp.neighbours: points exactly L apart are neighbours
 

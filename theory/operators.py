@@ -21,6 +21,7 @@ Every operator starts from the one-step backup computed once for every psi (one 
 from __future__ import annotations
 
 import numpy as np
+
 from tcmdp.theory.inner import PaddedRows, kl_worst, l1_worst, matrix_game
 from tcmdp.theory.mdp import ParametricMDP
 from tcmdp.theory.neighbourhood import PsiNeighbourhood

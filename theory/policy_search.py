@@ -14,13 +14,13 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+
+from tcmdp import Ball
 from tcmdp.theory.formulations import TC, PsiRect
 from tcmdp.theory.mdp import ParametricMDP
 from tcmdp.theory.neighbourhood import PsiNeighbourhood
 from tcmdp.theory.solvers import SolveResult, solve
 from tcmdp.theory.worst_case import StackedValue, StackedWorstCase, start_value, worst_case_stacked
-
-from tcmdp import Ball
 
 
 @dataclass

@@ -23,13 +23,13 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+
+from tcmdp import Ball
 from tcmdp.theory.formulations import TC, Formulation
 from tcmdp.theory.mdp import ParametricMDP
 from tcmdp.theory.neighbourhood import PsiNeighbourhood
 from tcmdp.theory.operators import TIMINGS, as_policy
 from tcmdp.theory.solvers import SolveResult, solve, value_iteration
-
-from tcmdp import Ball
 
 
 def start_value(mdp: ParametricMDP, v: np.ndarray, start_psi: str | np.ndarray = "worst") -> float:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+
 from tcmdp.deep.agents.base import Agent, EnvInfo
 from tcmdp.deep.agents.buffer import Batch, ReplayBuffer
 from tcmdp.deep.agents.m2td3 import M2TD3Agent

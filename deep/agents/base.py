@@ -12,11 +12,11 @@ from typing import Any
 
 import numpy as np
 import torch
+
+from tcmdp import Ball, ParamSpace
 from tcmdp.deep.agents.buffer import Batch
 from tcmdp.deep.agents.td3 import TD3Config, TD3Core
 from tcmdp.deep.methods import Method
-
-from tcmdp import Ball, ParamSpace
 
 
 @dataclass(frozen=True)

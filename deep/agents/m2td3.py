@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+
 from tcmdp.deep.agents.base import Agent
 from tcmdp.deep.agents.buffer import Batch
 

@@ -16,6 +16,7 @@ nature "tc" moves ``psi_{t+1} = proj(psi_t + b(x_t))`` with ``||b|| <= L`` (TC-R
 from __future__ import annotations
 
 import torch
+
 from tcmdp.deep.agents.base import NatureAgent
 from tcmdp.deep.agents.buffer import Batch
 from tcmdp.deep.agents.td3 import TD3Core

@@ -19,6 +19,7 @@
 from __future__ import annotations
 
 import torch
+
 from tcmdp.deep.agents.base import NatureAgent
 from tcmdp.deep.agents.buffer import Batch
 from tcmdp.deep.agents.nets import Actor

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
+
 from tcmdp.deep.agents.nets import Actor, TwinCritic
 
 

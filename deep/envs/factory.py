@@ -5,11 +5,11 @@ from __future__ import annotations
 import math
 
 import gymnasium as gym
+
+from tcmdp import ENV_NAMES, PARAM_SPACES, Ball
 from tcmdp.deep.envs.natures import RARLNature, ScheduleNature, TCNature
 from tcmdp.deep.envs.observations import OBS_WRAPPERS, VARIANTS
 from tcmdp.deep.envs.parametric import PSI0_RULES, ParametricEnv
-
-from tcmdp import ENV_NAMES, PARAM_SPACES, Ball
 from tcmdp.schedules import Schedule, make_schedule
 
 NATURES = ("none", "schedule", "tc", "rarl")

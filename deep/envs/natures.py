@@ -19,9 +19,9 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from tcmdp.deep.envs.parametric import stream_rng
 
 from tcmdp import Ball
+from tcmdp.deep.envs.parametric import stream_rng
 from tcmdp.schedules import Schedule
 
 

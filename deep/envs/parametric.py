@@ -26,9 +26,9 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from tcmdp.deep.envs.physics import TARGETS, make_writer
 
 from tcmdp import PARAM_SPACES
+from tcmdp.deep.envs.physics import TARGETS, make_writer
 from tcmdp.schedules import Constant, Schedule, Uniform
 
 PSI0_RULES = ("uniform", "nominal")

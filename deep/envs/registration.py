@@ -22,9 +22,9 @@ import functools
 
 import gymnasium as gym
 from gymnasium.envs.registration import EnvSpec
-from tcmdp.deep.envs.factory import ENV_NAMES, make_env
 
 from tcmdp import Ball
+from tcmdp.deep.envs.factory import ENV_NAMES, make_env
 
 NAMESPACE = "tcmdp"
 ENV_IDS = tuple(f"{NAMESPACE}/{name}" for name in ENV_NAMES)

@@ -30,6 +30,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium.vector.utils import iterate
+
 from tcmdp.deep.envs.factory import make_env
 
 MODES = ("sync", "async")

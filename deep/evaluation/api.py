@@ -24,11 +24,11 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+
+from tcmdp import Ball
 from tcmdp.deep.envs import ENV_NAMES, VARIANTS, make_env
 from tcmdp.deep.evaluation.protocol import PROTOCOLS, positive
 from tcmdp.deep.evaluation.tc_worst import AdversaryConfig, evaluate_tc_worst
-
-from tcmdp import Ball
 from tcmdp.io import RunLock, atomic_write_json, file_sha256
 
 Policy = Callable[[np.ndarray], np.ndarray]

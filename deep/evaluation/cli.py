@@ -16,10 +16,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from tcmdp.ball import UNITS
 from tcmdp.deep.evaluation.api import Evaluation, ProtocolSizes, evaluate_run
 from tcmdp.deep.evaluation.protocol import PROTOCOLS
-
-from tcmdp.ball import UNITS
 from tcmdp.options import add_options, field_docs, given_options, plain
 
 # The help's groups of ProtocolSizes fields; a field in none of them is listed with the general options.

@@ -14,11 +14,11 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-from tcmdp.deep.envs import make_env
-from tcmdp.deep.evaluation.protocol import Partial, positive, run_protocol
 from tqdm import tqdm
 
 from tcmdp import Ball
+from tcmdp.deep.envs import make_env
+from tcmdp.deep.evaluation.protocol import Partial, positive, run_protocol
 from tcmdp.schedules import FIXED_ADVERSARIES
 
 

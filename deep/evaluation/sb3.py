@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from tcmdp.deep.evaluation.api import Policy
 
 

@@ -17,11 +17,11 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from tqdm import tqdm
+
 from tcmdp.deep.envs import make_vector_env
 from tcmdp.deep.envs.vector import evaluate_psis
 from tcmdp.deep.evaluation.protocol import Partial, finished, positive, run_protocol
-from tqdm import tqdm
-
 from tcmdp.env_registry import param_space
 from tcmdp.io import atomic_write_json
 

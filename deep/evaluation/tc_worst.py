@@ -24,12 +24,12 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from tcmdp.deep.agents import METHODS, Agent, EnvInfo, ReplayBuffer, TD3Config
-from tcmdp.deep.envs import make_env
-from tcmdp.deep.evaluation.protocol import Partial, run_protocol
 from tqdm import tqdm
 
 from tcmdp import Ball
+from tcmdp.deep.agents import METHODS, Agent, EnvInfo, ReplayBuffer, TD3Config
+from tcmdp.deep.envs import make_env
+from tcmdp.deep.evaluation.protocol import Partial, run_protocol
 from tcmdp.io import atomic_write
 
 

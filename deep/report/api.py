@@ -33,7 +33,6 @@ from tcmdp.deep.report.tables import (
     to_latex,
     to_markdown,
 )
-
 from tcmdp.io import atomic_write_json, atomic_write_text
 
 

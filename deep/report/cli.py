@@ -10,7 +10,6 @@ import sys
 from pathlib import Path
 
 from tcmdp.deep.report.api import ReportOptions, build_report
-
 from tcmdp.options import add_options, given_options
 
 

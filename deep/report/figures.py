@@ -9,11 +9,11 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+
+from tcmdp.ball import Ball
 from tcmdp.deep.report.runs import EvaluatedRun
 from tcmdp.deep.report.tables import ENV_ORDER, ordered_rows, raw_table
 from tcmdp.deep.train.metrics import training_curve
-
-from tcmdp.ball import Ball
 from tcmdp.env_registry import param_space
 from tcmdp.plotting import pyplot as _plt
 from tcmdp.plotting import save_figure

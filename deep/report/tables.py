@@ -18,11 +18,11 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+
+from tcmdp import ENV_NAMES
 from tcmdp.deep.methods import METHODS, TABLE_ORDER
 from tcmdp.deep.report.runs import METRICS, EvaluatedRun
 from tcmdp.deep.report.scores import iqm, normalized_score, stratified_bootstrap_ci
-
-from tcmdp import ENV_NAMES
 from tcmdp.markdown import markdown_table
 
 __all__ = ["METRICS", "NORMALIZED_METRICS", "Cell", "EvaluatedRun", "raw_table", "normalized_table", "iqm_rows"]

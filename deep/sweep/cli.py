@@ -15,7 +15,6 @@ from pathlib import Path
 
 from tcmdp.deep.sweep.engine import STATE_FILE, Options, Sweep, check_out_writable, start_ray
 from tcmdp.deep.sweep.presets import PRESETS, load_spec
-
 from tcmdp.options import add_options, given_options
 
 

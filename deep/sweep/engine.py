@@ -24,7 +24,6 @@ from typing import Any
 
 from tcmdp.deep.sweep import tasks
 from tcmdp.deep.sweep.spec import SweepRun, SweepSpec
-
 from tcmdp.env_registry import param_space
 from tcmdp.io import atomic_write_json
 

@@ -44,7 +44,6 @@ from tcmdp.deep.evaluation.api import ProtocolSizes
 from tcmdp.deep.evaluation.protocol import PROTOCOLS
 from tcmdp.deep.methods import resolve_method
 from tcmdp.deep.train import TrainConfig
-
 from tcmdp.env_registry import ENV_NAMES
 
 TRAIN_FIELDS = tuple(f.name for f in dataclasses.fields(TrainConfig) if f.name not in ("env", "method", "seed", "td3"))

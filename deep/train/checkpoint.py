@@ -22,9 +22,9 @@ from typing import Any
 
 import numpy as np
 import torch
+
 from tcmdp.deep.agents import Agent, EnvInfo, make_agent
 from tcmdp.deep.train.config import TrainConfig
-
 from tcmdp.io import CorruptFile, atomic_write_sealed, file_sha256, verify_sealed
 
 CHECKPOINT = "checkpoint.pt"

@@ -9,6 +9,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import torch
+
+from tcmdp.ball import UNITS
 from tcmdp.deep.agents import TD3Config
 from tcmdp.deep.envs import ENV_NAMES
 from tcmdp.deep.methods import METHODS, TC_BASES, VARIANT_NAMES, resolve_method
@@ -17,8 +19,6 @@ from tcmdp.deep.train.config import TrainConfig
 from tcmdp.deep.train.loop import NonFiniteLoss, Trainer
 from tcmdp.deep.train.metrics import METRIC_FORMATS
 from tcmdp.deep.train.rundir import prepare_run_dir
-
-from tcmdp.ball import UNITS
 from tcmdp.io import RunLock
 from tcmdp.options import add_options, given_options
 

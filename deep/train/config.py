@@ -9,11 +9,11 @@ from pathlib import Path
 from typing import Any
 
 import torch
+
+from tcmdp import Ball
 from tcmdp.deep.agents import METHODS, Method, TD3Config, resolve_method
 from tcmdp.deep.envs import ENV_NAMES, make_env
 from tcmdp.deep.train.metrics import METRIC_FORMATS
-
-from tcmdp import Ball
 
 
 @dataclass

@@ -33,12 +33,12 @@ from typing import Any
 
 import numpy as np
 import torch
+
 from tcmdp.deep.agents import Agent, EnvInfo, ReplayBuffer, make_agent
 from tcmdp.deep.train.checkpoint import last_good_checkpoint, read_checkpoint, write_checkpoint
 from tcmdp.deep.train.config import TrainConfig
 from tcmdp.deep.train.metrics import MetricsWindow, append_row, metrics_path, truncate_rows
 from tcmdp.deep.train.rundir import check_fresh
-
 from tcmdp.io import atomic_write_json
 
 

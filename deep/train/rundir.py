@@ -12,7 +12,6 @@ from pathlib import Path
 from tcmdp.deep.train.checkpoint import AGENTS, CHECKPOINT
 from tcmdp.deep.train.config import TrainConfig
 from tcmdp.deep.train.metrics import METRIC_FORMATS
-
 from tcmdp.io import RunLock, atomic_write_json
 
 # The marker of a finished training: the config it finished, written once the last checkpoint is on disk.

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import torch
+
 from tcmdp.deep.agents import TD3Config
 from tcmdp.deep.train import TrainConfig, Trainer, prepare_run_dir
 

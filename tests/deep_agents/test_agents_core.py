@@ -8,13 +8,13 @@ import torch
 from agents_helpers import tiny_config, train
 from hypothesis import given
 from hypothesis import strategies as st
+
+from tcmdp import PARAM_SPACES, Ball
 from tcmdp.deep.agents import ReplayBuffer
 from tcmdp.deep.agents.nets import TwinCritic
 from tcmdp.deep.agents.tc_step import TorchStep
 from tcmdp.deep.agents.td3 import FusedAdam, PublicAdam, make_adam
 from tcmdp.deep.train import Trainer, prepare_run_dir
-
-from tcmdp import PARAM_SPACES, Ball
 
 
 def test_twin_critic_is_two_independent_mlps():

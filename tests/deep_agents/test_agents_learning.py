@@ -17,11 +17,11 @@ import numpy as np
 import pytest
 import torch
 from agents_helpers import LEARNED, tiny_config, train_until_learned
+
+from tcmdp import Ball
 from tcmdp.deep.envs import make_env
 from tcmdp.deep.evaluation.tc_worst import AdversaryConfig, TCWorstCase
 from tcmdp.deep.train import Trainer, prepare_run_dir
-
-from tcmdp import Ball
 
 pytestmark = pytest.mark.slow
 

@@ -12,9 +12,9 @@ import time
 import pytest
 import torch
 from agents_helpers import tiny_config, train
-from tcmdp.deep.train import NonFiniteLoss, Trainer, prepare_run_dir
 
 from tcmdp.cli import main as cli_main
+from tcmdp.deep.train import NonFiniteLoss, Trainer, prepare_run_dir
 
 
 def _params(trainer) -> list[torch.Tensor]:

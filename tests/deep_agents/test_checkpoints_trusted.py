@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 import torch
 from agents_helpers import tiny_config, train
-from tcmdp.deep.train import NonFiniteLoss, Trainer, load_agent, prepare_run_dir
 
 from tcmdp.cli import main as cli_main
+from tcmdp.deep.train import NonFiniteLoss, Trainer, load_agent, prepare_run_dir
 from tcmdp.io import CorruptFile, verify_sealed
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from tcmdp.deep.train.metrics import append_row, metrics_path, read_metrics, training_curve, truncate_rows
 
 ROWS = [

@@ -12,13 +12,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+
+from benchmarks.eager_td3 import EagerTD3
+from tcmdp import Ball
 from tcmdp.deep.agents import METHODS, TD3Config
 from tcmdp.deep.agents.base import Agent, EnvInfo
 from tcmdp.deep.agents.buffer import Batch
 from tcmdp.deep.envs import make_env
-
-from benchmarks.eager_td3 import EagerTD3
-from tcmdp import Ball
 
 ENV = "Pendulum-v1"  # action scale 2: the target noise's scaling is exercised
 BATCH, UPDATES = 256, 4  # four updates: two actor steps and two Polyak steps (policy_frequency 2)

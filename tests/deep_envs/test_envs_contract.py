@@ -3,9 +3,9 @@
 import gymnasium as gym
 import numpy as np
 import pytest
-from tcmdp.deep.envs import ENV_NAMES, make_env
 
 from tcmdp import PARAM_SPACES, Ball
+from tcmdp.deep.envs import ENV_NAMES, make_env
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
 

@@ -6,10 +6,10 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from tcmdp.deep.envs import ENV_NAMES, NATURES, VARIANTS, make_env
-from tcmdp.deep.envs.parametric import stream_rng
 
 from tcmdp import PARAM_SPACES, SCHEDULES, Ball, make_schedule
+from tcmdp.deep.envs import ENV_NAMES, NATURES, VARIANTS, make_env
+from tcmdp.deep.envs.parametric import stream_rng
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
 SCHEDULE_NAMES = sorted(SCHEDULES)

@@ -4,10 +4,10 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
-from tcmdp.deep.envs import ENV_NAMES, make_env
-from tcmdp.deep.envs.physics import TARGETS, make_writer
 
 from tcmdp import PARAM_SPACES
+from tcmdp.deep.envs import ENV_NAMES, make_env
+from tcmdp.deep.envs.physics import TARGETS, make_writer
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
 FRICTION_ENVS = [name for name in ENV_NAMES if any(t.kind == "friction" for t in TARGETS[name])]
@@ -30,10 +30,9 @@ def _differ(x, y, tol=1e-4):
 
 
 def test_one_registry_of_env_names():
-    from tcmdp.deep.report.tables import ENV_ORDER
-
     from tcmdp import ENV_NAMES as CORE_NAMES
     from tcmdp import PARAM_SPACES
+    from tcmdp.deep.report.tables import ENV_ORDER
 
     assert ENV_NAMES == CORE_NAMES == ENV_ORDER == tuple(PARAM_SPACES)
     assert tuple(TARGETS) == ENV_NAMES  # each env's MuJoCo targets, one per psi dimension

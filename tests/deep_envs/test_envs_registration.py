@@ -8,9 +8,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
-from tcmdp.deep.envs import ENV_IDS, ENV_NAMES, make_env
 
 from tcmdp import Ball
+from tcmdp.deep.envs import ENV_IDS, ENV_NAMES, make_env
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
 

@@ -5,10 +5,10 @@ from concurrent.futures import ThreadPoolExecutor
 import gymnasium as gym
 import numpy as np
 import pytest
-from tcmdp.deep.envs import ENV_NAMES, VARIANTS, make_env
-from tcmdp.deep.envs.vector import evaluate_psis, make_vector_env, pin_psis, run_episodes
 
 from tcmdp import PARAM_SPACES
+from tcmdp.deep.envs import ENV_NAMES, VARIANTS, make_env
+from tcmdp.deep.envs.vector import evaluate_psis, make_vector_env, pin_psis, run_episodes
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
 SPACE = PARAM_SPACES["Pendulum-v1"]

@@ -1,10 +1,10 @@
 """``tcmdp evaluate`` refuses bad options before any work, and one evaluator at a time writes a run's eval/."""
 
 import pytest
-from tcmdp.deep.evaluation.api import evaluate_run
 from test_evaluation import eval_args, tiny_run
 
 from tcmdp.cli import main as cli_main
+from tcmdp.deep.evaluation.api import evaluate_run
 from tcmdp.io import RunLock, RunLocked
 
 

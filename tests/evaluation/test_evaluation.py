@@ -2,6 +2,8 @@ import json
 
 import numpy as np
 import pytest
+
+from tcmdp import Ball, make_schedule, param_space
 from tcmdp.deep.envs import make_env
 from tcmdp.deep.envs.parametric import stream_rng
 from tcmdp.deep.evaluation.api import Evaluation, ProtocolSizes, evaluate_run
@@ -10,8 +12,6 @@ from tcmdp.deep.evaluation.protocol import Partial
 from tcmdp.deep.evaluation.static import evaluate_static
 from tcmdp.deep.evaluation.tc_worst import AdversaryConfig, TCWorstCase, evaluate_tc_worst
 from tcmdp.deep.train import TrainConfig, Trainer, prepare_run_dir
-
-from tcmdp import Ball, make_schedule, param_space
 from tcmdp.schedules import FIXED_ADVERSARIES
 
 

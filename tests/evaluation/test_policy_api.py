@@ -6,11 +6,11 @@ import zipfile
 import gymnasium as gym
 import numpy as np
 import pytest
-from tcmdp.deep.evaluation.api import ProtocolSizes, check_policy, evaluate_policy
-from tcmdp.deep.evaluation.sb3 import load_sb3_policy, sb3_algorithm, sb3_policy
 from test_evaluation import one_episode, pd_policy
 
 from tcmdp.cli import main as cli_main
+from tcmdp.deep.evaluation.api import ProtocolSizes, check_policy, evaluate_policy
+from tcmdp.deep.evaluation.sb3 import load_sb3_policy, sb3_algorithm, sb3_policy
 
 TINY = ProtocolSizes(
     grid_size=2,

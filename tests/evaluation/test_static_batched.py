@@ -3,13 +3,13 @@
 import numpy as np
 import pytest
 import torch
+
+from tcmdp import Ball, param_space
 from tcmdp.deep.agents import METHODS, EnvInfo, make_agent
 from tcmdp.deep.agents.td3 import TD3Config
 from tcmdp.deep.envs import make_env
 from tcmdp.deep.evaluation.policy import rowwise_policy
 from tcmdp.deep.evaluation.static import evaluate_static
-
-from tcmdp import Ball, param_space
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
 

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-from tcmdp.deep.envs import make_env
 
 from tcmdp import PARAM_SPACES, Ball
+from tcmdp.deep.envs import make_env
 
 HOPPER = PARAM_SPACES["Hopper-v5"]
 

@@ -7,13 +7,13 @@ import re
 from pathlib import Path
 
 import pytest
+
+from tcmdp import Ball
 from tcmdp.deep.evaluation.api import ProtocolSizes
 from tcmdp.deep.evaluation.cli import add_arguments as evaluate_arguments
 from tcmdp.deep.evaluation.tc_worst import AdversaryConfig
 from tcmdp.deep.train.cli import add_arguments as train_arguments
 from tcmdp.deep.train.cli import config_from_args
-
-from tcmdp import Ball
 from tcmdp.env_registry import PARAM_SPACES
 from tcmdp.options import given_options
 

@@ -4,12 +4,12 @@ import shutil
 
 import numpy as np
 import pytest
+
+from tcmdp.cli import main as cli_main
 from tcmdp.deep.report.api import ReportOptions, build_report
 from tcmdp.deep.report.figures import mean_static_grid
 from tcmdp.deep.report.runs import collect_runs, load_run
 from tcmdp.deep.report.tables import normalized_table, raw_table, to_markdown, unresolved_references
-
-from tcmdp.cli import main as cli_main
 from tcmdp.io import atomic_write_json
 from tests.fake_runs import TC_WORST, make_run, make_runs
 

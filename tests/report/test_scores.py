@@ -5,6 +5,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from rliable import library as rliable_library
 from rliable import metrics as rliable_metrics
+
 from tcmdp.deep.report.scores import iqm, normalized_score, stratified_bootstrap_ci
 
 

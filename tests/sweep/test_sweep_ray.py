@@ -16,12 +16,12 @@ from pathlib import Path
 
 import pytest
 import torch
+
+from tcmdp.cli import main as cli_main
 from tcmdp.deep.evaluation.api import Evaluation, ProtocolSizes, evaluate_run
 from tcmdp.deep.sweep.spec import spec_from_toml
 from tcmdp.deep.sweep.tasks import read_record
 from tcmdp.deep.train import TrainConfig, Trainer, prepare_run_dir
-
-from tcmdp.cli import main as cli_main
 
 ray = pytest.importorskip("ray")
 pytestmark = pytest.mark.slow

@@ -8,6 +8,7 @@ import signal
 
 import pytest
 import torch
+
 from tcmdp.deep.agents import TD3Config
 from tcmdp.deep.sweep import PRESETS, Grid, SweepSpec, spec_from_toml
 from tcmdp.deep.sweep.engine import build_tasks

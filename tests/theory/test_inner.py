@@ -6,6 +6,7 @@ import pytest
 import scipy.sparse as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from tcmdp.theory.inner import PaddedRows, kl_worst, l1_worst, matrix_game
 
 

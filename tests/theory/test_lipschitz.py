@@ -4,6 +4,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from theory_strategies import factor_mdps
+
+from tcmdp import Ball, ParamSpace, neighbours
 from tcmdp.theory import ParametricMDP, policy_value, start_value
 from tcmdp.theory.lipschitz import (
     MDPSequence,
@@ -15,9 +18,6 @@ from tcmdp.theory.lipschitz import (
     theorem2_check,
 )
 from tcmdp.theory.models import machine_replacement, random_factor_mdp, river_swim
-from theory_strategies import factor_mdps
-
-from tcmdp import Ball, ParamSpace, neighbours
 
 
 @settings(max_examples=30)

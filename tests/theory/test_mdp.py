@@ -1,10 +1,10 @@
 import numpy as np
 import pytest
 import scipy.sparse as sp
-from tcmdp.theory.mdp import ParametricMDP
-from tcmdp.theory.models import random_factor_mdp
 
 from tcmdp import ParamSpace
+from tcmdp.theory.mdp import ParametricMDP
+from tcmdp.theory.models import random_factor_mdp
 
 SPACE = ParamSpace(["x"], [0.0], [1.0])
 

@@ -1,6 +1,8 @@
 import gymnasium as gym
 import numpy as np
 import pytest
+
+from tcmdp import Ball, param_space
 from tcmdp.theory.formulations import TC, PsiRect
 from tcmdp.theory.models import (
     PendulumConfig,
@@ -14,8 +16,6 @@ from tcmdp.theory.models import (
 )
 from tcmdp.theory.models.pendulum import MAX_COST, angle_normalize
 from tcmdp.theory.solvers import solve
-
-from tcmdp import Ball, param_space
 
 SMALL = PendulumConfig(n_theta=15, n_thdot=11, n_torque=5, n_psi=3, gamma=0.9)
 

@@ -4,15 +4,15 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from theory_strategies import factor_mdps
+
+from tcmdp import Ball, ParamSpace, neighbours
 from tcmdp.theory.formulations import TC, PerPsi, PsiRect, SaRect, covering_l1_budget
 from tcmdp.theory.mdp import ParametricMDP
 from tcmdp.theory.models import random_factor_mdp
 from tcmdp.theory.neighbourhood import PsiNeighbourhood
 from tcmdp.theory.operators import as_policy, psi_rect, tc, tc_policy
 from tcmdp.theory.solvers import MPIConfig, policy_value, safeguarded_mpi, solve, value_iteration
-from theory_strategies import factor_mdps
-
-from tcmdp import Ball, ParamSpace, neighbours
 
 FAST = settings(max_examples=25)
 

@@ -4,14 +4,14 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+
+from tcmdp import Ball
 from tcmdp.theory.formulations import TC, PsiRect
 from tcmdp.theory.mdp import ParametricMDP
 from tcmdp.theory.models import PendulumConfig, make_pendulum, random_factor_mdp
 from tcmdp.theory.models.pendulum import coarser_config, upsample_value
 from tcmdp.theory.solvers import lower_solution, safeguarded_mpi, solve
 from tcmdp.theory.solvers.refine import coarsening_of, coarser
-
-from tcmdp import Ball
 
 
 def test_lower_solution_is_below_its_backup_whatever_the_guess():

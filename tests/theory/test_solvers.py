@@ -8,6 +8,9 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from theory_strategies import factor_mdps
+
+from tcmdp import Ball
 from tcmdp.theory.formulations import TC, PerPsi, PsiRect, SaRect
 from tcmdp.theory.models import PendulumConfig, make_pendulum, random_factor_mdp
 from tcmdp.theory.solvers import (
@@ -23,9 +26,6 @@ from tcmdp.theory.solvers import (
     tol_floor,
     value_iteration,
 )
-from theory_strategies import factor_mdps
-
-from tcmdp import Ball
 
 
 def _sup(x):

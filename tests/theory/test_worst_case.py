@@ -2,13 +2,13 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
+from tcmdp import Ball
 from tcmdp.theory.formulations import TC, PsiRect
 from tcmdp.theory.models import random_factor_mdp, river_swim
 from tcmdp.theory.policy_search import best_stacked_policy, best_vanilla_policy
 from tcmdp.theory.solvers import solve
 from tcmdp.theory.worst_case import start_value, worst_case_oracle, worst_case_stacked, worst_case_vanilla
-
-from tcmdp import Ball
 
 
 @settings(max_examples=6)

@@ -11,9 +11,9 @@ from __future__ import annotations
 import itertools
 
 import numpy as np
-from tcmdp.theory.mdp import ParametricMDP
 
 from tcmdp import ParamSpace
+from tcmdp.theory.mdp import ParametricMDP
 
 
 def vertex_weights(u: np.ndarray) -> np.ndarray:

@@ -11,9 +11,9 @@ into [0, 1].
 from __future__ import annotations
 
 import numpy as np
-from tcmdp.theory.mdp import ParametricMDP
 
 from tcmdp import ParamSpace
+from tcmdp.theory.mdp import ParametricMDP
 
 OPERATE, REPLACE = 0, 1
 

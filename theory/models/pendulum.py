@@ -41,9 +41,9 @@ from functools import partial
 import numpy as np
 import scipy.sparse as sp
 from scipy.interpolate import RegularGridInterpolator
-from tcmdp.theory.mdp import Coarsening, ParametricMDP, require_memory
 
 from tcmdp import param_space
+from tcmdp.theory.mdp import Coarsening, ParametricMDP, require_memory
 
 GRAVITY, DT, MAX_SPEED, MAX_TORQUE = 10.0, 0.05, 8.0, 2.0
 MAX_COST = np.pi**2 + 0.1 * MAX_SPEED**2 + 0.001 * MAX_TORQUE**2

@@ -10,9 +10,9 @@ downstream bank (leftmost section, action left), 1 for swimming at the upstream 
 from __future__ import annotations
 
 import numpy as np
-from tcmdp.theory.mdp import ParametricMDP
 
 from tcmdp import ParamSpace
+from tcmdp.theory.mdp import ParametricMDP
 
 LEFT, RIGHT = 0, 1
 

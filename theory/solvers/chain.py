@@ -10,6 +10,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.linalg import blas
+
 from tcmdp.theory.mdp import ParametricMDP
 from tcmdp.theory.operators import as_policy
 from tcmdp.theory.solvers.stopping import sup_norm

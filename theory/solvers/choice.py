@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+
 from tcmdp.theory.formulations import Formulation
 from tcmdp.theory.solvers.mpi import safeguarded_mpi
 from tcmdp.theory.solvers.pi import PIConfig, policy_iteration

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from tcmdp.theory.formulations import Formulation
 from tcmdp.theory.solvers.chain import ChainSolver
 from tcmdp.theory.solvers.result import SolveResult

@@ -12,10 +12,11 @@ import time
 from typing import Any
 
 import numpy as np
+from tqdm.auto import tqdm
+
 from tcmdp.theory.formulations import Formulation
 from tcmdp.theory.solvers.result import SolveResult
 from tcmdp.theory.solvers.stopping import check_tol, iteration_cap, lower_start, sup_norm
-from tqdm.auto import tqdm
 
 SLACK = 0.1  # c of the monotone test's slack and of nature's accuracy in policy iteration (< 1/2, see safeguarded)
 

@@ -12,6 +12,7 @@ this is the rule ``||v_{k+1} - v_k|| <= tol (1 - gamma) / gamma`` of value itera
 from __future__ import annotations
 
 import numpy as np
+
 from tcmdp.theory.formulations import Formulation
 
 

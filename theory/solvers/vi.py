@@ -5,10 +5,11 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from tqdm.auto import tqdm
+
 from tcmdp.theory.formulations import Formulation
 from tcmdp.theory.solvers.result import SolveResult
 from tcmdp.theory.solvers.stopping import check_tol, iteration_cap, lower_start, sup_norm
-from tqdm.auto import tqdm
 
 
 def value_iteration(
