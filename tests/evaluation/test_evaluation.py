@@ -146,6 +146,9 @@ def test_tc_worst_adversary_trains_keeps_its_curve_and_resumes(tmp_path):
     assert len(result["returns"]) == 2 and result["mean"] == pytest.approx(np.mean(result["returns"]))
     again = TCWorstCase("Pendulum-v1", "vanilla", pd_policy, cfg, tmp_path / "tc_worst_state.pt")
     assert again.step == 420  # restored from the checkpoint, nothing left to train
+    # Nature's reward is minus the agent's: the first episode's rewards sum to minus its return.
+    rewards = again.buffer.storage[:200, again.buffer.slices["rew"]]
+    assert -float(rewards.sum()) == pytest.approx(result["curve"][0]["return"], rel=1e-5)
     assert again.train(progress=False) == result["curve"]
 
 
