@@ -9,6 +9,7 @@ psi_0 over the grid instead). psi-rect and sa-rect values do not depend on psi_0
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from pathlib import Path
 
@@ -129,8 +130,9 @@ def check_args(args: argparse.Namespace) -> None:
         Naming the first invalid option.
     """
     for name in ("tol", "kl_budget", "max_seconds"):
-        if not getattr(args, name) > 0:
-            raise ValueError(f"--{name.replace('_', '-')} must be > 0, got {getattr(args, name)!r}")
+        value = getattr(args, name)
+        if not (value > 0 and (name == "max_seconds" or math.isfinite(value))):
+            raise ValueError(f"--{name.replace('_', '-')} must be a finite number > 0, got {value!r}")
     if not 0 <= args.gamma < 1:
         raise ValueError(f"--gamma must satisfy 0 <= gamma < 1, got {args.gamma!r}")
     for name, least in (("n_theta", 2), ("n_thdot", 2), ("n_torque", 2), ("n_psi", 1)):

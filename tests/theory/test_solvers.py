@@ -99,6 +99,26 @@ def test_a_tolerance_below_what_float64_certifies_is_refused_with_the_reason():
     assert value_iteration(problem, tol=10 * tol_floor(problem)).converged
 
 
+@pytest.mark.parametrize("solver", [value_iteration, safeguarded_mpi, policy_iteration, solve])
+def test_gamma_zero_is_solved_exactly_by_one_backup(solver):
+    # At gamma 0, T v does not depend on v: v* is the best robust one-step reward, reached by the first backup.
+    mdp = random_factor_mdp(np.random.default_rng(3), 5, 2, 1, 3, gamma=0.0)
+    for problem in (TC(mdp, Ball(0.5)), TC(mdp, Ball(0.5), "s"), PsiRect(mdp), PerPsi(mdp), SaRect(mdp, "kl", 0.2)):
+        res = solver(problem, tol=1e-9)
+        best, _ = problem.backup(np.zeros(problem.shape))
+        assert res.converged and res.error_bound == 0 and res.backups == 1
+        np.testing.assert_array_equal(res.v, best)
+        np.testing.assert_array_equal(problem.backup(res.v)[0], res.v)  # the fixed point itself
+
+
+@pytest.mark.parametrize("tol", [0.0, -1.0, float("inf"), float("-inf"), float("nan"), None])
+def test_a_tolerance_that_guarantees_nothing_is_refused_by_every_solver(tol):
+    problem = TC(random_factor_mdp(np.random.default_rng(0), 4, 2, 1, 3, gamma=0.9), Ball(0.5))
+    for solver in (value_iteration, safeguarded_mpi, policy_iteration):
+        with pytest.raises(ValueError, match="tol must be a finite number > 0"):
+            solver(problem, tol=tol)
+
+
 def test_every_solve_stops_at_its_iteration_cap():
     mdp = random_factor_mdp(np.random.default_rng(0), 5, 2, 1, 3, gamma=0.99)
     problem = TC(mdp, Ball(0.5))

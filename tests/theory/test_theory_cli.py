@@ -41,11 +41,22 @@ def test_theory_solve_writes_a_consistent_table(tmp_path, capsys):
     assert data["args"]["model"] == "river_swim" and len(data["rows"]) == 7
 
 
+@pytest.mark.parametrize("tol", ["0", "-1e-6", "inf", "-inf", "nan"])
+def test_theory_solve_refuses_a_tolerance_that_guarantees_nothing(capsys, tol):
+    err = _refused(["theory", "solve", "--model", "river_swim", f"--tol={tol}"], capsys)
+    assert f"--tol must be a finite number > 0, got {float(tol)!r}" in err
+
+
+@pytest.mark.parametrize("model", ["machine", "river_swim", "pendulum"])
+def test_theory_solve_at_gamma_zero_gives_the_best_robust_reward(tmp_path, capsys, model):
+    grid = ["--n-theta", "11", "--n-thdot", "11", "--n-torque", "3", "--n-psi", "3"] if model == "pendulum" else []
+    argv = ["theory", "solve", "--model", model, "--gamma", "0", *grid, "--out", str(tmp_path)]
+    assert main(argv) == 0
+    rows = list(csv.DictReader(open(tmp_path / "theory_solve.csv")))
+    assert len(rows) >= 7 and all(float(r["error_bound"]) == 0 and int(r["backups"]) == 1 for r in rows)
+
+
 def test_theory_solve_rejects_bad_arguments(capsys):
-    with pytest.raises(SystemExit) as exc:
-        main(["theory", "solve", "--model", "river_swim", "--tol", "0"])
-    assert exc.value.code == 2
-    assert "--tol must be > 0" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["theory", "solve", "--model", "river_swim", "--l1-budget", "wide"])
     assert "--l1-budget must be a number or 'covering'" in capsys.readouterr().err

@@ -11,7 +11,7 @@ from tcmdp.theory.operators import Greedy
 from tcmdp.theory.solvers.chain import ChainSolver
 from tcmdp.theory.solvers.result import SolveResult
 from tcmdp.theory.solvers.safeguard import SLACK, Candidates, safeguarded
-from tcmdp.theory.solvers.stopping import sup_norm
+from tcmdp.theory.solvers.stopping import check_tol, residual_target, sup_norm
 
 
 @dataclass
@@ -49,7 +49,7 @@ class _FrozenSweeps(Candidates):
 
     def __init__(self, problem: Formulation, cfg: MPIConfig, tol: float) -> None:
         self.problem, self.cfg, self.m = problem, cfg, max(1, cfg.start_inner)
-        self.stop = tol * (1.0 - problem.gamma) / problem.gamma  # the residual at which the safeguard stops
+        self.stop = residual_target(problem.gamma, tol)  # the residual at which the safeguard stops
         self.chain = ChainSolver(problem.gamma, int(np.prod(problem.shape)), direct_below=0, direct_fallback=False)
         self.work = self.chain.work  # one tally: the chain solver counts its solves, the sweeps are added here
         self.work["sweeps"] = 0
@@ -147,5 +147,6 @@ def safeguarded_mpi(
     SolveResult
         ``v`` with ``||v - v*||_inf <= error_bound <= tol`` when ``converged``.
     """
+    check_tol(problem, tol)  # before the sweeps' stopping residual is derived from it
     cfg = config or MPIConfig()
     return safeguarded(problem, tol, v0, _FrozenSweeps(problem, cfg, tol), cfg.max_outer, "MPI", progress)

@@ -6,10 +6,13 @@ two facts every stopping rule relies on, for any ``v`` and ``v* = T v*``:
     ||v - v*|| <= ||T v - v|| / (1 - gamma)        and        ||T v - v*|| <= gamma ||T v - v|| / (1 - gamma).
 
 So returning ``T v`` once ``gamma / (1 - gamma) * ||T v - v|| <= tol`` guarantees ``||T v - v*||_inf <= tol``;
-this is the rule ``||v_{k+1} - v_k|| <= tol (1 - gamma) / gamma`` of value iteration.
+this is the rule ``||v_{k+1} - v_k|| <= tol (1 - gamma) / gamma`` of value iteration. At ``gamma = 0`` the
+first backup is exact (``T v`` does not depend on ``v``: ``v* = max_a r``, robustly), and every solver stops there.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -30,6 +33,24 @@ def sup_norm(x: np.ndarray) -> float:
         ``max |x|``.
     """
     return float(np.max(np.abs(x))) if x.size else 0.0
+
+
+def residual_target(gamma: float, tol: float) -> float:
+    """The residual ``||T v - v||_inf`` at which ``T v`` is within ``tol`` of ``v*``: ``tol (1 - gamma) / gamma``.
+
+    Parameters
+    ----------
+    gamma : float
+        Discount factor, ``0 <= gamma < 1``.
+    tol : float
+        Target error bound.
+
+    Returns
+    -------
+    float
+        The target; ``inf`` at ``gamma = 0``, where any residual will do (one backup is exact).
+    """
+    return math.inf if gamma == 0 else tol * (1.0 - gamma) / gamma
 
 
 TOL_ULPS = 16  # the stopping test must see a residual at least this many float64 ulps of the values' scale
@@ -73,19 +94,20 @@ def check_tol(problem: Formulation, tol: float) -> None:
     Raises
     ------
     ValueError
-        If ``tol`` is not a number, not positive, or below ``tol_floor(problem)``.
+        If ``tol`` is not a number, not positive, infinite or NaN (a bound that guarantees nothing), or below
+        ``tol_floor(problem)``.
     """
     try:
-        tol = float(tol)
+        given, tol = tol, float(tol)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"tol must be a number > 0, got {tol!r}") from exc
-    if not tol > 0:
-        raise ValueError(f"tol must be > 0, got {tol!r}")
+        raise ValueError(f"tol must be a finite number > 0, got {tol!r}") from exc
+    if not (tol > 0 and math.isfinite(tol)):
+        raise ValueError(f"tol must be a finite number > 0 (an error bound it guarantees), got {given!r}")
     floor = tol_floor(problem)
     if tol < floor:
         raise ValueError(
             f"tol={tol:g} is below what float64 can certify for {problem.name} at gamma={problem.gamma:g}: the "
-            f"stopping test needs ||T v - v|| <= {tol * (1 - problem.gamma) / problem.gamma:.1e}, within "
+            f"stopping test needs ||T v - v|| <= {residual_target(problem.gamma, tol):.1e}, within "
             f"{TOL_ULPS} ulps of values of size {_value_scale(problem):.3g}; "
             f"use tol >= {floor:.1e}"
         )
@@ -115,7 +137,7 @@ def iteration_cap(gamma: float, tol: float, residual: float, rate: float | None 
         The cap.
     """
     rate = gamma if rate is None else rate
-    need = tol * (1.0 - gamma) / gamma
+    need = residual_target(gamma, tol)
     start = (1.0 + gamma) * residual / (1.0 - gamma)
     if start <= need or rate <= 0:
         return 10
