@@ -26,24 +26,78 @@ def metrics_path(run_dir: str | os.PathLike, fmt: str) -> Path:
 
 
 def append_row(path: Path, row: dict[str, Any]) -> None:
-    """Append one row to the metrics file ``path`` (a CSV header first when the file is new).
+    """Append one row to the metrics file ``path`` (a CSV header first when the file is new or empty).
 
     Parameters
     ----------
     path
-        ``metrics.csv`` or ``metrics.jsonl``; the suffix decides the format.
+        ``metrics.csv`` or ``metrics.jsonl``; the suffix decides the format. A symbolic link there is refused
+        (``OSError``): the run writes its own file only.
     row
         Column name to value (``None`` is an empty CSV cell, JSON ``null``).
     """
-    new = not path.exists()
-    with open(path, "a", newline="") as f:
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o666)
+    with open(fd, "a", newline="") as f:
         if path.suffix == ".jsonl":
             f.write(json.dumps(row) + "\n")
         else:
             writer = csv.DictWriter(f, fieldnames=list(row))
-            if new:
+            if os.fstat(fd).st_size == 0:
                 writer.writeheader()
             writer.writerow(row)
+
+
+class DamagedMetrics(ValueError):
+    """A metrics file with a line that is neither a row nor the half-written last line of a killed run."""
+
+
+def _parse(path: Path) -> tuple[str, list[tuple[int, str, dict[str, Any]]]]:
+    """The header line (CSV; ``""`` for JSONL or a file without one) and the rows ``(step, line, row)`` of ``path``.
+
+    A last line without its newline is what a killed run leaves mid-write: it is left out (as a header cut before
+    its newline is, with no row after it). Any other line that is not a row raises :class:`DamagedMetrics` naming
+    the file and the line: a row there would be lost, or read under the wrong columns.
+    """
+    text = path.read_text(encoding="utf-8", errors="replace")
+    lines = text.splitlines(keepends=True)
+    if lines and not lines[-1].endswith("\n"):
+        lines.pop()  # the half-written last line
+
+    def damaged(number: int, what: str) -> DamagedMetrics:
+        return DamagedMetrics(
+            f"{path}: line {number} {what}, so the file cannot be continued without losing or mislabelling rows;"
+            " repair that line or move the file aside (the checkpoint is not affected)"
+        )
+
+    rows: list[tuple[int, str, dict[str, Any]]] = []
+    header: list[str] | None = None
+    header_line = ""
+    for number, line in enumerate(lines, 1):
+        if path.suffix == ".jsonl":
+            if not line.strip():
+                continue
+            try:
+                row = json.loads(line)
+            except json.JSONDecodeError:
+                row = None
+            if not isinstance(row, dict) or not _is_step(row.get("step")):
+                raise damaged(number, "is not a JSON metrics row with an integer step")
+            rows.append((row["step"], line, row))
+            continue
+        fields = next(csv.reader(io.StringIO(line)), [])
+        if header is None:
+            if not fields or fields[0] != "step" or len(set(fields)) != len(fields):
+                raise damaged(number, "is not the metrics header (step, ...)")
+            header, header_line = fields, line
+        elif len(fields) != len(header) or not fields[0].isdigit():
+            raise damaged(number, f"is not a row of the header's {len(header)} columns")
+        else:
+            rows.append((int(fields[0]), line, {k: _cell(v) for k, v in zip(header, fields)}))
+    return header_line, rows
+
+
+def _is_step(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
 
 
 def truncate_rows(path: Path, step: int) -> None:
@@ -55,26 +109,16 @@ def truncate_rows(path: Path, step: int) -> None:
         ``metrics.csv`` or ``metrics.jsonl``; nothing happens when it does not exist.
     step
         The step of the checkpoint a run resumes from.
+
+    Raises
+    ------
+    DamagedMetrics
+        When a line other than the last one is not a row (an edited or damaged file): nothing is rewritten.
     """
     if not path.exists():
         return
-    lines = path.read_text().splitlines(keepends=True)
-    if path.suffix == ".jsonl":
-        kept = []
-        for line in lines:
-            try:
-                if json.loads(line)["step"] <= step:
-                    kept.append(line)
-            except (json.JSONDecodeError, KeyError):
-                break
-    else:
-        kept = lines[:1]
-        for line in lines[1:]:
-            fields = next(csv.reader(io.StringIO(line)), [])
-            if not line.endswith("\n") or not fields or not fields[0].isdigit() or int(fields[0]) > step:
-                break
-            kept.append(line)
-    atomic_write_text(path, "".join(kept))
+    header, rows = _parse(path)
+    atomic_write_text(path, header + "".join(line for at, line, _ in rows if at <= step))
 
 
 def _cell(text: str) -> int | float | str | None:
@@ -100,14 +144,18 @@ def read_metrics(run_dir: str | os.PathLike) -> list[dict[str, Any]]:
     -------
     list of dict
         One dict per row, in file order: column name to ``int``, ``float``, ``str`` (a non-numeric cell) or
-        ``None`` (no value, e.g. ``return_mean`` before the first episode ends). Empty without a metrics file.
+        ``None`` (no value, e.g. ``return_mean`` before the first episode ends). Empty without a metrics file. A
+        last line still being written is left out.
+
+    Raises
+    ------
+    DamagedMetrics
+        Naming the file and the line that is not a row.
     """
-    run_dir = Path(run_dir)
-    if (run_dir / "metrics.csv").is_file():
-        with open(run_dir / "metrics.csv", newline="") as f:
-            return [{k: _cell(v) for k, v in row.items()} for row in csv.DictReader(f)]
-    if (run_dir / "metrics.jsonl").is_file():
-        return [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines() if line.strip()]
+    for fmt in METRIC_FORMATS:
+        path = metrics_path(run_dir, fmt)
+        if path.is_file():
+            return [row for _, _, row in _parse(path)[1]]
     return []
 
 
