@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import json
 from collections.abc import Callable
 from pathlib import Path
 
@@ -221,7 +220,10 @@ class Evaluation:
     run_dir: Path | None = None
     """A 'tcmdp train' run directory (or give --policy); results in RUN_DIR/eval."""
     policy: str | None = None
-    """KIND:PATH of a saved policy instead of a run directory: sb3:PATH.zip."""
+    """KIND:PATH of a saved policy instead of a run directory: sb3:PATH.zip (needs --trust-sb3-pickle)."""
+    trust_sb3_pickle: bool = False
+    """Load the --policy sb3: file although Stable-Baselines3 reads it with cloudpickle, which runs any code the
+    file holds: give it only for a file you made or trust as you would trust a program."""
     env: str | None = None
     """The env of --policy (e.g. Hopper-v5)."""
     variant: str | None = None
@@ -329,7 +331,7 @@ def _saved_policy(evaluation: Evaluation) -> tuple[Policy, str, str, Path, str]:
     if evaluation.step is not None:
         raise ValueError("--step selects a checkpoint of a run directory; --policy names one file")
     file = Path(path)
-    policy, _ = load_sb3_policy(file, evaluation.device)
+    policy, _ = load_sb3_policy(file, evaluation.device, trust_pickle=evaluation.trust_sb3_pickle)
     out = evaluation.out if evaluation.out is not None else file.with_name(file.stem + "-eval")
     agent_id = f"{kind}:{file.name}:{file_sha256(file)[:16]}"
     return policy, evaluation.env, evaluation.variant or "vanilla", out, agent_id
@@ -340,6 +342,7 @@ def _run_policy(evaluation: Evaluation, say: Callable[[str], None]) -> tuple[Pol
     from tcmdp.deep.evaluation.policy import rowwise_policy
     from tcmdp.deep.train.checkpoint import agent_file as find_agent_file
     from tcmdp.deep.train.checkpoint import load_agent_file
+    from tcmdp.deep.train.config import TrainConfig
 
     run_dir = evaluation.run_dir
     if run_dir is None:
@@ -348,8 +351,11 @@ def _run_policy(evaluation: Evaluation, say: Callable[[str], None]) -> tuple[Pol
     for option in ("env", "variant", "out"):
         if getattr(evaluation, option) is not None:
             raise ValueError(f"--{option} goes with --policy; a run directory has its own")
+    if evaluation.trust_sb3_pickle:
+        raise ValueError("--trust-sb3-pickle goes with --policy sb3:PATH; a run directory's files are never unpickled")
     if not (run_dir / "config.json").is_file():
         raise ValueError(f"run_dir {str(run_dir)!r} has no config.json (is it a 'tcmdp train' output?)")
+    env_name = TrainConfig.from_json(run_dir / "config.json").env
     agent_file = find_agent_file(run_dir, evaluation.step)
     # The agent file is read once: its hash and the weights come from the same bytes, even while the run trains on
     # and writes newer agent files.
@@ -357,7 +363,6 @@ def _run_policy(evaluation: Evaluation, say: Callable[[str], None]) -> tuple[Pol
     env.close()
     agent_id = f"{agent_file.name}:{sha256[:16]}"
     say(f"evaluating {agent_file} (training step {agent_step(agent_id)}, sha256 {sha256[:16]})")
-    env_name = json.loads((run_dir / "config.json").read_text())["env"]
     # Rows equal one-observation forwards bit for bit, so results do not depend on the batching.
     policy = rowwise_policy(agent.core.actor, evaluation.device)
     return policy, env_name, agent.method.variant, run_dir / "eval", agent_id

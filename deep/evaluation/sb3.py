@@ -6,7 +6,10 @@
     policy = sb3_policy(model)                 # a model in memory (TD3, SAC, PPO, ...)
     policy, name = load_sb3_policy("model.zip")   # a saved one; its algorithm is read from the file
 
-``tcmdp evaluate --policy sb3:PATH.zip --env Hopper-v5`` is ``load_sb3_policy`` then ``evaluate_policy``.
+``tcmdp evaluate --policy sb3:PATH.zip --env Hopper-v5 --trust-sb3-pickle`` is ``load_sb3_policy`` then
+``evaluate_policy``. Stable-Baselines3 reads a saved model with cloudpickle, which runs whatever code the file
+holds, so loading one needs an explicit trust (``trust_pickle=True``, ``--trust-sb3-pickle``): give it only for
+files you made or trust as you would trust a program.
 """
 
 from __future__ import annotations
@@ -55,7 +58,7 @@ def sb3_algorithm(path: Path) -> str:
     return parts[1].upper()
 
 
-def load_sb3_policy(path: Path | str, device: str = "cpu") -> tuple[Policy, Any]:
+def load_sb3_policy(path: Path | str, device: str = "cpu", trust_pickle: bool = False) -> tuple[Policy, Any]:
     """The policy of the SB3 model saved at ``path``, and the model.
 
     Parameters
@@ -64,6 +67,9 @@ def load_sb3_policy(path: Path | str, device: str = "cpu") -> tuple[Policy, Any]
         A ``.zip`` written by ``model.save``.
     device
         Where the model's networks run.
+    trust_pickle
+        Required: Stable-Baselines3 unpickles parts of the file with cloudpickle, which runs any code they hold.
+        Without it a ``ValueError`` says so and nothing is read.
 
     Returns
     -------
@@ -72,6 +78,11 @@ def load_sb3_policy(path: Path | str, device: str = "cpu") -> tuple[Policy, Any]
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"--policy sb3:{path}: no such file")
+    if not trust_pickle:
+        raise ValueError(
+            f"--policy sb3:{path}: Stable-Baselines3 loads its files with cloudpickle, which runs any code the file"
+            " holds; pass --trust-sb3-pickle (trust_pickle=True) if you trust this file as you would a program"
+        )
     sb3 = _sb3()
     name = sb3_algorithm(path)
     algorithm = getattr(sb3, name, None)

@@ -55,7 +55,8 @@ def test_an_sb3_model_gets_the_same_numbers_through_the_api_and_the_cli(sb3_mode
     api = evaluate_policy(sb3_policy(model), "Pendulum-v1", tmp_path / "api", sizes=TINY, progress=False)
     assert set(api) == {"static", "fixed", "tc-worst"}
     assert len(api["fixed"]["schedules"]) == 5
-    argv = ["evaluate", "--policy", f"sb3:{path}", "--env", "Pendulum-v1", "--out", str(tmp_path / "cli")]
+    argv = ["evaluate", "--policy", f"sb3:{path}", "--trust-sb3-pickle", "--env", "Pendulum-v1"]
+    argv += ["--out", str(tmp_path / "cli")]
     assert cli_main([*argv, *TINY_ARGS.split()]) == 0
     cli = {
         "static": json.loads((tmp_path / "cli" / "static.json").read_text()),
@@ -84,7 +85,9 @@ def test_static_protocol_of_a_callable_is_its_episodes_one_at_a_time(tmp_path):
 def test_sb3_algorithm_is_read_from_the_saved_file(sb3_model, tmp_path):
     model, path = sb3_model
     assert sb3_algorithm(path) == "TD3"
-    policy, loaded = load_sb3_policy(path)
+    with pytest.raises(ValueError, match="cloudpickle, which runs any code the file holds; pass --trust-sb3-pickle"):
+        load_sb3_policy(path)  # nothing is read without the trust
+    policy, loaded = load_sb3_policy(path, trust_pickle=True)
     obs = np.random.default_rng(0).normal(size=(6, 3)).astype(np.float32)
     np.testing.assert_array_equal(policy(obs), sb3_policy(model)(obs))
     np.testing.assert_array_equal(policy(obs[:1]), policy(obs)[:1])
@@ -92,10 +95,10 @@ def test_sb3_algorithm_is_read_from_the_saved_file(sb3_model, tmp_path):
     with zipfile.ZipFile(bad, "w") as archive:
         archive.writestr("data", json.dumps({"policy_class": {"__module__": "mylib.policies"}}))
     with pytest.raises(ValueError, match="not from stable_baselines3"):
-        load_sb3_policy(bad)
+        load_sb3_policy(bad, trust_pickle=True)
     (tmp_path / "junk.zip").write_text("junk")
     with pytest.raises(ValueError, match="is not a model saved by Stable-Baselines3"):
-        load_sb3_policy(tmp_path / "junk.zip")
+        load_sb3_policy(tmp_path / "junk.zip", trust_pickle=True)
 
 
 @pytest.mark.parametrize(
