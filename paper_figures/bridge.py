@@ -34,7 +34,7 @@ from tqdm import tqdm
 
 from paper_figures.analysis import deep_tabular_policy, to_gym_return, write_table
 from tcmdp import Ball
-from tcmdp.io import atomic_write_json
+from tcmdp.io import atomic_write_json, read_json
 from tcmdp.plotting import save_figure
 from tcmdp.theory import (
     TC,
@@ -79,7 +79,7 @@ def resolvable_radii(mdp: ParametricMDP) -> list[float]:
 def trained_radius(run_dir: Path, mdp: ParametricMDP) -> float | None:
     """The run's training radius as a normalised L-inf radius on ``mdp``'s Psi (a raw-unit box of half-width r is
     held by the normalised ball of radius ``max_k r / width_k``); None for a method without a TC nature."""
-    config = json.loads((Path(run_dir) / "config.json").read_text())
+    config = read_json(Path(run_dir) / "config.json", "restore the run's config")
     if "TC-" not in config["method"] or config.get("radius") is None:
         return None
     radius = float(config["radius"])
@@ -154,7 +154,7 @@ def run_about(run_dir: Path, mdp: ParametricMDP) -> dict[str, Any]:
     """A Pendulum-v1 run's method, seed and training radius (normalised), or a ``ValueError`` naming the problem."""
     if not (Path(run_dir) / "config.json").is_file():
         raise ValueError(f"run directory {str(run_dir)!r} has no config.json (is it a 'tcmdp train' output?)")
-    config = json.loads((Path(run_dir) / "config.json").read_text())
+    config = read_json(Path(run_dir) / "config.json", "restore the run's config")
     if config.get("env") != "Pendulum-v1":
         raise ValueError(f"the bridge needs Pendulum-v1 runs, got env {config.get('env')!r} in {run_dir}")
     return {"method": config["method"], "seed": config["seed"], "trained_L": trained_radius(run_dir, mdp)}

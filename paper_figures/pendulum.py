@@ -23,7 +23,6 @@ returns needs no reference.
 from __future__ import annotations
 
 import argparse
-import json
 import shutil
 from collections.abc import Sequence
 from pathlib import Path
@@ -35,7 +34,7 @@ from scipy import stats
 from tcmdp.deep.report.runs import collect_runs
 from tcmdp.deep.report.scores import iqm
 from tcmdp.deep.train.rundir import DONE
-from tcmdp.io import atomic_write_json, atomic_write_text, git_commit
+from tcmdp.io import atomic_write_json, atomic_write_text, git_commit, read_json
 from tcmdp.markdown import markdown_table
 from tcmdp.plotting import save_figure
 
@@ -212,7 +211,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     state = args.sweep / "sweep.json"
     if not state.is_file():
         parser.exit(2, f"pendulum: error: {str(args.sweep)!r} has no sweep.json (is it a 'tcmdp sweep' output?)\n")
-    sweep = json.loads(state.read_text())
+    sweep = read_json(state, "run the sweep again to rewrite it")
     keys = sorted({t["run"] for t in sweep["tasks"].values() if t.get("run") and "=" not in t["run"]})
     # A sweep stopped early: the runs it had not trained are named and left out.
     main_runs = [r for r in keys if (args.sweep / "runs" / r / DONE).is_file()]

@@ -12,6 +12,12 @@ temporary file.
 
 :class:`RunLock` is an OS file lock (``flock``) on ``DIR/.lock``: the kernel drops it when its process
 exits or is killed, so a lock is never stale; a second writer gets :class:`RunLocked` naming the holder's PID.
+The lock file is opened without following links and must be a regular file of one link, so a planted link never
+makes the lock truncate another file. Whoever takes the lock also removes the temporary files a killed writer
+left in the directory (:func:`remove_stale_temporaries`).
+
+:func:`read_json` is the one reader of the JSON files tcmdp writes: a truncated or edited file is a ``ValueError``
+naming the file and what to do, not a bare parser error.
 """
 
 from __future__ import annotations
@@ -24,6 +30,7 @@ import io
 import json
 import os
 import re
+import stat
 import subprocess
 import tempfile
 from collections.abc import Callable, Iterable, Mapping
@@ -58,6 +65,70 @@ def make_dir(path: str | os.PathLike) -> Path:
     return path
 
 
+# mkstemp's names, ``.{target}.{8 random characters}.tmp``: only these are removed as stale temporaries.
+_TEMPORARY = re.compile(r"\..+\.[a-z0-9_]{8}\.tmp")
+
+
+def remove_stale_temporaries(folder: str | os.PathLike) -> list[Path]:
+    """Remove the temporary files that :func:`atomic_write` left in ``folder`` when its process was killed between
+    writing and renaming. Call it only while holding the folder's :class:`RunLock`: a live writer's temporary file
+    looks the same.
+
+    Parameters
+    ----------
+    folder
+        A directory written by :func:`atomic_write` (nothing happens when it does not exist).
+
+    Returns
+    -------
+    list of Path
+        The files removed.
+    """
+    removed = []
+    try:
+        entries = list(os.scandir(folder))
+    except (FileNotFoundError, NotADirectoryError):
+        return removed
+    for entry in entries:
+        if _TEMPORARY.fullmatch(entry.name) and entry.is_file(follow_symlinks=False):
+            Path(entry.path).unlink(missing_ok=True)
+            removed.append(Path(entry.path))
+    return removed
+
+
+def read_json(path: str | os.PathLike, remedy: str = "restore it or remove it") -> Any:
+    """The JSON value of the file ``path``.
+
+    Parameters
+    ----------
+    path
+        A JSON file.
+    remedy
+        What the user can do about a damaged file, appended to the error.
+
+    Returns
+    -------
+    Any
+        The parsed value.
+
+    Raises
+    ------
+    ValueError
+        Naming ``path``, where the text stops being JSON (a truncated or hand-edited file) and ``remedy``.
+    OSError
+        When the file cannot be read (missing, a directory), naming it.
+    """
+    path = Path(path)
+    try:
+        text = path.read_bytes().decode("utf-8")
+        return json.loads(text)
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path}: not a JSON file (byte {exc.start} is not UTF-8); {remedy}") from None
+    except json.JSONDecodeError as exc:
+        where = "it is empty" if not text.strip() else f"{exc.msg} at line {exc.lineno} column {exc.colno}"
+        raise ValueError(f"{path}: not valid JSON, truncated or edited ({where}); {remedy}") from None
+
+
 def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], None]) -> Path:
     """Call ``write(f)`` on a temporary binary file, then rename it onto ``path``.
 
@@ -69,6 +140,7 @@ def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], None]) ->
     make_dir(target.parent)
     tmp: str | None = None
     try:
+        # mkstemp creates exclusively (O_EXCL), so a link planted under the temporary name is never followed.
         fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
         with os.fdopen(fd, "wb") as f:
             os.fchmod(f.fileno(), 0o666 & ~current_umask())
@@ -128,7 +200,10 @@ class RunLock:
     """An exclusive OS lock (``flock``) on the run directory ``path``, held from ``acquire`` to ``release``.
 
     The lock lives in ``path/.lock``, which records the holder's PID and what it does; the kernel releases
-    it when the holding process exits, however it dies, so a killed run never leaves a stale lock.
+    it when the holding process exits, however it dies, so a killed run never leaves a stale lock. A ``.lock``
+    that is a symbolic link, not a regular file, or a file with other hard links is refused (``OSError`` naming
+    it): the lock writes its file, and must never write another one. Taking the lock removes the stale temporary
+    files of ``path`` and of its ``scratch`` subfolders (:func:`remove_stale_temporaries`).
     ``acquire`` never waits: a second writer gets :class:`RunLocked`, one line naming the holder's PID.
     The lock belongs to one open file, so two ``RunLock`` of the same directory exclude each other even
     within one process. Use as a context manager::
@@ -142,12 +217,14 @@ class RunLock:
         The run directory (created if missing).
     what
         What the holder does, recorded beside its PID for the error a second writer gets.
+    scratch
+        Subfolders of ``path`` this holder writes as well (``agents`` of a run directory), cleaned with it.
     """
 
     FILE = ".lock"
 
-    def __init__(self, path: str | os.PathLike, what: str = "tcmdp") -> None:
-        self.path, self.what = Path(path), what
+    def __init__(self, path: str | os.PathLike, what: str = "tcmdp", scratch: tuple[str, ...] = ()) -> None:
+        self.path, self.what, self.scratch = Path(path), what, scratch
         self._fd: int | None = None
 
     @property
@@ -159,7 +236,7 @@ class RunLock:
         """Take the lock, or raise :class:`RunLocked` at once if another holder has it."""
         if self._fd is not None:
             return self
-        fd = os.open(make_dir(self.path) / self.FILE, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666)
+        fd = _open_lock_file(make_dir(self.path) / self.FILE)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -175,6 +252,8 @@ class RunLock:
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()} {self.what}\n".encode(), 0)
         self._fd = fd
+        for folder in (self.path, *(self.path / name for name in self.scratch)):
+            remove_stale_temporaries(folder)
         return self
 
     def release(self) -> None:
@@ -192,6 +271,25 @@ class RunLock:
 
     def __exit__(self, *exc: object) -> None:
         self.release()
+
+
+def _open_lock_file(path: Path) -> int:
+    """``open(path, O_RDWR | O_CREAT)`` that follows no link and returns only a regular file of one link."""
+    remedy = "it is not a lock tcmdp made; remove it"
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC | os.O_NOFOLLOW | os.O_NONBLOCK, 0o666)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise OSError(errno.ELOOP, f"is a symbolic link; {remedy}", str(path)) from None
+        if exc.errno == errno.EISDIR:
+            raise OSError(errno.EISDIR, f"is a directory; {remedy}", str(path)) from None
+        raise
+    info = os.fstat(fd)
+    if not stat.S_ISREG(info.st_mode) or info.st_nlink != 1:
+        os.close(fd)
+        what = "not a regular file" if not stat.S_ISREG(info.st_mode) else f"a file with {info.st_nlink} hard links"
+        raise OSError(errno.EPERM, f"is {what}; {remedy}", str(path))
+    return fd
 
 
 # --- checksummed archives ----------------------------------------------------------------------------------

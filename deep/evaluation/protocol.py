@@ -3,17 +3,18 @@
 A protocol's result file ``eval/<name>.json`` records the ``settings`` it was computed under. A result already
 there with the same settings is returned as it is (never recomputed); otherwise the protocol computes its
 chunks (grid blocks, schedules), each saved to ``eval/<name>.partial.json`` as soon as it is done, so a killed
-evaluation resumes where it stopped; the result is written atomically and the partial file removed.
+evaluation resumes where it stopped; the result is written atomically and the partial file removed. A result or
+partial file that is not valid JSON (damaged after it was written) is named in a warning and computed again.
 """
 
 from __future__ import annotations
 
-import json
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from tcmdp.io import atomic_write_json
+from tcmdp.io import atomic_write_json, read_json
 
 PROTOCOLS = ("static", "fixed", "tc-worst")
 
@@ -35,10 +36,9 @@ class Partial:
     def __init__(self, path: Path, settings: dict[str, Any]) -> None:
         self.path, self.settings = path, settings
         self.done: dict[str, Any] = {}
-        if path.is_file():
-            saved = json.loads(path.read_text())
-            if saved.get("settings") == settings:
-                self.done = saved["done"]
+        saved = _readable(path, "its chunks are computed again")
+        if saved.get("settings") == settings and isinstance(saved.get("done"), dict):
+            self.done = saved["done"]
 
     def save(self, key: str, value: Any) -> None:
         """Record chunk ``key``'s result ``value`` (JSON) and rewrite the partial file atomically."""
@@ -65,11 +65,23 @@ def finished(path: Path, settings: dict[str, Any]) -> dict | None:
     dict or None
         The saved result, or ``None`` when there is none or it was computed under other settings.
     """
-    if path.is_file():
-        result = json.loads(path.read_text())
-        if result.get("settings") == settings:
-            return result
-    return None
+    result = _readable(path, "the protocol runs again")
+    return result if result.get("settings") == settings else None
+
+
+def _readable(path: Path, then: str) -> dict[str, Any]:
+    """The JSON object at ``path``; ``{}`` when there is none, or (after a warning naming it) a damaged one."""
+    if not path.is_file():
+        return {}
+    try:
+        saved = read_json(path, then)
+    except ValueError as exc:
+        print(f"warning: {exc}", file=sys.stderr)
+        return {}
+    if not isinstance(saved, dict):
+        print(f"warning: {path}: not a JSON object; {then}", file=sys.stderr)
+        return {}
+    return saved
 
 
 def run_protocol(

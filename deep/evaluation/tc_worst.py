@@ -6,7 +6,9 @@ plays ``x_t in [-1, 1]^d`` mapped to ``b_t`` in ``B(0, radius)`` (0.001 in the p
 ``-r_t``. Its training curve (the agent's episodic return, which should fall) is kept as the paper's
 sanity check. Then ``eval_episodes`` episodes with the adversary's deterministic policy give the score.
 A checkpoint (adversary, buffer, counters, RNG states) in ``eval/tc_worst_state.pt`` lets a killed run
-resume; the episode in flight restarts.
+resume; the episode in flight restarts. It is checksummed and read as tensors and plain values only, as the
+training checkpoints are (:func:`tcmdp.deep.train.checkpoint.read_sealed`): a damaged one is discarded with a
+warning (the adversary trains afresh), and one that holds other objects is refused, never unpickled.
 
 Why a second TD3 loop beside :meth:`tcmdp.deep.train.Trainer.run`: there the learner is the agent and nature
 is part of the env; here the learner is nature, the frozen agent acts inside each step (it builds the
@@ -18,6 +20,7 @@ and would change this protocol's numbers (its RNG draws and update schedule diff
 from __future__ import annotations
 
 import dataclasses
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,7 +33,8 @@ from tcmdp import Ball
 from tcmdp.deep.agents import METHODS, Agent, EnvInfo, ReplayBuffer, TD3Config
 from tcmdp.deep.envs import make_env
 from tcmdp.deep.evaluation.protocol import Partial, run_protocol
-from tcmdp.io import atomic_write
+from tcmdp.deep.train.checkpoint import read_sealed
+from tcmdp.io import CorruptFile, atomic_write_sealed
 
 
 @dataclass
@@ -150,10 +154,14 @@ class TCWorstCase:
             "rng": self.rng.bit_generator.state,
             "torch_rng": torch.get_rng_state(),
         }
-        atomic_write(self.state_path, lambda f: torch.save(state, f))
+        atomic_write_sealed(self.state_path, lambda f: torch.save(state, f))
 
     def _load(self) -> None:
-        state = torch.load(self.state_path, map_location=self.buffer.device, weights_only=False)
+        try:
+            state = read_sealed(self.state_path, self.buffer.device, remedy="remove it to train the adversary afresh")
+        except CorruptFile as exc:  # truncated, or from a tcmdp that wrote it unsealed: only progress is lost
+            print(f"warning: {exc}; the tc-worst adversary trains afresh", file=sys.stderr)
+            return
         if state.get("settings") != self.settings:
             return  # a checkpoint of another configuration: start afresh
         self.adversary.load_state_dict(state["adversary"])

@@ -3,7 +3,6 @@ schedules."""
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -15,6 +14,7 @@ from tcmdp.deep.report.runs import EvaluatedRun
 from tcmdp.deep.report.tables import ENV_ORDER, ordered_rows, raw_table
 from tcmdp.deep.train.metrics import training_curve
 from tcmdp.env_registry import param_space
+from tcmdp.io import read_json
 from tcmdp.plotting import pyplot as _plt
 from tcmdp.plotting import save_figure
 from tcmdp.schedules import FIXED_ADVERSARIES, make_schedule
@@ -173,7 +173,7 @@ def read_adversary_curve(run: EvaluatedRun) -> tuple[np.ndarray, np.ndarray] | N
     path = run.path / "eval" / "tc_worst.json"
     if not path.is_file():
         return None
-    curve = json.loads(path.read_text()).get("curve") or []
+    curve = read_json(path, f"run 'tcmdp evaluate {run.path} --protocol tc-worst' again").get("curve") or []
     if not curve:
         return None
     return np.array([c["step"] for c in curve], float), np.array([c["return"] for c in curve], float)

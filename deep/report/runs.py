@@ -24,7 +24,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from tcmdp.io import file_sha256
+from tcmdp.io import file_sha256, read_json
 from tcmdp.schedules import FIXED_ADVERSARIES
 
 # metric -> (file under eval/, keys into its JSON, caption)
@@ -100,7 +100,7 @@ def load_run(path: str | Path, warnings: list[str] | None = None) -> EvaluatedRu
     config_path = root / "config.json"
     if not config_path.is_file():
         raise ValueError(f"run directory {str(root)!r} has no config.json (is it a 'tcmdp train' output?)")
-    config = json.loads(config_path.read_text())
+    config = read_json(config_path, "restore it (the run's training config), or leave the run out of the report")
     radius = config.get("radius")
     run = EvaluatedRun(
         root, config["env"], config["method"], int(config["seed"]), None if radius is None else float(radius)
@@ -109,8 +109,13 @@ def load_run(path: str | Path, warnings: list[str] | None = None) -> EvaluatedRu
         file = root / "eval" / filename
         if not file.is_file():
             continue
-        result = json.loads(file.read_text())
-        agent = (result.get("settings") or {}).get("agent", "")
+        try:
+            result = read_json(file, f"run 'tcmdp evaluate {root}' again")
+        except ValueError as exc:
+            if warnings is not None:
+                warnings.append(f"{exc}; excluded")
+            continue
+        agent = (result.get("settings") or {}).get("agent", "") if isinstance(result, dict) else ""
         if not agent:
             reason = "records no evaluated agent (made before results carried one)"
         elif not agent_is_current(root, agent):

@@ -25,7 +25,7 @@ from typing import Any
 from tcmdp.deep.sweep import tasks
 from tcmdp.deep.sweep.spec import SweepRun, SweepSpec
 from tcmdp.env_registry import param_space
-from tcmdp.io import atomic_write_json
+from tcmdp.io import atomic_write_json, read_json
 
 STATE_FILE = "sweep.json"
 _LOCKS_EVAL = ("static", "fixed", "tc-worst")
@@ -151,7 +151,8 @@ class Sweep:
         path = self.out / STATE_FILE
         if not path.is_file():
             return
-        saved = json.loads(path.read_text()).get("tasks", {})
+        saved = read_json(path, "remove it: the sweep then reruns its tasks, reusing finished runs and results")
+        saved = saved.get("tasks", {})
         for task in self.tasks:
             old = saved.get(task.id)
             if old and old["state"] == "done" and old["fingerprint"] == task.fingerprint:

@@ -77,15 +77,17 @@ def train(out: str, task_id: str, run_key: str, config: dict[str, Any]) -> dict[
     cfg = TrainConfig(**config)
     run_dir = out_dir / "runs" / run_key
     # As 'tcmdp train' does: one writer per run directory (the kernel drops the lock of a killed worker).
-    with RunLock(run_dir, "tcmdp sweep train"):
+    with RunLock(run_dir, "tcmdp sweep train", scratch=("agents",)):
         return _train(out_dir, task_id, record, cfg, run_dir)
 
 
 def _train(out_dir: Path, task_id: str, record: dict[str, Any], cfg: Any, run_dir: Path) -> dict[str, Any]:
     """:func:`train`'s work, under the run directory's lock."""
-    from tcmdp.deep.train import TrainConfig, Trainer, prepare_run_dir
-    from tcmdp.deep.train.rundir import DONE, is_done, mark_done
+    from tcmdp.deep.train import TrainConfig, Trainer
+    from tcmdp.deep.train.rundir import DONE, is_done, mark_done, restart_unfinished
 
+    if is_done(run_dir, cfg):  # also when its checkpoints were removed to save disk
+        return {"steps": 0}
     saved = TrainConfig.from_json(run_dir / "config.json") if (run_dir / "config.json").is_file() else None
     resume = (run_dir / "checkpoint.pt").is_file()
     if saved is not None and resume:
@@ -94,11 +96,9 @@ def _train(out_dir: Path, task_id: str, record: dict[str, Any], cfg: Any, run_di
         if differ or cfg.steps < saved.steps:
             what = differ or [f"steps {cfg.steps} < {saved.steps}"]
             raise ValueError(f"{run_dir} holds a run of another config ({what}); move it away or use another --out")
-        if is_done(run_dir, cfg):
-            return {"steps": 0}
+    if not resume:  # a run killed before its first checkpoint starts over; one with results is refused
+        restart_unfinished(run_dir, cfg)
     (run_dir / DONE).unlink(missing_ok=True)
-    if not resume:  # a run killed before its first checkpoint starts over
-        prepare_run_dir(run_dir, cfg, overwrite=True)
     trainer = Trainer(cfg, run_dir, resume=resume, progress=False)
     first = trainer.step
 

@@ -9,12 +9,19 @@ Every one of these files carries its SHA-256 (:func:`tcmdp.io.atomic_write_seale
 truncated, emptied or overwritten file is refused naming the file, never loaded as NaN weights. Writing a
 checkpoint first keeps the one it replaces as ``checkpoint.prev.pt`` (a hard link, no copy), so when
 ``checkpoint.pt`` turns out corrupt a resume falls back to the previous one with a warning.
+
+Loading never runs code from a file: every file is read with ``torch.load(weights_only=True)``, which unpickles
+tensors and plain values (dicts, lists, numbers, strings) only. What tcmdp writes is made of nothing else (RNG
+states as tensors and plain ints); a file that needs more is refused (:class:`UnsafeFile`), whatever its checksum,
+which proves the file whole, not who wrote it. Each checkpoint also records its run's ``run_id``: a checkpoint
+of another run (a leftover in a reused directory) is never resumed.
 """
 
 from __future__ import annotations
 
 import io
 import os
+import pickle
 import re
 import sys
 from pathlib import Path
@@ -31,6 +38,10 @@ CHECKPOINT = "checkpoint.pt"
 PREVIOUS = "checkpoint.prev.pt"
 AGENTS = "agents"
 _AGENT_FILE = re.compile(r"agent-(\d{9})\.pt")
+
+
+class UnsafeFile(ValueError):
+    """A file holds objects beyond tensors and plain values: loading it could run code, so it is not loaded."""
 
 
 def agent_path(run_dir: str | os.PathLike, step: int) -> Path:
@@ -96,19 +107,54 @@ def write_checkpoint(run_dir: Path, state: dict[str, Any], keep_previous: bool =
     return latest
 
 
-def read_sealed(path: Path, device: torch.device | str, data: bytes | None = None) -> Any:
-    """Verify the checksum of ``path`` (or of ``data``, its bytes already read) and load it; ``CorruptFile``
-    naming the file if either fails."""
+def read_sealed(
+    path: Path, device: torch.device | str, data: bytes | None = None, remedy: str = "train the run again"
+) -> Any:
+    """Verify the checksum of ``path`` (or of ``data``, its bytes already read) and load its tensors and plain values.
+
+    Parameters
+    ----------
+    path
+        A file written by :func:`tcmdp.io.atomic_write_sealed` with ``torch.save``.
+    device
+        Where its tensors go.
+    data
+        Its bytes, already read (default: read ``path``).
+    remedy
+        What to do about a file that needs more than tensors and plain values, for the error.
+
+    Raises
+    ------
+    CorruptFile
+        Naming the file, when its checksum or torch's reading fails.
+    UnsafeFile
+        Naming the file, when it holds other objects (never unpickled: that could run code from the file).
+    """
     data = path.read_bytes() if data is None else data
     verify_sealed(data, path)
     try:
-        return torch.load(io.BytesIO(data), map_location=device, weights_only=False)
+        return torch.load(io.BytesIO(data), map_location=device, weights_only=True)
+    except pickle.UnpicklingError as exc:  # weights_only refused an object: it would need code to rebuild
+        raise UnsafeFile(
+            f"{path}: holds objects beyond tensors and plain values, which tcmdp does not load (unpickling them"
+            f" could run code from the file); if an older tcmdp wrote it, {remedy} ({exc})"
+        ) from None
     except Exception as exc:  # a checksummed file that torch cannot read: written by something else
         raise CorruptFile(f"{path}: checksum matches but torch cannot load it ({exc})") from exc
 
 
-def read_checkpoint(run_dir: Path, device: torch.device | str) -> tuple[dict[str, Any], bool]:
-    """The newest verified state :func:`write_checkpoint` wrote, its tensors on ``device``.
+def read_checkpoint(run_dir: Path, device: torch.device | str, run_id: str | None) -> tuple[dict[str, Any], bool]:
+    """The newest verified state :func:`write_checkpoint` wrote for the run ``run_id``, its tensors on ``device``.
+
+    Parameters
+    ----------
+    run_dir
+        The run directory.
+    device
+        Where the tensors go.
+    run_id
+        The run's id (``config.json``'s ``run_id``; ``None`` for a run from before runs had one): a checkpoint of
+        another run is refused, never resumed.
 
     Returns
     -------
@@ -121,7 +167,8 @@ def read_checkpoint(run_dir: Path, device: torch.device | str) -> tuple[dict[str
     Raises
     ------
     ValueError
-        When there is no checkpoint, or no file of the two verifies (each reason named).
+        When there is no checkpoint, or no file of the two verifies and belongs to the run (each reason named);
+        :class:`UnsafeFile` when one holds more than tensors and plain values.
     """
     run_dir = Path(run_dir)
     latest, previous = run_dir / CHECKPOINT, run_dir / PREVIOUS
@@ -136,6 +183,9 @@ def read_checkpoint(run_dir: Path, device: torch.device | str) -> tuple[dict[str
             state = read_sealed(path, device)
         except CorruptFile as exc:
             reasons.append(str(exc))
+            continue
+        if state.get("run_id") != run_id:
+            reasons.append(f"{path}: a checkpoint of another run (run_id {state.get('run_id')}, this run {run_id})")
             continue
         if path is previous:
             print(f"warning: {reasons[0]}; resuming from {path} (step {state['step']})", file=sys.stderr)
@@ -194,7 +244,7 @@ def load_agent_file(run_dir: str | os.PathLike, path: Path, device: str = "cpu")
     cfg = TrainConfig.from_json(run_dir / "config.json", device=device)
     spec, ball = cfg.spec, cfg.ball()
     data = Path(path).read_bytes()
-    state = read_sealed(Path(path), device, data)
+    state = read_sealed(Path(path), device, data, remedy=f"train {run_dir} again")
     env = cfg.make_env(own_time_limit=False)
     agent = make_agent(
         spec, EnvInfo.from_env(env, ball), cfg.td3, torch.device(device), np.random.default_rng(cfg.seed)

@@ -14,7 +14,7 @@ from tcmdp.ball import UNITS
 from tcmdp.deep.agents import TD3Config
 from tcmdp.deep.envs import ENV_NAMES
 from tcmdp.deep.methods import METHODS, TC_BASES, VARIANT_NAMES, resolve_method
-from tcmdp.deep.train.checkpoint import CHECKPOINT
+from tcmdp.deep.train.checkpoint import AGENTS
 from tcmdp.deep.train.config import TrainConfig
 from tcmdp.deep.train.loop import NonFiniteLoss, Trainer
 from tcmdp.deep.train.metrics import METRIC_FORMATS
@@ -33,6 +33,9 @@ class TrainCommand:
     """Run directory (default runs/train/ENV/METHOD/seed-S)."""
     resume: Path | None = None
     """Continue the run in this directory from its checkpoint."""
+    overwrite: bool = False
+    """Replace the run in --out: delete its config, metrics, checkpoints, agent files, TensorBoard events and
+    evaluation results first (other files stay). Without it a --out that holds anything is refused."""
     threads: int = 1
     """Torch CPU threads. One, because more threads stall when other processes share the cores (docs/training.md)."""
     progress: bool = True
@@ -127,21 +130,18 @@ def main(args: argparse.Namespace) -> int:
         cfg = config_from_args(args)
         out = args.out or Path("runs/train") / cfg.env / cfg.method / f"seed-{cfg.seed}"
     command = TrainCommand(**given_options(TrainCommand, args))
+    if command.overwrite and args.resume is not None:
+        raise ValueError("--overwrite replaces a run and --resume continues it: give one of them")
     if command.threads < 1:
         raise ValueError(f"--threads must be >= 1, got {command.threads}")
     torch.set_num_threads(command.threads)
     print(json.dumps(asdict(cfg), indent=2))
     # One writer per run directory: a second 'tcmdp train' on it stops here, before it deletes or appends anything
-    # (and the checkpoint test below cannot race with another process writing one).
-    with RunLock(out, "tcmdp train"):
+    # (and the emptiness test of prepare_run_dir cannot race with another process writing there).
+    with RunLock(out, "tcmdp train", scratch=(AGENTS,)):
         if args.resume is None:
-            if (out / CHECKPOINT).exists():
-                raise ValueError(
-                    f"--out {out} already holds a run; continue it with --resume {out} or pick another --out"
-                )
             cfg.check_learns()
-            # Without a checkpoint, a run there was killed before its first one: nothing in it is worth keeping.
-            prepare_run_dir(out, cfg, overwrite=True)
+            prepare_run_dir(out, cfg, overwrite=command.overwrite)
         trainer = Trainer(cfg, out, resume=args.resume is not None, progress=command.progress)
         try:
             status = trainer.run()

@@ -14,6 +14,10 @@ from tcmdp import Ball
 from tcmdp.deep.agents import METHODS, Method, TD3Config, resolve_method
 from tcmdp.deep.envs import ENV_NAMES, make_env
 from tcmdp.deep.train.metrics import METRIC_FORMATS
+from tcmdp.io import read_json
+
+# config.json's key beside the config's fields: the id of the run, which every checkpoint of the run records too.
+RUN_ID = "run_id"
 
 
 @dataclass
@@ -131,7 +135,8 @@ class TrainConfig:
         Parameters
         ----------
         path
-            A ``config.json`` written by a run.
+            A ``config.json`` written by a run (its ``run_id`` is not a field: :func:`~tcmdp.deep.train.rundir.run_id`
+            reads it).
         **override
             Fields to replace (e.g. ``device`` to load a GPU run on a CPU machine).
 
@@ -139,6 +144,9 @@ class TrainConfig:
         -------
         TrainConfig
         """
-        saved = json.loads(Path(path).read_text())
+        saved = read_json(path, "restore it, or train a new run in another directory")
+        if not isinstance(saved, dict):
+            raise ValueError(f"{path}: not a run's config (a JSON object), got {type(saved).__name__}")
+        saved.pop(RUN_ID, None)
         saved.setdefault("radius_units", "normalized")  # runs from before the field were trained so
         return cls(**{**saved, **override})

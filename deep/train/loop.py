@@ -2,7 +2,7 @@
 
 A run directory holds (docs/design.md#runs):
 
-- ``config.json``: the :class:`~tcmdp.deep.train.TrainConfig`, written first by
+- ``config.json``: the :class:`~tcmdp.deep.train.TrainConfig` and the run's ``run_id``, written first by
   :func:`~tcmdp.deep.train.prepare_run_dir`;
 - ``metrics.csv`` or ``metrics.jsonl``: one row every ``log_every`` steps (episodic return, losses, SPS,
   psi and adversary statistics, method statistics), and ``tb/`` with the same scalars for TensorBoard;
@@ -16,14 +16,14 @@ the checkpoint is not restored; its transitions are in the buffer). A checkpoint
 (Pendulum-v1's fixed 200-step episodes with ``checkpoint_every`` a multiple of 200, ``log_every`` dividing it)
 resumes into exactly the uninterrupted run: every episode's reset seed comes from the run's RNG. A NaN or
 infinite loss or action stops the run with an error before the next checkpoint is written, so the checkpoint it
-names is the last good one (its checksum verified). The checkpoint records the run's config: a resume whose
-config disagrees with it (a hand-edited ``config.json``) is refused, ``steps`` aside (it may extend the run).
+names is the last good one (its checksum verified). The checkpoint records the run's config and its ``run_id``
+(from ``config.json``): a resume whose config disagrees with it (a hand-edited ``config.json``) is refused,
+``steps`` aside (it may extend the run), and a checkpoint of another run is never resumed.
 The same seed gives the same run on the CPU (torch, numpy and env seeds all derive from ``seed``).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import os
 import signal
@@ -38,8 +38,7 @@ from tcmdp.deep.agents import Agent, EnvInfo, ReplayBuffer, make_agent
 from tcmdp.deep.train.checkpoint import last_good_checkpoint, read_checkpoint, write_checkpoint
 from tcmdp.deep.train.config import TrainConfig
 from tcmdp.deep.train.metrics import MetricsWindow, append_row, metrics_path, truncate_rows
-from tcmdp.deep.train.rundir import check_fresh
-from tcmdp.io import atomic_write_json
+from tcmdp.deep.train.rundir import check_fresh, run_id, write_config
 
 
 class NonFiniteLoss(RuntimeError):
@@ -70,6 +69,7 @@ class Trainer:
         self.cfg, self.out, self.progress, self.resumed = cfg, Path(out), progress, resume
         if not resume:
             check_fresh(self.out, cfg)
+        self.run_id = run_id(self.out)
         spec = cfg.spec
         torch.manual_seed(cfg.seed)
         self.rng = np.random.default_rng(cfg.seed)
@@ -182,7 +182,7 @@ class Trainer:
         from torch.utils.tensorboard import SummaryWriter
 
         if self.resumed:
-            atomic_write_json(self.out / "config.json", dataclasses.asdict(self.cfg))
+            write_config(self.out, self.cfg, self.run_id)
             truncate_rows(self.metrics_path, self.step)
         # Events after the checkpoint are dropped; those of its own step (its metrics row, an episode ending there)
         # were written before it and stay.
@@ -234,6 +234,7 @@ class Trainer:
         self._losses()
         state = {
             "config": self.cfg.to_json(),
+            "run_id": self.run_id,
             "step": self.step,
             "updates": self.updates,
             "episodes": self.episodes,
@@ -248,7 +249,7 @@ class Trainer:
         return path
 
     def _load_checkpoint(self) -> None:
-        state, self._latest_good = read_checkpoint(self.out, self.device)
+        state, self._latest_good = read_checkpoint(self.out, self.device, self.run_id)
         check_same_config(self.cfg, state.get("config"), self.out)
         self.step, self.updates, self.episodes = state["step"], state["updates"], state["episodes"]
         self.agent.load_state_dict(state["agent"])

@@ -45,7 +45,7 @@ def test_stopped_and_resumed_run_matches_uninterrupted(tmp_path):
 
     cut = Trainer(cfg, prepare_run_dir(tmp_path / "cut", cfg), progress=False)
     assert cut.run(callback=stop_at_250) == "interrupted"
-    assert torch.load(tmp_path / "cut" / "checkpoint.pt", weights_only=False)["step"] == 250
+    assert torch.load(tmp_path / "cut" / "checkpoint.pt", weights_only=True)["step"] == 250
     resumed = Trainer(cfg, tmp_path / "cut", resume=True, progress=False)
     assert resumed.step == 250 and resumed.buffer.size == 250
     assert resumed.run() == "done"
@@ -103,13 +103,13 @@ def test_sigint_saves_a_checkpoint_and_resume_finishes(tmp_path):
     output, _ = proc.communicate(timeout=60)
     assert proc.returncode == 130, output
     assert "checkpoint saved; continue with: tcmdp train --resume" in output
-    step = torch.load(out / "checkpoint.pt", weights_only=False)["step"]
+    step = torch.load(out / "checkpoint.pt", weights_only=True)["step"]
     assert 200 <= step < 3000
     with pytest.raises(SystemExit) as exc:  # a resume that contradicts the saved config is refused
         cli_main(["train", "--resume", str(out), "--method", "DR"])
     assert exc.value.code == 2
     assert cli_main(["train", "--resume", str(out), "--no-progress", "--threads", "1"]) == 0
-    state = torch.load(out / "checkpoint.pt", weights_only=False)
+    state = torch.load(out / "checkpoint.pt", weights_only=True)
     assert state["step"] == 3000 and state["buffer"]["size"] == 3000 and state["updates"] == 200
 
 
@@ -122,8 +122,12 @@ def test_resume_mismatch_message(tmp_path, capsys):
         cli_main(["train", "--resume", str(tmp_path / "nowhere")])
     assert "has no config.json" in capsys.readouterr().err
     with pytest.raises(SystemExit):
-        cli_main(["train", "--out", str(tmp_path), "--env", "Pendulum-v1", "--steps", "10"])
-    assert "already holds a run; continue it with --resume" in capsys.readouterr().err
+        cli_main(
+            ["train", "--out", str(tmp_path), "--env", "Pendulum-v1", "--steps", "300", "--learning-starts", "100"]
+        )
+    err = capsys.readouterr().err
+    assert "is not empty (holds agents, checkpoint.pt, config.json, metrics.csv, tb): continue its run" in err
+    assert "with --resume (resume=True), replace it with --overwrite" in err
 
 
 @pytest.mark.parametrize(
@@ -167,7 +171,7 @@ def test_nan_loss_stops_and_keeps_the_last_good_checkpoint(tmp_path):
     stop = r"non-finite action at step 25\d: .*last good checkpoint is .*checkpoint\.pt"
     with pytest.raises(NonFiniteLoss, match=stop):
         trainer.run(callback=poison)
-    assert torch.load(tmp_path / "checkpoint.pt", weights_only=False)["step"] == 200
+    assert torch.load(tmp_path / "checkpoint.pt", weights_only=True)["step"] == 200
     assert sorted(os.listdir(tmp_path / "agents")) == ["agent-000000100.pt", "agent-000000200.pt"]
 
 
@@ -186,7 +190,7 @@ def test_a_fresh_run_needs_a_prepared_directory_and_the_trainer_writes_nothing_o
         Trainer(cfg, run.out, progress=False)
     Trainer(cfg, run.out, resume=True, progress=False)  # reads the checkpoint, writes nothing
     assert _tree(run.out) == before
-    with pytest.raises(ValueError, match="is not empty .*pass overwrite=True"):
+    with pytest.raises(ValueError, match=r"is not empty .*--resume \(resume=True\), replace it with --overwrite"):
         prepare_run_dir(run.out, cfg)
     assert _tree(run.out) == before
     (run.out / "notes.txt").write_text("mine")

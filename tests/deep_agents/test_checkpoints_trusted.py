@@ -45,10 +45,12 @@ def copy(run, tmp_path):
 def test_every_checkpoint_and_agent_file_carries_a_checksum_and_the_previous_one_is_kept(run):
     for name in ("checkpoint.pt", "checkpoint.prev.pt", "agents/agent-000000100.pt", "agents/agent-000000200.pt"):
         verify_sealed(run / name)
-    assert torch.load(run / "checkpoint.pt", weights_only=False)["step"] == 200
-    assert torch.load(run / "checkpoint.prev.pt", weights_only=False)["step"] == 100
+    assert torch.load(run / "checkpoint.pt", weights_only=True)["step"] == 200
+    assert torch.load(run / "checkpoint.prev.pt", weights_only=True)["step"] == 100
     config = json.loads((run / "config.json").read_text())
-    assert torch.load(run / "checkpoint.pt", weights_only=False)["config"] == config
+    run_id = config.pop("run_id")
+    state = torch.load(run / "checkpoint.pt", weights_only=True)
+    assert state["config"] == config and state["run_id"] == run_id and len(run_id) == 32
 
 
 @pytest.mark.parametrize(
@@ -71,9 +73,9 @@ def test_a_corrupt_latest_checkpoint_falls_back_to_the_previous_with_a_warning(r
     assert trainer.step == 100
     assert trainer.run() == "done"
     # The corrupt file was replaced, and never became the previous checkpoint.
-    assert torch.load(out / "checkpoint.pt", weights_only=False)["step"] == 300
+    assert torch.load(out / "checkpoint.pt", weights_only=True)["step"] == 300
     verify_sealed(out / "checkpoint.prev.pt")
-    assert torch.load(out / "checkpoint.prev.pt", weights_only=False)["step"] == 200
+    assert torch.load(out / "checkpoint.prev.pt", weights_only=True)["step"] == 200
 
 
 def test_no_loadable_checkpoint_is_one_clean_error(run, tmp_path, capsys):
@@ -114,7 +116,7 @@ def test_the_nan_stop_never_names_a_corrupt_checkpoint(run, tmp_path):
 
     with pytest.raises(NonFiniteLoss, match=rf"last good checkpoint is {out / 'checkpoint.prev.pt'}$"):
         trainer.run(callback=poison)
-    assert torch.load(out / "checkpoint.prev.pt", weights_only=False)["step"] == 100  # nothing written since
+    assert torch.load(out / "checkpoint.prev.pt", weights_only=True)["step"] == 100  # nothing written since
 
 
 def test_a_hand_edited_config_is_refused_on_resume(run, tmp_path, capsys):
@@ -160,7 +162,7 @@ def test_a_full_disk_during_training_leaves_the_last_checkpoint_loadable(tmp_pat
     assert proc.returncode == 1, proc.stderr
     assert proc.stdout.strip() == f"{out / 'agents' / 'agent-000000200.pt'}: File too large"
     verify_sealed(out / "checkpoint.pt")
-    assert torch.load(out / "checkpoint.pt", weights_only=False)["step"] == 100
+    assert torch.load(out / "checkpoint.pt", weights_only=True)["step"] == 100
     assert sorted(p.name for p in out.iterdir() if p.name.endswith(".tmp")) == []
     trainer = Trainer(tiny_config(steps=300, checkpoint_every=100, log_every=50), out, resume=True, progress=False)
     assert trainer.step == 100 and trainer.run() == "done"
