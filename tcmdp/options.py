@@ -72,8 +72,9 @@ def option_name(name: str) -> str:
     return "--" + name.replace("_", "-")
 
 
-def _scalar_type(annotation: Any, where: str) -> type:
-    """``int``, ``float``, ``str``, ``Path`` or ``bool`` of an annotation, ``X | None`` read as ``X``."""
+def scalar_type(annotation: Any, where: str) -> type:
+    """``int``, ``float``, ``str``, ``Path`` or ``bool`` of an annotation, ``X | None`` read as ``X``; ``TypeError``
+    (naming ``where``) for any other annotation."""
     if typing.get_origin(annotation) in (typing.Union, types.UnionType):
         inner = [a for a in typing.get_args(annotation) if a is not type(None)]
         if len(inner) == 1:
@@ -137,7 +138,7 @@ def add_options(
         f = fields[name]
         if name in exclude or dataclasses.is_dataclass(hints[name]):
             continue
-        kind = _scalar_type(hints[name], f"{cls.__name__}.{name}")
+        kind = scalar_type(hints[name], f"{cls.__name__}.{name}")
         kwargs: dict[str, Any] = {"dest": name, "help": plain(docs.get(name, ""))}
         if kind is bool:  # a switch: --name turns a False default on; a True one gets --name/--no-name
             action = argparse.BooleanOptionalAction if f.default else "store_true"

@@ -29,7 +29,10 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import math
 import sys
+import typing
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -45,9 +48,100 @@ from tcmdp.deep.evaluation.protocol import PROTOCOLS
 from tcmdp.deep.methods import resolve_method
 from tcmdp.deep.train import TrainConfig
 from tcmdp.env_registry import ENV_NAMES
+from tcmdp.options import scalar_type
 
-TRAIN_FIELDS = tuple(f.name for f in dataclasses.fields(TrainConfig) if f.name not in ("env", "method", "seed", "td3"))
+# Fields of TrainConfig a spec does not set as such: its grid's axes, and the sweep's --device option.
+SET_ELSEWHERE = {"env": "envs", "method": "methods", "seed": "seeds", "device": "the --device option of tcmdp sweep"}
+TRAIN_FIELDS = tuple(f.name for f in dataclasses.fields(TrainConfig) if f.name not in (*SET_ELSEWHERE, "td3"))
 TD3_FIELDS = tuple(f.name for f in dataclasses.fields(TD3Config))
+_HINTS = {"train": typing.get_type_hints(TrainConfig), "td3": typing.get_type_hints(TD3Config)}
+
+
+class SpecError(ValueError):
+    """Every problem found in a spec, one line each (``problems``), raised before anything runs."""
+
+    def __init__(self, problems: list[str]) -> None:
+        self.problems = list(problems)
+        head = [] if len(self.problems) == 1 else [f"{len(self.problems)} problems in the spec, one a line:"]
+        super().__init__("\n".join(head + self.problems))
+
+
+def path_part_problem(part: str) -> str | None:
+    """Why ``part`` cannot be one component of a path under ``--out`` (``None`` if it can): it must be a plain
+    name, so that every file a sweep writes stays inside its directory.
+
+    Parameters
+    ----------
+    part
+        A run directory's component (``radius=0.1``) or a report's folder name.
+
+    Returns
+    -------
+    str or None
+        ``"is empty"``, ``"holds a NUL byte"``, ``"holds a path separator"``, ``"is '.' or '..'"`` or
+        ``"is longer than 255 bytes"``; ``None`` for a plain name.
+    """
+    if not part:
+        return "is empty"
+    if "\0" in part:
+        return "holds a NUL byte"
+    if "/" in part or "\\" in part:
+        return "holds a path separator"
+    if part in (".", ".."):
+        return "is '.' or '..'"
+    if len(part.encode("utf-8", "surrogateescape")) > 255:
+        return "is longer than 255 bytes"
+    return None
+
+
+def _fits(value: Any, kind: type) -> bool:
+    if isinstance(value, bool):
+        return kind is bool
+    if kind is float:
+        return isinstance(value, int | float)
+    return isinstance(value, kind)
+
+
+def value_problems(where: str, key: str, value: Any, hint: Any, sweepable: bool = True) -> list[str]:
+    """The problems of a spec's ``key = value`` for a field annotated ``hint``: its type (an ``int`` field takes
+    no ``bool`` or ``str``; a ``float`` field takes an ``int``), a finite float, and, for a swept field (a list),
+    a non-empty list of distinct values each of which can name a run directory (``key=value``).
+
+    Parameters
+    ----------
+    where
+        What the problems start with (``"grid 'main'"``).
+    key
+        The field, as the problems name it (``td3.learning_starts``).
+    value
+        The spec's value: one, or a list of them when ``sweepable``.
+    hint
+        The field's annotation.
+    sweepable
+        Whether a list sweeps the field (the ``[eval]`` sizes are not swept).
+
+    Returns
+    -------
+    list of str
+        One line per problem, each naming ``where``, the field and the value; empty for a good value.
+    """
+    swept = sweepable and isinstance(value, list | tuple)
+    if swept and not value:
+        return [f"{where}: {key} is an empty list"]
+    kind = scalar_type(hint, key)
+    problems = []
+    for v in value if swept else [value]:
+        if not _fits(v, kind):
+            problems.append(f"{where}: {key} = {v!r}: must be {kind.__name__}, got {type(v).__name__}")
+        elif isinstance(v, float) and not math.isfinite(v):
+            problems.append(f"{where}: {key} = {v!r}: must be finite")
+        elif swept and (why := path_part_problem(f"{key.rpartition('.')[2]}={v}")) is not None:
+            problems.append(f"{where}: {key} = {v!r} cannot name a run directory: '{key.rpartition('.')[2]}={v}' {why}")
+    if swept and not problems:
+        repeated = [v for i, v in enumerate(value) if v in list(value)[:i]]
+        if repeated:
+            problems.append(f"{where}: {key} lists {repeated[0]!r} more than once")
+    return problems
 
 
 def eval_defaults() -> dict[str, Any]:
@@ -58,7 +152,11 @@ def eval_defaults() -> dict[str, Any]:
 
 @dataclass(frozen=True)
 class Grid:
-    """envs x methods x seeds x every list-valued field of ``train`` (TrainConfig) and ``td3`` (TD3Config)."""
+    """envs x methods x seeds x every list-valued field of ``train`` (TrainConfig) and ``td3`` (TD3Config).
+
+    Construction checks every field (its name, type and range, and that every run of the grid is a valid
+    :class:`~tcmdp.deep.train.TrainConfig` that learns) and raises :class:`SpecError` listing every problem.
+    """
 
     name: str
     envs: tuple[str, ...]
@@ -68,24 +166,56 @@ class Grid:
     td3: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        problems = self._problems()
+        if problems:
+            raise SpecError(problems)
+
+    def _problems(self) -> list[str]:
+        where = f"grid {self.name!r}"
+        problems = []
+        if not isinstance(self.name, str):
+            problems.append(f"{where}: its name must be a string, got {type(self.name).__name__}")
+        elif (why := path_part_problem(f"report-{self.name}")) is not None:
+            problems.append(f"{where}: its name cannot name a report folder: 'report-{self.name}' {why}")
         if not self.envs or not self.methods:
-            raise ValueError(f"grid {self.name!r}: envs and methods must not be empty")
+            problems.append(f"{where}: envs and methods must not be empty")
         unknown = [v for v in self.envs if v not in ENV_NAMES]
         if unknown:
-            raise ValueError(f"grid {self.name!r}: envs {unknown} not known; choose from {list(ENV_NAMES)}")
-        try:  # the registry's spelling of each method, whatever the letter case
-            object.__setattr__(self, "methods", tuple(resolve_method(m).name for m in self.methods))
-        except ValueError as exc:
-            raise ValueError(f"grid {self.name!r}: methods: {exc}") from exc
+            problems.append(f"{where}: envs {unknown} not known; choose from {list(ENV_NAMES)}")
+        methods = []
+        for m in self.methods:
+            try:  # the registry's spelling of each method, whatever the letter case
+                if not isinstance(m, str):
+                    raise ValueError(f"a method is a name, got {m!r}")
+                methods.append(resolve_method(m).name)
+            except ValueError as exc:
+                problems.append(f"{where}: methods: {exc}")
+        if len(methods) == len(self.methods):
+            object.__setattr__(self, "methods", tuple(methods))
         if not self.seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in self.seeds):
-            raise ValueError(f"grid {self.name!r}: seeds must be non-negative integers, got {list(self.seeds)!r}")
-        for what, values, known in (("train", self.train, TRAIN_FIELDS), ("td3", self.td3, TD3_FIELDS)):
-            unknown = sorted(set(values) - set(known))
+            problems.append(f"{where}: seeds must be non-negative integers, got {list(self.seeds)!r}")
+        for section, values, known in (("train", self.train, TRAIN_FIELDS), ("td3", self.td3, TD3_FIELDS)):
+            elsewhere = sorted(set(values) & set(SET_ELSEWHERE)) if section == "train" else []
+            for key in elsewhere:
+                problems.append(f"{where}: {key} is not set here but by {SET_ELSEWHERE[key]}")
+            unknown = sorted(set(values) - set(known) - set(elsewhere))
             if unknown:
-                raise ValueError(f"grid {self.name!r}: {unknown} are not {what} fields; known: {list(known)}")
-            for key, value in values.items():
-                if isinstance(value, list | tuple) and not value:
-                    raise ValueError(f"grid {self.name!r}: {key} is an empty list")
+                problems.append(f"{where}: {unknown} are not {section} fields; known: {list(known)}")
+            for key in [k for k in values if k in known]:
+                name = key if section == "train" else f"td3.{key}"
+                typed = value_problems(where, name, values[key], _HINTS[section][key])
+                problems += typed or _range_problems(where, section, key, values[key])
+        if problems:
+            return problems
+        # Every combination of the swept values, as the trainer will build it (the seed aside: checked above).
+        for config, _ in self.configs(seeds=self.seeds[:1]):
+            try:
+                TrainConfig(**config).check_learns()
+            except ValueError as exc:
+                line = f"{where}: {exc}"
+                if line not in problems:
+                    problems.append(line)
+        return problems
 
     def swept(self) -> list[tuple[str, str, list]]:
         """``(section, field, values)`` of each field given as a list, in order."""
@@ -95,6 +225,38 @@ class Grid:
             for key, value in getattr(self, section).items()
             if isinstance(value, list | tuple)
         ]
+
+    def configs(self, seeds: tuple[int, ...] | None = None) -> Iterator[tuple[dict[str, Any], tuple]]:
+        """Each run's ``TrainConfig`` keyword arguments and its swept fields' ``(field, value)``, in the order
+        envs x methods x swept values x ``seeds`` (default: the grid's)."""
+        swept = self.swept()
+        fixed_train = {k: v for k, v in self.train.items() if not isinstance(v, list | tuple)}
+        fixed_td3 = {k: v for k, v in self.td3.items() if not isinstance(v, list | tuple)}
+        for env, method, combo, seed in itertools.product(
+            self.envs,
+            self.methods,
+            itertools.product(*(v for _, _, v in swept)),
+            self.seeds if seeds is None else seeds,
+        ):
+            train, td3 = dict(fixed_train), dict(fixed_td3)
+            for (section, key, _), value in zip(swept, combo):
+                (train if section == "train" else td3)[key] = value
+            yield (
+                {"env": env, "method": method, "seed": seed, **train, "td3": td3},
+                tuple((key, value) for (_, key, _), value in zip(swept, combo)),
+            )
+
+
+def _range_problems(where: str, section: str, key: str, value: Any) -> list[str]:
+    """What :class:`TrainConfig` (or :class:`TD3Config`) says of each value of a field set alone over the
+    defaults: the problems of one field, whatever the others hold (their combinations are checked after)."""
+    problems = []
+    for v in value if isinstance(value, list | tuple) else [value]:
+        try:
+            TrainConfig(**{key: v}) if section == "train" else TD3Config(**{key: v})
+        except ValueError as exc:
+            problems.append(f"{where}: {exc}")
+    return problems
 
 
 @dataclass(frozen=True)
@@ -107,14 +269,49 @@ class SweepRun:
     grid: str
     labels: tuple[tuple[str, Any], ...]  # the swept fields' values (they split the grid's report)
 
+    def __post_init__(self) -> None:
+        for part in self.key.split("/"):
+            if (why := path_part_problem(part)) is not None:
+                raise ValueError(f"run key {self.key!r}: its part {part!r} {why}: every run stays inside --out/runs")
+
     @property
     def steps(self) -> int:
         return int(self.config.get("steps", TrainConfig.steps))
 
 
+def eval_problems(evaluation: Any, protocols: Any) -> list[str]:
+    """The problems of a spec's ``[eval]`` table and its ``protocols``: unknown names, types, and the ranges
+    :class:`~tcmdp.deep.evaluation.api.ProtocolSizes` checks. One line each, empty when all is well."""
+    if not isinstance(evaluation, dict):
+        return [f"eval must be a table ([eval]), got {evaluation!r}"]
+    problems = []
+    known = eval_defaults()
+    unknown = sorted(set(evaluation) - set(known))
+    if unknown:
+        problems.append(f"eval: {unknown} are not options of 'tcmdp evaluate'; known: {sorted(known)}")
+    hints = typing.get_type_hints(ProtocolSizes)
+    for key in [k for k in evaluation if k in known]:
+        problems += value_problems("eval", key, evaluation[key], hints[key], sweepable=False)
+    bad = [p for p in protocols if p not in PROTOCOLS] if isinstance(protocols, list | tuple) else [protocols]
+    if bad:
+        problems.append(f"eval.protocols must be a list of {list(PROTOCOLS)} (or []), got {bad}")
+    for key in [k for k in evaluation if k in known] if not problems else []:
+        try:  # each size alone over the defaults, so that every bad one is named
+            ProtocolSizes(**{key: evaluation[key]})
+        except ValueError as exc:
+            problems.append(f"eval: {exc}")
+    if not problems:
+        try:  # then together (a radius in its units)
+            ProtocolSizes(**evaluation)
+        except ValueError as exc:
+            problems.append(f"eval: {exc}")
+    return problems
+
+
 @dataclass(frozen=True)
 class SweepSpec:
-    """A sweep: its grids, and the evaluation options every run is evaluated with."""
+    """A sweep: its grids, and the evaluation options every run is evaluated with (checked on construction:
+    :class:`SpecError` lists every problem)."""
 
     name: str
     grids: tuple[Grid, ...]
@@ -122,14 +319,11 @@ class SweepSpec:
     protocols: tuple[str, ...] = PROTOCOLS
 
     def __post_init__(self) -> None:
-        unknown = sorted(set(self.eval) - set(eval_defaults()))
-        if unknown:
-            raise ValueError(f"eval: {unknown} are not options of 'tcmdp evaluate'; known: {sorted(eval_defaults())}")
-        bad = [p for p in self.protocols if p not in PROTOCOLS]
-        if bad:
-            raise ValueError(f"eval.protocols must be a list of {list(PROTOCOLS)} (or []), got {bad}")
+        problems = eval_problems(self.eval, self.protocols)
         if len({g.name for g in self.grids}) != len(self.grids):
-            raise ValueError(f"grid names must differ, got {[g.name for g in self.grids]}")
+            problems.append(f"grid names must differ, got {[g.name for g in self.grids]}")
+        if problems:
+            raise SpecError(problems)
 
     def evaluation(self) -> dict[str, Any]:
         """Every evaluation size, the spec's values over :class:`~tcmdp.deep.evaluation.api.ProtocolSizes`' defaults."""
@@ -140,23 +334,14 @@ class SweepSpec:
         seen: dict[str, SweepRun] = {}
         out: list[SweepRun] = []
         for grid in self.grids:
-            swept = grid.swept()
-            fixed_train = {k: v for k, v in grid.train.items() if not isinstance(v, list | tuple)}
-            fixed_td3 = {k: v for k, v in grid.td3.items() if not isinstance(v, list | tuple)}
-            for env, method, combo, seed in itertools.product(
-                grid.envs, grid.methods, itertools.product(*(v for _, _, v in swept)), grid.seeds
-            ):
-                train, td3 = dict(fixed_train), dict(fixed_td3)
-                for (section, key, _), value in zip(swept, combo):
-                    (train if section == "train" else td3)[key] = value
-                config = {"env": env, "method": method, "seed": seed, **train, "td3": td3}
-                labels = tuple((key, value) for (_, key, _), value in zip(swept, combo))
+            for config, labels in grid.configs():
+                td3 = config["td3"]
                 ident = repr(sorted((k, repr(v)) for k, v in {**config, "td3": sorted(td3.items())}.items()))
                 if ident in seen:
                     run = seen[ident]
                     out.append(dataclasses.replace(run, grid=grid.name, labels=labels))
                     continue
-                parts = [env, method, *(f"{k}={v}" for k, v in labels), f"seed-{seed}"]
+                parts = [config["env"], config["method"], *(f"{k}={v}" for k, v in labels), f"seed-{config['seed']}"]
                 run = SweepRun("/".join(parts), config, grid.name, labels)
                 seen[ident] = run
                 out.append(run)
@@ -170,21 +355,40 @@ class SweepSpec:
         return list(first.values())
 
 
-def _grid(name: str, table: dict[str, Any], base: dict[str, Any]) -> Grid:
+def _table(where: str, value: Any, problems: list[str]) -> dict[str, Any]:
+    """``value`` if it is a TOML table, else ``{}`` with a problem naming ``where``."""
+    if isinstance(value, dict):
+        return value
+    problems.append(f"{where} must be a table ([{where}]), got {value!r}")
+    return {}
+
+
+def _grid(name: Any, table: dict[str, Any], base: dict[str, Any], problems: list[str]) -> Grid | None:
+    """The grid of one ``[[grid]]`` table over the top-level keys ``base``; ``None`` with its problems appended
+    to ``problems`` if it has any."""
+    where = f"grid {name!r}"
+    for key in ("eval", "grid"):
+        if key in table:
+            problems.append(f"{where}: [{key}] belongs at the top of the spec, not in a [[grid]] table")
     merged = {**base, **table}
-    td3 = {**base.get("td3", {}), **table.get("td3", {})}
+    td3 = {**_table("td3", base.get("td3", {}), []), **_table(f"grid.td3 of {where}", table.get("td3", {}), problems)}
     missing = [k for k in ("envs", "methods", "seeds") if k not in merged]
     if missing:
-        raise ValueError(f"grid {name!r}: {missing} missing")
+        problems.append(f"{where}: {missing} missing")
+        return None
     train = {k: v for k, v in merged.items() if k not in ("name", "envs", "methods", "seeds", "td3", "grid", "eval")}
-    return Grid(
-        name,
-        tuple(_as_list(merged["envs"])),
-        tuple(_as_list(merged["methods"])),
-        tuple(_as_list(merged["seeds"])),
-        train,
-        td3,
-    )
+    try:
+        return Grid(
+            name,
+            tuple(_as_list(merged["envs"])),
+            tuple(_as_list(merged["methods"])),
+            tuple(_as_list(merged["seeds"])),
+            train,
+            td3,
+        )
+    except SpecError as exc:
+        problems.extend(exc.problems)
+        return None
 
 
 def _as_list(value: Any) -> list:
@@ -192,17 +396,36 @@ def _as_list(value: Any) -> list:
 
 
 def spec_from_toml(path: str | Path) -> SweepSpec:
-    """The :class:`SweepSpec` of a TOML file (format in this module's docstring)."""
+    """The :class:`SweepSpec` of a TOML file (format in this module's docstring).
+
+    Raises
+    ------
+    SpecError
+        Every problem of the spec, one line each: its structure, then each grid's fields, then ``[eval]``.
+    """
     path = Path(path)
     try:
         data = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"spec {str(path)!r} is not valid TOML: {exc}") from exc
-    evaluation = dict(data.pop("eval", {}))
+    problems: list[str] = []
+    evaluation = dict(_table("eval", data.pop("eval", {}), problems))
     protocols = tuple(_as_list(evaluation.pop("protocols", list(PROTOCOLS))))
+    _table("td3", data.get("td3", {}), problems)
     tables = data.pop("grid", [])
+    if not isinstance(tables, list) or not all(isinstance(t, dict) for t in tables):
+        problems.append(f"grid must be an array of tables ([[grid]]), got {tables!r}")
+        tables = []
     name = data.pop("name", path.stem)
-    grids = [_grid(t.get("name", f"grid-{i}"), t, data) for i, t in enumerate(tables, 1)] if tables else []
-    if not tables or any(k in data for k in ("envs", "methods", "seeds")):
-        grids.insert(0, _grid("main", {}, data))
-    return SweepSpec(str(name), tuple(grids), evaluation, protocols)
+    if not isinstance(name, str):
+        problems.append(f"name must be a string, got {name!r}")
+    grids = (
+        [_grid("main", {}, data, problems)]
+        if not tables or any(k in data for k in ("envs", "methods", "seeds"))
+        else []
+    )
+    grids += [_grid(t.get("name", f"grid-{i}"), t, data, problems) for i, t in enumerate(tables, 1)]
+    problems += eval_problems(evaluation, protocols)
+    if problems:
+        raise SpecError(list(dict.fromkeys(problems)))
+    return SweepSpec(str(name), tuple(g for g in grids if g is not None), evaluation, protocols)

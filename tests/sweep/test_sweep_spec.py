@@ -147,8 +147,8 @@ def test_trainings_come_in_waves_of_seeds(tmp_path):
     spec = SweepSpec(
         "waves",
         (
-            Grid("a", ("Pendulum-v1",), ("TD3", "DR"), (0, 1, 2), train={"steps": 10}),
-            Grid("b", ("Pendulum-v1",), ("M2TD3",), (0,), train={"steps": 10}),
+            Grid("a", ("Pendulum-v1",), ("TD3", "DR"), (0, 1, 2), train={"steps": 10}, td3={"learning_starts": 5}),
+            Grid("b", ("Pendulum-v1",), ("M2TD3",), (0,), train={"steps": 10}, td3={"learning_starts": 5}),
         ),
     )
     trains = [t.run.key for t in build_tasks(spec, tmp_path, "cpu") if t.kind == "train"]
