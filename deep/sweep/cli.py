@@ -4,6 +4,10 @@ SPEC is a preset (``demo``, ``pendulum``, ``paper``) or a TOML file (format in :
 Without ``--address`` a local Ray instance starts with ``--workers`` CPUs (the dashboard off); with it the
 sweep joins that cluster, whose every worker must see ``--out``. Restarting a sweep redoes nothing that
 finished; ``--report-only`` rebuilds the report from whatever has.
+
+One sweep at a time writes a ``--out``: the driver holds an OS lock on ``DIR/.lock`` (:class:`~tcmdp.io.RunLock`,
+dropped by the kernel however the driver dies), and a second sweep on the same ``--out`` stops at once naming
+the holder. ``--report-only`` reads what the running sweep has finished and takes no lock.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ from pathlib import Path
 
 from tcmdp.deep.sweep.engine import STATE_FILE, Options, Sweep, check_out_writable, start_ray
 from tcmdp.deep.sweep.presets import PRESETS, load_spec
+from tcmdp.io import RunLock, RunLocked
 from tcmdp.options import add_options, given_options
 
 
@@ -44,16 +49,32 @@ def main(args: argparse.Namespace) -> int:
     options = Options(**given_options(Options, args))
     command = SweepCommand(**given_options(SweepCommand, args))
     check_out_writable(args.out)
-    sweep = Sweep(spec, args.out, options)
     if command.report_only:
-        return _report(sweep, write_reports)
+        return _report(Sweep(spec, args.out, options), write_reports)
+    with _sweep_lock(args.out, spec.name):
+        return _run(spec, args.out, options, command, write_reports)
+
+
+def _sweep_lock(out: Path, name: str) -> RunLock:
+    """The lock of one sweep per ``out``, taken; :class:`~tcmdp.io.RunLocked` naming the lock file and its
+    holder if another sweep has it."""
+    lock = RunLock(out, f"tcmdp sweep {name}")
+    try:
+        return lock.acquire()
+    except RunLocked as exc:
+        raise RunLocked(exc.errno, f"{exc.strerror} (one sweep per --out)", str(out / RunLock.FILE)) from None
+
+
+def _run(spec, out: Path, options: Options, command: SweepCommand, write_reports) -> int:
+    """Run every task not yet done, then the reports; the exit code."""
+    sweep = Sweep(spec, out, options)
     todo = [t for t in sweep.tasks if t.state != "done"]
-    reports_done = (args.out / "report" / "summary.json").is_file()
+    reports_done = (out / "report" / "summary.json").is_file()
     if not todo and reports_done:
-        print(f"tcmdp sweep: nothing to do, all {len(sweep.tasks)} tasks of {spec.name!r} finished ({args.out})")
+        print(f"tcmdp sweep: nothing to do, all {len(sweep.tasks)} tasks of {spec.name!r} finished ({out})")
         return 0
     before = len(sweep.tasks) - len(todo)
-    print(f"tcmdp sweep {spec.name!r}: {len(todo)} tasks to run ({before} finished before) -> {args.out}")
+    print(f"tcmdp sweep {spec.name!r}: {len(todo)} tasks to run ({before} finished before) -> {out}")
     t0 = time.perf_counter()
     started = start_ray(options, command.dashboard)
     try:
@@ -63,7 +84,7 @@ def main(args: argparse.Namespace) -> int:
             import ray
 
             ray.shutdown()
-    print(f"tasks done in {time.perf_counter() - t0:.0f} s; state in {args.out / STATE_FILE}")
+    print(f"tasks done in {time.perf_counter() - t0:.0f} s; state in {out / STATE_FILE}")
     status = _report(sweep, write_reports)
     failed = [t for t in sweep.tasks if t.state in ("failed", "blocked")]
     for task in failed:

@@ -5,8 +5,11 @@ chunk of ``n_envs`` points, then a merge into ``eval/static.json``); the report 
 The driver keeps at most as many tasks in flight as the cluster has slots (1 CPU, or ``gpus_per_run`` of a
 GPU, per task) and hands a free slot to an evaluation before a new training, so trained runs are evaluated
 as they come. A task whose worker dies is retried by Ray (``max_retries``) and resumes from its files; a
-task that raises (a bad config, a NaN loss) is not retried: it is reported in ``sweep.json`` and on the
-console, the others go on, and the sweep's exit code says whether everything finished.
+training stopped by SIGTERM (``ray stop``, Slurm, a spot preemption) checkpoints and raises
+:class:`~tcmdp.deep.sweep.tasks.Preempted`, and the driver submits it again (at most ``max_retries`` times),
+resuming from that checkpoint. A task that raises anything else (a run directory of another config, a NaN
+loss) is not retried: it is reported in ``sweep.json`` and on the console, the others go on, and the sweep's
+exit code says whether everything finished.
 """
 
 from __future__ import annotations
@@ -43,6 +46,7 @@ class Task:
     fingerprint: str = ""
     state: str = "pending"  # pending | running | done | failed | blocked
     attempts: int = 0
+    preempted: int = 0  # times this invocation resubmitted it after a Preempted
     wall_s: float | None = None
     host: str | None = None
     pid: int | None = None
@@ -51,7 +55,7 @@ class Task:
     started: float | None = field(default=None, repr=False)
 
     def as_json(self) -> dict[str, Any]:
-        keys = ("kind", "state", "attempts", "wall_s", "host", "pid", "error", "fingerprint")
+        keys = ("kind", "state", "attempts", "preempted", "wall_s", "host", "pid", "error", "fingerprint")
         return {"run": self.run.key, "chunk": self.chunk, **{k: getattr(self, k) for k in keys}}
 
 
@@ -68,7 +72,9 @@ class Options:
     gpus_per_run: float = 0.0
     """GPU share of a task, e.g. 0.25 (cuda)."""
     max_retries: int = 3
-    """Retries of a task whose worker died."""
+    """Retries of a task whose worker died or was stopped by SIGTERM (ray stop, Slurm, a spot preemption)."""
+    connect_timeout: float = 10.0
+    """Seconds to wait for the cluster at --address to answer."""
     progress: bool = True
     """A progress line."""
 
@@ -81,6 +87,8 @@ class Options:
             raise ValueError(f"gpus_per_run {self.gpus_per_run} needs device cuda, got device {self.device!r}")
         if self.max_retries < 0:
             raise ValueError(f"max_retries must be >= 0, got {self.max_retries}")
+        if not self.connect_timeout > 0:
+            raise ValueError(f"connect_timeout must be > 0 seconds, got {self.connect_timeout}")
 
 
 def fingerprint(*parts: Any) -> str:
@@ -306,9 +314,17 @@ class Sweep:
         try:
             ray.get(ref)
             task.state, task.error = "done", None
-        except ray.exceptions.RayTaskError as exc:  # the task raised: its own fault, not retried
+        except ray.exceptions.RayTaskError as exc:  # the task raised: its own fault, unless it was preempted
             cause = exc.cause if getattr(exc, "cause", None) is not None else exc
             task.state, task.error = "failed", f"{type(cause).__name__}: {cause}"
+            if isinstance(cause, tasks.Preempted):
+                if task.preempted < self.options.max_retries:
+                    task.preempted += 1
+                    task.state = "pending"  # submitted again; it resumes from the checkpoint it wrote
+                    logging.getLogger("tcmdp.sweep").warning("task %s preempted, submitted again", task.id)
+                else:
+                    times, most = task.preempted + 1, self.options.max_retries
+                    task.error = f"Preempted {times} times, more than --max-retries {most}: {cause}"
         except ray.exceptions.RayError as exc:  # its worker died more often than max_retries
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
             task.state, task.error = "failed", f"{type(exc).__name__} after {task.attempts} attempts: {first}"
@@ -327,6 +343,46 @@ def check_out_writable(out: Path) -> None:
         raise ValueError(f"--out {str(out)!r} cannot be written: {exc.strerror or exc}") from exc
 
 
+# What a gRPC server (Ray's GCS, a Ray client server) answers at once to an HTTP/2 client's first bytes: its own
+# SETTINGS frame (a 9-byte frame header of type 4).
+_HTTP2_HELLO = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + b"\x00\x00\x00\x04\x00\x00\x00\x00\x00"
+_SETTINGS = 0x04
+
+
+def check_reachable(address: str, timeout: float) -> None:
+    """``ValueError`` (naming ``address``) unless a gRPC server, as Ray's GCS is, answers at its HOST:PORT within
+    ``timeout`` seconds: ``ray.init`` itself waits minutes for an address that does not answer, or that answers
+    as something else (the dashboard's HTTP port).
+
+    Parameters
+    ----------
+    address
+        ``HOST:PORT`` or ``ray://HOST:PORT`` (an IPv6 host in brackets).
+    timeout
+        Seconds to wait for the connection and for the answer.
+    """
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not host or not port.isdigit():
+        raise ValueError(f"--address must be 'auto' or HOST:PORT, got {address!r}")
+    answer = b""
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout) as conn:
+            conn.sendall(_HTTP2_HELLO)
+            while len(answer) < 9 and (more := conn.recv(9 - len(answer))):
+                answer += more
+    except OSError as exc:
+        reason = f"no answer within {timeout:g} s" if isinstance(exc, TimeoutError) else exc.strerror or str(exc)
+        raise ValueError(
+            f"--address {address}: no Ray cluster there ({reason}); check the address, or start the cluster there "
+            "with 'ray start --head'"
+        ) from None
+    if len(answer) < 9 or answer[3] != _SETTINGS:
+        raise ValueError(
+            f"--address {address}: something answers there, but not a Ray cluster (not gRPC); give the port of "
+            "'ray start --head --port' (6379 by default), not the dashboard's"
+        )
+
+
 def start_ray(options: Options, dashboard: bool = False) -> bool:
     """Connect to ``options.address`` or start a local instance; returns whether this call started Ray (and so
     must shut it down). An instance already initialised in this process (tests) is used as it is."""
@@ -336,6 +392,8 @@ def start_ray(options: Options, dashboard: bool = False) -> bool:
         return False
     quiet = {"log_to_driver": False, "logging_level": logging.WARNING}
     if options.address is not None:
+        if options.address != "auto":  # 'auto' finds a local cluster's address itself, or fails at once
+            check_reachable(options.address, options.connect_timeout)
         ray.init(address=options.address, **quiet)
         return True
     workers = options.workers or len(os.sched_getaffinity(0))

@@ -3,7 +3,8 @@ of the static grid) on a trained run.
 
 Every task first writes its record ``DIR/tasks/<task>.json`` (host, process id, attempt, progress): that
 checks the worker can write ``--out`` and lets the driver show what runs where. A task retried after its
-worker died picks up where the run's checkpoint or the protocol's partial file left it.
+worker died, or after a training stopped by SIGTERM (:class:`Preempted`), picks up where the run's checkpoint
+or the protocol's partial file left it.
 """
 
 from __future__ import annotations
@@ -21,6 +22,11 @@ from tcmdp.io import RunLock, atomic_write_json
 
 class OutNotWritable(RuntimeError):
     """The worker cannot write the sweep's ``--out`` directory."""
+
+
+class Preempted(RuntimeError):
+    """The training was stopped by a signal (SIGTERM from ``ray stop``, Slurm or a spot preemption; SIGINT) and
+    checkpointed: the driver submits the task again, and it resumes from that checkpoint."""
 
 
 def record_path(out: Path, task_id: str) -> Path:
@@ -108,7 +114,7 @@ def _train(out_dir: Path, task_id: str, record: dict[str, Any], cfg: Any, run_di
 
     status = trainer.run(callback=heartbeat)
     if status != "done":
-        raise RuntimeError(f"training of {run_dir} stopped at step {trainer.step} ({status}); it resumes when retried")
+        raise Preempted(f"training of {run_dir} stopped at step {trainer.step} ({status}); it resumes when retried")
     mark_done(run_dir, cfg)
     return {"steps": trainer.step - first}
 
