@@ -313,23 +313,36 @@ class Sweep:
         task.wall_s = round(time.time() - (task.started or time.time()), 3)
         try:
             ray.get(ref)
+        except ray.exceptions.RayError as exc:
+            self.settle(task, exc)
+        else:
+            self.settle(task, None)
+
+    def settle(self, task: Task, error: Exception | None) -> None:
+        """Record how an attempt of ``task`` ended: ``error`` is ``None`` (done), the ``RayTaskError`` of an
+        exception the task raised (failed, but a :class:`~tcmdp.deep.sweep.tasks.Preempted` training goes back
+        to ``pending`` while it has been preempted at most ``max_retries`` times), or another ``RayError`` (its
+        worker died more often than Ray's own ``max_retries``: failed)."""
+        import ray
+
+        if error is None:
             task.state, task.error = "done", None
-        except ray.exceptions.RayTaskError as exc:  # the task raised: its own fault, unless it was preempted
-            cause = exc.cause if getattr(exc, "cause", None) is not None else exc
+            return
+        if isinstance(error, ray.exceptions.RayTaskError):  # the task raised: its own fault, unless preempted
+            cause = error.cause if getattr(error, "cause", None) is not None else error
             task.state, task.error = "failed", f"{type(cause).__name__}: {cause}"
             if isinstance(cause, tasks.Preempted):
                 if task.preempted < self.options.max_retries:
                     task.preempted += 1
                     task.state = "pending"  # submitted again; it resumes from the checkpoint it wrote
                     logging.getLogger("tcmdp.sweep").warning("task %s preempted, submitted again", task.id)
-                else:
-                    times, most = task.preempted + 1, self.options.max_retries
-                    task.error = f"Preempted {times} times, more than --max-retries {most}: {cause}"
-        except ray.exceptions.RayError as exc:  # its worker died more often than max_retries
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
-            task.state, task.error = "failed", f"{type(exc).__name__} after {task.attempts} attempts: {first}"
-        if task.state == "failed":
-            logging.getLogger("tcmdp.sweep").error("task %s failed: %s", task.id, task.error)
+                    return
+                times, most = task.preempted + 1, self.options.max_retries
+                task.error = f"Preempted {times} times, more than --max-retries {most}: {cause}"
+        else:
+            first = str(error).strip().splitlines()[0] if str(error).strip() else ""
+            task.state, task.error = "failed", f"{type(error).__name__} after {task.attempts} attempts: {first}"
+        logging.getLogger("tcmdp.sweep").error("task %s failed: %s", task.id, task.error)
 
 
 def check_out_writable(out: Path) -> None:

@@ -175,8 +175,8 @@ class Grid:
         problems = []
         if not isinstance(self.name, str):
             problems.append(f"{where}: its name must be a string, got {type(self.name).__name__}")
-        elif (why := path_part_problem(f"report-{self.name}")) is not None:
-            problems.append(f"{where}: its name cannot name a report folder: 'report-{self.name}' {why}")
+        elif (why := path_part_problem(self.name) or path_part_problem(f"report-{self.name}")) is not None:
+            problems.append(f"{where}: its name cannot name a report folder (report-NAME): it {why}")
         if not self.envs or not self.methods:
             problems.append(f"{where}: envs and methods must not be empty")
         unknown = [v for v in self.envs if v not in ENV_NAMES]
@@ -254,8 +254,8 @@ def _range_problems(where: str, section: str, key: str, value: Any) -> list[str]
     for v in value if isinstance(value, list | tuple) else [value]:
         try:
             TrainConfig(**{key: v}) if section == "train" else TD3Config(**{key: v})
-        except ValueError as exc:
-            problems.append(f"{where}: {exc}")
+        except ValueError as exc:  # named by its field, if the config's message names what it checked instead
+            problems.append(f"{where}: {exc}" if str(exc).startswith(key) else f"{where}: {key}: {exc}")
     return problems
 
 
