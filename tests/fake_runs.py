@@ -19,13 +19,15 @@ TC_WORST = {
 GRID = 3
 
 
-def make_run(root, method, env, seed, value, with_eval=True, grid_size=GRID, radius=0.001, name=None):
-    """A run directory as train + evaluate leave it: config, an agent file, eval results recording its hash."""
+def make_run(root, method, env, seed, value, with_eval=True, grid_size=GRID, radius=0.001, name=None, config=None):
+    """A run directory as train + evaluate leave it: config (``config`` adds fields to it), an agent file, eval
+    results recording its hash."""
     run = root / (name or f"{method}_{env}_{seed}")
-    atomic_write_json(run / "config.json", {"env": env, "method": method, "seed": seed, "radius": radius})
+    saved = {"env": env, "method": method, "seed": seed, "radius": radius, **(config or {})}
+    atomic_write_json(run / "config.json", saved)
     rows = "step,return_mean\n" + "".join(f"{s},{value * s / 1000}\n" for s in (200, 400, 600, 800, 1000))
     atomic_write_text(run / "metrics.csv", rows)
-    agent_bytes = f"{method}{env}{seed}{radius}".encode()
+    agent_bytes = f"{method}{env}{seed}{radius}{sorted((config or {}).items())}".encode()
     (run / "checkpoint.pt").write_bytes(agent_bytes)
     agent = f"checkpoint.pt:{hashlib.sha256(agent_bytes).hexdigest()[:16]}"
     if with_eval:

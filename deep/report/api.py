@@ -15,6 +15,7 @@ IQM tables, and a normalised column whose references the seeds do not tell apart
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -47,7 +48,9 @@ class ReportOptions:
     """Draw the figures (--no-figures: tables and summary only)."""
 
 
-def build_report(run_dirs: list[Path], out: Path, options: ReportOptions | None = None) -> dict:
+def build_report(
+    run_dirs: list[Path], out: Path, options: ReportOptions | None = None, notes: Sequence[str] = ()
+) -> dict:
     """Write the report of ``run_dirs`` into ``out`` and return its summary (also written as ``summary.json``).
 
     Parameters
@@ -58,6 +61,8 @@ def build_report(run_dirs: list[Path], out: Path, options: ReportOptions | None 
         The report folder: ``tables.md``, ``tables.tex``, ``summary.json`` and ``figures/``.
     options
         Bootstrap resamples and whether to draw the figures (default :class:`ReportOptions`).
+    notes
+        Warnings of the caller (results it left out, and why), listed first among the report's own.
 
     Returns
     -------
@@ -71,6 +76,7 @@ def build_report(run_dirs: list[Path], out: Path, options: ReportOptions | None 
     """
     options = ReportOptions() if options is None else options
     runs, warnings = collect_runs(run_dirs)
+    warnings = [*notes, *warnings]
     md = [f"# tcmdp report\n\n{len(runs)} runs: " + ", ".join(sorted({f"{r.label}/{r.env}" for r in runs})) + "\n"]
     md += [f"> warning: {w}\n" for w in warnings]
     tex: list[str] = []

@@ -12,7 +12,10 @@ evaluated (``tcmdp evaluate``), ``eval/static.json``, ``eval/fixed.json`` and ``
 - within one env and protocol, every run's results must come from the same evaluation settings (grid size,
   episodes, radius, adversary steps, ...; the evaluation seed may differ): the settings most runs share are kept,
   on a tie those of the run given first, and the others are excluded;
-- runs of one method trained at different radii are different rows (``TC-RARL L=0.01``), never seeds;
+- runs of one method trained under different settings in one env are different rows, never seeds: the row names
+  every setting that differs (``TC-RARL L=0.01``, ``TD3 learning_starts=150``). The seed, the device and the
+  bookkeeping (``checkpoint_every``, ``log_every``, ``metrics``) do not split rows, nor does the radius of a
+  method that ignores it (one without ``TC-`` in its name);
 - no run left with an evaluation is an error.
 """
 
@@ -41,6 +44,10 @@ EVAL_FILES = tuple(dict.fromkeys(filename for filename, _, _ in METRICS.values()
 # Settings that do not make two evaluations incomparable: the agent is checked on its own, seeds are seeds, and
 # a fixed-adversary file evaluated on fewer schedules still has comparable numbers for those it has.
 _FREE_SETTINGS = ("agent", "seed", "schedules")
+# Config fields that do not make two trainings different: the env is the table's column, the seed is what a row
+# averages over, and the others change where a run is written, not what it learns.
+_FREE_CONFIG = ("env", "method", "seed", "device", "checkpoint_every", "log_every", "metrics")
+_RADIUS = ("radius", "radius_units")  # what only the TC methods' nature reads
 
 
 @dataclass
@@ -56,8 +63,10 @@ class EvaluatedRun:
     metrics: dict[str, float] = field(default_factory=dict)
     # eval file name -> its JSON (only the files that passed the checks)
     evals: dict[str, dict] = field(default_factory=dict)
-    # the row this run belongs to (the method, or "method L=radius" when a method was trained at several radii)
+    # the row this run belongs to (the method, or "method L=radius ..." naming what differs from its other runs)
     label: str = ""
+    # the training settings that can tell two runs of one method apart (config.json, td3 fields flattened)
+    settings: dict[str, object] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.label = self.label or self.method
@@ -103,7 +112,12 @@ def load_run(path: str | Path, warnings: list[str] | None = None) -> EvaluatedRu
     config = json.loads(config_path.read_text())
     radius = config.get("radius")
     run = EvaluatedRun(
-        root, config["env"], config["method"], int(config["seed"]), None if radius is None else float(radius)
+        root,
+        config["env"],
+        config["method"],
+        int(config["seed"]),
+        None if radius is None else float(radius),
+        settings=training_settings(config),
     )
     for filename in EVAL_FILES:
         file = root / "eval" / filename
@@ -184,14 +198,37 @@ def _agree_settings(runs: list[EvaluatedRun], warnings: list[str]) -> None:
                 )
 
 
-def _label_radii(runs: list[EvaluatedRun]) -> None:
-    radii: dict[str, set] = {}
+def training_settings(config: dict) -> dict[str, object]:
+    """The fields of a run's ``config.json`` that can make two runs of one method in one env learn differently:
+    every field but the free ones (the seed, the device, the bookkeeping), ``td3``'s fields flattened beside the
+    others, and the radius only for a method that reads it (``TC-`` in its name)."""
+    flat = {k: v for k, v in config.items() if k not in _FREE_CONFIG and k != "td3"}
+    flat |= dict(config.get("td3") or {})
+    if "TC-" not in str(config.get("method")):
+        flat = {k: v for k, v in flat.items() if k not in _RADIUS}
+    return flat
+
+
+def _shown(key: str, value: object) -> str:
+    text = f"{value:g}" if isinstance(value, float) else str(value)
+    return f"L={text}" if key == "radius" else f"{key}={text}"
+
+
+def _label_settings(runs: list[EvaluatedRun]) -> None:
+    """Give every run of a method whose runs in one env differ in a setting a row naming each such setting."""
+    differing: dict[str, list[str]] = {}
+    for method in dict.fromkeys(r.method for r in runs):
+        mine = [r for r in runs if r.method == method]
+        for env in dict.fromkeys(r.env for r in mine):
+            here = [r.settings for r in mine if r.env == env]
+            for key in dict.fromkeys(k for s in here for k in s):
+                if len({json.dumps(s.get(key), sort_keys=True) for s in here}) > 1:
+                    differing.setdefault(method, [])
+                    if key not in differing[method]:
+                        differing[method].append(key)
     for run in runs:
-        radii.setdefault(run.method, set()).add(run.radius)
-    for run in runs:
-        # Only the TC methods' nature depends on the radius; the other methods ignore it.
-        if "TC-" in run.method and len(radii[run.method]) > 1:
-            run.label = f"{run.method} L={run.radius:g}" if run.radius is not None else run.method
+        keys = differing.get(run.method, [])
+        run.label = " ".join([run.method, *(_shown(k, run.settings.get(k)) for k in keys)])
 
 
 def collect_runs(paths: Iterable[str | Path]) -> tuple[list[EvaluatedRun], list[str]]:
@@ -202,7 +239,7 @@ def collect_runs(paths: Iterable[str | Path]) -> tuple[list[EvaluatedRun], list[
     paths = _dedupe(paths, warnings)
     runs = _drop_copies([load_run(p, warnings) for p in paths], warnings)
     _agree_settings(runs, warnings)
-    _label_radii(runs)
+    _label_settings(runs)
     evaluated = [r for r in runs if r.metrics]
     if not evaluated:
         raise ValueError(

@@ -155,7 +155,7 @@ def iqm_rows(
 
 
 def _base(row: str) -> str:
-    return row.split(" L=")[0]
+    return row.split(" ")[0]  # the method: a row's settings follow it, space-separated
 
 
 def is_oracle(row: str) -> bool:
@@ -164,13 +164,13 @@ def is_oracle(row: str) -> bool:
 
 def ordered_rows(table: Table | dict) -> tuple[list[str], list[str]]:
     """(oracle rows, other rows) present in ``table``, in the paper's order (rows of one method at several
-    training radii together, by radius); unknown names go last."""
+    training radii or settings together, by radius, then by name); unknown names go last."""
     known = ORACLE_ROWS + OTHER_ROWS
 
     def rank(row: str) -> tuple:
         base = _base(row)
-        radius = float(row.split(" L=")[1]) if " L=" in row else -1.0
-        return (known.index(base) if base in known else len(known), base, radius)
+        radius = next((float(part[2:]) for part in row.split()[1:] if part.startswith("L=")), -1.0)
+        return (known.index(base) if base in known else len(known), base, radius, row)
 
     rows = sorted(table, key=rank)
     return [r for r in rows if is_oracle(r)], [r for r in rows if not is_oracle(r)]

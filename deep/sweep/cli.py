@@ -13,6 +13,7 @@ the holder. ``--report-only`` reads what the running sweep has finished and take
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -100,7 +101,7 @@ def _report(sweep: Sweep, write_reports) -> int:
     for path, warnings in written.items():
         print(f"report: {path / 'tables.md'}")
         for warning in warnings:
-            print(f"    warning: {warning}")
+            print(f"tcmdp sweep: warning: {path.name}: {warning}", file=sys.stderr)
     if not written:
         print("report: no evaluated run yet")
     return 0

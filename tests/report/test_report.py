@@ -189,6 +189,61 @@ def test_methods_trained_at_several_radii_are_separate_rows(tmp_path):
     assert md.index("TC-RARL L=0.001") < md.index("TC-RARL L=0.1") < md.index("| TD3")
 
 
+def _rows(tmp_path, *runs):
+    """``raw_table`` rows of tc_worst (row -> env -> n) of runs given as (method, env, seed, config)."""
+    dirs = [make_run(tmp_path, m, e, s, 10.0 * i, name=f"run{i}", config=c) for i, (m, e, s, c) in enumerate(runs)]
+    table = raw_table(collect_runs(dirs)[0], "tc_worst")
+    return {row: {env: cell.n for env, cell in cells.items()} for row, cells in table.items()}
+
+
+def test_runs_of_one_method_under_different_settings_are_never_averaged_as_seeds(tmp_path):
+    starts = [{"td3": {"learning_starts": n}} for n in (100, 150)]
+    assert _rows(tmp_path / "a", *(("TD3", "Hopper-v5", 0, c) for c in starts)) == {
+        "TD3 learning_starts=100": {"Hopper-v5": 1},
+        "TD3 learning_starts=150": {"Hopper-v5": 1},
+    }
+    # Every setting that differs is named, the radius as L, in the row of a TC method.
+    tc = [{"steps": st, "td3": {"tau": 0.005}} for st in (500, 1000)]
+    rows = _rows(
+        tmp_path / "b", ("TC-RARL", "Hopper-v5", 0, tc[0]), ("TC-RARL", "Hopper-v5", 1, {**tc[1], "radius": 0.1})
+    )
+    assert rows == {"TC-RARL L=0.001 steps=500": {"Hopper-v5": 1}, "TC-RARL L=0.1 steps=1000": {"Hopper-v5": 1}}
+    md = to_markdown(raw_table(collect_runs(list((tmp_path / "b").iterdir()))[0], "tc_worst"), "t")
+    assert md.index("TC-RARL L=0.001 steps=500") < md.index("TC-RARL L=0.1 steps=1000")
+    # Two settings of max_episode_steps, one of them unset (None).
+    limits = [{"max_episode_steps": None}, {"max_episode_steps": 100}]
+    assert set(_rows(tmp_path / "c", *(("DR", "Hopper-v5", 0, c) for c in limits))) == {
+        "DR max_episode_steps=None",
+        "DR max_episode_steps=100",
+    }
+
+
+def test_seeds_devices_bookkeeping_and_other_envs_do_not_split_a_row(tmp_path):
+    free = [
+        {"device": "cpu", "log_every": 100, "checkpoint_every": 200, "metrics": "csv"},
+        {"device": "cuda", "log_every": 500, "checkpoint_every": 1000, "metrics": "jsonl"},
+    ]
+    assert _rows(tmp_path / "a", *(("TD3", "Hopper-v5", s, c) for s, c in enumerate(free))) == {"TD3": {"Hopper-v5": 2}}
+    # A setting that differs between envs only (each env's cell has one setting) keeps one row.
+    per_env = [
+        ("M2TD3", env, s, {"td3": {"learning_starts": n}})
+        for env, n in (("Hopper-v5", 1000), ("Pendulum-v1", 100))
+        for s in (0, 1)
+    ]
+    assert _rows(tmp_path / "b", *per_env) == {"M2TD3": {"Hopper-v5": 2, "Pendulum-v1": 2}}
+    # A radius is a setting of a TC method only; once a method's runs differ in one env, all its rows say so.
+    radii = [("TD3", "Hopper-v5", 0, {"radius": 0.5}), ("TD3", "Hopper-v5", 1, {"radius": 0.1})]
+    mixed = [
+        ("TC-M2TD3", env, 0, {"td3": {"tau": t}})
+        for env, t in (("Hopper-v5", 0.01), ("Hopper-v5", 0.02), ("Pendulum-v1", 0.01))
+    ]
+    assert _rows(tmp_path / "c", *radii, *mixed) == {
+        "TD3": {"Hopper-v5": 2},
+        "TC-M2TD3 tau=0.01": {"Hopper-v5": 1, "Pendulum-v1": 1},
+        "TC-M2TD3 tau=0.02": {"Hopper-v5": 1},
+    }
+
+
 def test_no_evaluated_run_is_an_error_with_exit_code_2(tmp_path, capsys):
     runs = [make_run(tmp_path, "DR", "Hopper-v5", 0, 1.0, with_eval=False)]
     assert load_run(runs[0]).metrics == {}
