@@ -1,6 +1,7 @@
 """``tcmdp sweep`` on a local Ray instance with 2 workers, at tiny sizes: the same numbers as the runs done one by
-one, a killed worker's run resumed exactly, a finished sweep left alone, a bad config reported beside the
-others, and a cluster started with ``ray start --head``."""
+one, a killed worker's run resumed exactly, a training stopped by SIGTERM submitted again and resumed exactly, a
+finished sweep left alone, a bad spec refused before Ray, a failed training reported beside the others, and a
+cluster started with ``ray start --head``."""
 
 from __future__ import annotations
 
@@ -108,16 +109,30 @@ def test_sweep_matches_runs_done_one_by_one_then_restarts_idle_and_reports_a_bad
 
     # Started again: nothing is redone.
     capsys.readouterr()
-    stamps = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()}
+
+    def stamps_now():  # of every file but the sweep's lock, which records its latest holder
+        return {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file() and p != out / ".lock"}
+
+    stamps = stamps_now()
     assert cli_main(["sweep", str(spec), "--out", str(out), "--no-progress"]) == 0
     assert "nothing to do, all 24 tasks of 'tiny' finished" in capsys.readouterr().out
-    assert stamps == {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()}
+    assert stamps == stamps_now()
 
-    # One more grid with a config that fails in its task: reported, not retried; the rest stays done.
-    bad = tiny_spec(tmp_path, extra='[[grid]]\nname = "bad"\nmethods = ["DR"]\nseeds = [0]\n[grid.td3]\ntau = -1.0\n')
+    # A config the spec check refuses never reaches Ray: nothing runs, nothing changes.
+    refused = tiny_spec(tmp_path, "refused", extra='[[grid]]\nname = "bad"\nmethods = ["DR"]\n[grid.td3]\ntau = -1.0\n')
+    with pytest.raises(SystemExit) as exit_:
+        cli_main(["sweep", str(refused), "--out", str(out), "--no-progress"])
+    assert exit_.value.code == 2 and "grid 'bad': tau must be > 0, got -1.0" in capsys.readouterr().err
+    assert stamps == stamps_now()
+
+    # One more grid whose training fails in its task (a file where its run directory goes): reported, not
+    # retried; the rest stays done.
+    bad = tiny_spec(tmp_path, extra='[[grid]]\nname = "bad"\nmethods = ["DR"]\nseeds = [0]\n')
+    (out / "runs" / "Pendulum-v1" / "DR").mkdir(parents=True)
+    (out / "runs" / "Pendulum-v1" / "DR" / "seed-0").write_text("in the way")
     assert cli_main(["sweep", str(bad), "--out", str(out), "--no-progress"]) == 1
     printed = capsys.readouterr().out
-    assert "failed: train:Pendulum-v1/DR/seed-0: ValueError: tau" in printed
+    assert "failed: train:Pendulum-v1/DR/seed-0: NotADirectoryError" in printed
     state = json.loads((out / "sweep.json").read_text())["tasks"]
     assert state["train:Pendulum-v1/DR/seed-0"]["state"] == "failed"
     assert state["train:Pendulum-v1/DR/seed-0"]["attempts"] == 1
@@ -159,6 +174,36 @@ def test_a_killed_worker_is_retried_and_its_run_resumes_exactly(tmp_path, local_
     rows = _rows(out / "runs" / "Pendulum-v1/TD3/seed-3")
     assert [r["step"] for r in rows] == list(range(100, 801, 100))  # every row once
     assert rows == _rows(tmp_path / "by-hand" / "Pendulum-v1/TD3/seed-3")
+
+
+def test_a_training_stopped_by_sigterm_is_submitted_again_and_resumes_exactly(tmp_path, local_ray):
+    spec = tiny_spec(tmp_path, methods='["TD3"]', seeds="[4]", steps=800, starts=100, protocols='["fixed"]')
+    out = tmp_path / "sweep"
+    task = "train:Pendulum-v1/TD3/seed-4"
+    stopped: list[int] = []
+
+    def preempt_after_first_checkpoint():
+        deadline = time.time() + 300
+        while time.time() < deadline:
+            record = read_record(out, task)
+            if record.get("step", 0) >= 300:  # as ray stop, Slurm or a spot preemption stop a worker
+                os.kill(record["pid"], signal.SIGTERM)
+                stopped.append(record["pid"])
+                return
+            time.sleep(0.02)
+
+    watcher = threading.Thread(target=preempt_after_first_checkpoint)
+    watcher.start()
+    status = cli_main(["sweep", str(spec), "--out", str(out), "--no-progress", "--workers", "1"])
+    watcher.join()
+    assert stopped and status == 0
+    state = json.loads((out / "sweep.json").read_text())["tasks"][task]
+    assert (state["state"], state["attempts"], state["preempted"]) == ("done", 2, 1)
+    # The checkpoint the signal wrote falls mid-episode, so the resumed run is not the uninterrupted one step for
+    # step; it continues from that checkpoint, every metrics row once.
+    rows = _rows(out / "runs" / "Pendulum-v1/TD3/seed-4")
+    assert [r["step"] for r in rows] == list(range(100, 801, 100))
+    assert (out / "runs" / "Pendulum-v1/TD3/seed-4" / "eval" / "fixed.json").is_file()
 
 
 def _free_port() -> int:
