@@ -146,57 +146,51 @@ def test_sweep_matches_runs_done_one_by_one_then_restarts_idle_and_reports_a_bad
     assert (out / "report" / "tables.md").is_file()
 
 
+def _sweep_signalling_the_training(spec: Path, out: Path, task: str, signum: int, *options: str) -> tuple[int, int]:
+    """Run the sweep of ``spec`` and send ``signum`` to the worker of ``task`` once it has passed its first
+    checkpoint (at step 200, mid-episode at 300); returns the sweep's exit code and the signalled PID."""
+    signalled: list[int] = []
+
+    def signal_after_first_checkpoint():
+        deadline = time.time() + 300
+        while time.time() < deadline:
+            record = read_record(out, task)
+            if record.get("step", 0) >= 300:
+                assert record["pid"] != os.getpid()
+                os.kill(record["pid"], signum)
+                signalled.append(record["pid"])
+                return
+            time.sleep(0.02)
+
+    watcher = threading.Thread(target=signal_after_first_checkpoint)
+    watcher.start()
+    status = cli_main(["sweep", str(spec), "--out", str(out), "--no-progress", *options])
+    watcher.join()
+    assert signalled
+    return status, signalled[0]
+
+
 def test_a_killed_worker_is_retried_and_its_run_resumes_exactly(tmp_path, local_ray):
     spec = tiny_spec(tmp_path, methods='["TD3"]', seeds="[3]", steps=800, starts=100, protocols='["fixed"]')
     out = tmp_path / "sweep"
     task = "train:Pendulum-v1/TD3/seed-3"
-    killed: list[int] = []
-
-    def kill_after_first_checkpoint():
-        deadline = time.time() + 300
-        while time.time() < deadline:
-            record = read_record(out, task)
-            if record.get("step", 0) >= 300:  # checkpoint at 200 written, mid-episode now
-                assert record["pid"] != os.getpid()
-                os.kill(record["pid"], signal.SIGKILL)
-                killed.append(record["pid"])
-                return
-            time.sleep(0.02)
-
-    watcher = threading.Thread(target=kill_after_first_checkpoint)
-    watcher.start()
-    status = cli_main(["sweep", str(spec), "--out", str(out), "--no-progress"])
-    watcher.join()
-    assert killed and status == 0
+    status, killed = _sweep_signalling_the_training(spec, out, task, signal.SIGKILL)
+    assert status == 0
     state = json.loads((out / "sweep.json").read_text())["tasks"][task]
-    assert state["state"] == "done" and state["attempts"] == 2 and state["pid"] != killed[0]
+    assert state["state"] == "done" and state["attempts"] == 2 and state["pid"] != killed
     one_by_one(spec, tmp_path / "by-hand")
     rows = _rows(out / "runs" / "Pendulum-v1/TD3/seed-3")
     assert [r["step"] for r in rows] == list(range(100, 801, 100))  # every row once
     assert rows == _rows(tmp_path / "by-hand" / "Pendulum-v1/TD3/seed-3")
 
 
-def test_a_training_stopped_by_sigterm_is_submitted_again_and_resumes_exactly(tmp_path, local_ray):
+def test_a_training_stopped_by_sigterm_is_submitted_again_and_resumes(tmp_path, local_ray):
+    # As ray stop, Slurm or a spot preemption stop a worker; one worker, so the retry waits for no other task.
     spec = tiny_spec(tmp_path, methods='["TD3"]', seeds="[4]", steps=800, starts=100, protocols='["fixed"]')
     out = tmp_path / "sweep"
     task = "train:Pendulum-v1/TD3/seed-4"
-    stopped: list[int] = []
-
-    def preempt_after_first_checkpoint():
-        deadline = time.time() + 300
-        while time.time() < deadline:
-            record = read_record(out, task)
-            if record.get("step", 0) >= 300:  # as ray stop, Slurm or a spot preemption stop a worker
-                os.kill(record["pid"], signal.SIGTERM)
-                stopped.append(record["pid"])
-                return
-            time.sleep(0.02)
-
-    watcher = threading.Thread(target=preempt_after_first_checkpoint)
-    watcher.start()
-    status = cli_main(["sweep", str(spec), "--out", str(out), "--no-progress", "--workers", "1"])
-    watcher.join()
-    assert stopped and status == 0
+    status, _ = _sweep_signalling_the_training(spec, out, task, signal.SIGTERM, "--workers", "1")
+    assert status == 0
     state = json.loads((out / "sweep.json").read_text())["tasks"][task]
     assert (state["state"], state["attempts"], state["preempted"]) == ("done", 2, 1)
     # The checkpoint the signal wrote falls mid-episode, so the resumed run is not the uninterrupted one step for
