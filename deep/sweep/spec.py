@@ -23,6 +23,10 @@ A TOML spec (every key but ``envs``, ``methods`` and ``seeds`` optional)::
 
 Runs live in ``runs/ENV/METHOD[/FIELD=VALUE...]/seed-S`` (a field appears in the path when its grid sweeps it);
 a run that two grids share (the same config) is trained once, under its first grid's name.
+
+A spec is checked whole when it is made: every field's name, type and range, every run a grid makes, and every
+value that names a directory (a swept ``VALUE``, a grid's ``report-NAME``) as one plain path part, so that
+nothing a sweep writes leaves ``--out``. :class:`SpecError` lists every problem, one line each.
 """
 
 from __future__ import annotations
