@@ -212,7 +212,7 @@ def test_bad_arguments_raise():
         tc(mdp, np.zeros((3, 3)), PsiNeighbourhood(mdp, Ball(0.5)), "x")
     with pytest.raises(ValueError, match="kind must be one of"):
         SaRect(mdp, "tv", 0.1)
-    with pytest.raises(ValueError, match="tol must be > 0"):
+    with pytest.raises(ValueError, match=r"tol must be a finite number > 0 \(an error bound it guarantees\), got 0"):
         value_iteration(PerPsi(mdp), tol=0)
     with pytest.raises(ValueError, match="method must be .auto. or one of"):
         solve(PerPsi(mdp), method="lu")
