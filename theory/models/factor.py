@@ -73,15 +73,48 @@ def random_factor_mdp(
     space = ParamSpace([f"psi{k}" for k in range(d)], [0.0] * d, [1.0] * d)
     shape = (int(n_psi),) * d if np.isscalar(n_psi) else tuple(n_psi)
     points = space.grid(shape)
-    S, A, n_f = n_states, n_actions, 2**d
-    raw = rng.random((n_f, S, A, S)) * (rng.random((n_f, S, A, S)) < density)
-    raw[..., 0] += (raw.sum(axis=3) == 0) * 1.0  # keep every row non-empty
-    factors = raw / raw.sum(axis=3, keepdims=True)
-    w = vertex_weights(space.normalize(points))
-    kernel = np.einsum("gi,isat->gsat", w, factors)
-    kernel /= kernel.sum(axis=3, keepdims=True)  # exact row sums after the mixing's rounding
-    rewards = rng.random((n_f, S, A))
-    reward = np.einsum("gi,isa->gsa", w, rewards) if psi_reward else rewards[0]
+    kernel, reward = factor_arrays(rng, (), n_states, n_actions, vertex_weights(space.normalize(points)), density)
     return ParametricMDP(
-        space, points, kernel, np.clip(reward, 0, 1), gamma, grid_shape=shape, info={"model": "factor"}
+        space,
+        points,
+        kernel,
+        reward if psi_reward else reward[0],
+        gamma,
+        grid_shape=shape,
+        info={"model": "factor"},
     )
+
+
+def factor_arrays(
+    rng: np.random.Generator, size: tuple[int, ...], n_states: int, n_actions: int, w: np.ndarray, density: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Random factor kernels and rewards mixed by the vertex weights ``w`` (module docstring), for ``size`` models.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        Randomness.
+    size : tuple of int
+        Leading model axes (``()``: one model).
+    n_states, n_actions : int
+        ``S`` and ``A``.
+    w : ndarray, shape ``(G, 2^d)``
+        :func:`vertex_weights` of the grid points.
+    density : float
+        Probability that a successor is in a factor row's support (at least one always is).
+
+    Returns
+    -------
+    tuple of ndarray
+        ``(kernel, reward)`` of shapes ``size + (G, S, A, S)`` and ``size + (G, S, A)``; ``reward[..., 0, :, :]``
+        is the first vertex's reward, the psi-independent choice.
+    """
+    S, A, n_f = n_states, n_actions, w.shape[1]
+    raw = rng.random((*size, n_f, S, A, S)) * (rng.random((*size, n_f, S, A, S)) < density)
+    raw[..., 0] += (raw.sum(axis=-1) == 0) * 1.0  # keep every row non-empty
+    factors = raw / raw.sum(axis=-1, keepdims=True)
+    kernel = np.einsum("gi,...isat->...gsat", w, factors)
+    kernel /= kernel.sum(axis=-1, keepdims=True)  # exact row sums after the mixing's rounding
+    rewards = rng.random((*size, n_f, S, A))
+    # Grid point 0 is vertex 0 (weights e_0), so reward[..., 0, :, :] is that vertex's reward exactly.
+    return kernel, np.clip(np.einsum("gi,...isa->...gsa", w, rewards), 0, 1)

@@ -53,20 +53,50 @@ def machine_replacement(
     space = ParamSpace(["wear_rate", "repair_failure"], [wear[0], fail[0]], [wear[1], fail[1]])
     shape = (int(n_psi),) * 2 if np.isscalar(n_psi) else tuple(n_psi)
     points = space.grid(shape)
-    S, G = n_states, len(points)
-    P = np.zeros((G, S, 2, S))
-    for g, (p, f) in enumerate(points):
-        for s in range(S):
-            two = p * p
-            P[g, s, OPERATE, min(s + 2, S - 1)] += two
-            P[g, s, OPERATE, min(s + 1, S - 1)] += p - two
-            P[g, s, OPERATE, s] += 1 - p
-            P[g, s, REPLACE, 0] += 1 - f
-            P[g, s, REPLACE, S // 2] += f
-    revenue = np.linspace(1.0, 0.2, S)
-    revenue[-1] = 0.0
-    raw = np.stack([revenue, np.full(S, 1.0 - replace_cost)], axis=1)
-    reward = (raw - raw.min()) / (raw.max() - raw.min())
+    P = machine_kernel(points[:, 0], points[:, 1], n_states)
     return ParametricMDP(
-        space, points, P, reward, gamma, start=np.eye(S)[0], grid_shape=shape, info={"model": "machine_replacement"}
+        space,
+        points,
+        P,
+        machine_reward(n_states, replace_cost),
+        gamma,
+        start=np.eye(n_states)[0],
+        grid_shape=shape,
+        info={"model": "machine_replacement"},
     )
+
+
+def machine_kernel(wear: np.ndarray, fail: np.ndarray, n_states: int) -> np.ndarray:
+    """Machine replacement's kernel ``P[..., s, a, s']`` at every ``(wear, fail)`` pair of two arrays.
+
+    Parameters
+    ----------
+    wear, fail : ndarray
+        Wear rates and repair failure probabilities, broadcast together to a shape ``(...)``.
+    n_states : int
+        Wear levels ``n >= 3``.
+
+    Returns
+    -------
+    ndarray, shape ``(..., n, 2, n)``
+        The kernel rows.
+    """
+    p, f = np.broadcast_arrays(np.asarray(wear, dtype=float), np.asarray(fail, dtype=float))
+    S = n_states
+    s = np.arange(S)
+    P = np.zeros((*p.shape, S, 2, S))
+    p, f, two = p[..., None], f[..., None], (p * p)[..., None]
+    # np.add.at: near the broken level the one- and two-level moves land on the same level
+    moves = ((np.minimum(s + 2, S - 1), OPERATE, two), (np.minimum(s + 1, S - 1), OPERATE, p - two))
+    moves += ((s, OPERATE, 1 - p), (np.zeros_like(s), REPLACE, 1 - f), (np.full_like(s, S // 2), REPLACE, f))
+    for target, a, prob in moves:
+        np.add.at(P, (..., s, a, target), np.broadcast_to(prob, (*P.shape[:-3], S)))
+    return P
+
+
+def machine_reward(n_states: int, replace_cost: float = 0.6) -> np.ndarray:
+    """Machine replacement's rewards ``r[s, a]``: revenue falling with wear, a replacement's cost, into [0, 1]."""
+    revenue = np.linspace(1.0, 0.2, n_states)
+    revenue[-1] = 0.0
+    raw = np.stack([revenue, np.full(n_states, 1.0 - replace_cost)], axis=1)
+    return (raw - raw.min()) / (raw.max() - raw.min())
