@@ -13,6 +13,7 @@ import importlib.util
 EXTRAS: dict[str, tuple[str, ...]] = {
     "deep": ("torch", "gymnasium", "mujoco", "tensorboard"),
     "sweep": ("ray",),
+    "jax": ("jax",),
 }
 
 

@@ -12,9 +12,12 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _imported_modules(folder: Path) -> set[str]:
+def _imported_modules(folder: Path, skip: str | None = None) -> set[str]:
+    """The modules the ``.py`` files under ``folder`` import (absolute imports), leaving out a subfolder ``skip``."""
     names = set()
     for path in folder.rglob("*.py"):
+        if skip is not None and skip in path.relative_to(folder).parts:
+            continue
         for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
             if isinstance(node, ast.Import):
                 names.update(alias.name for alias in node.names)
@@ -111,10 +114,13 @@ def test_every_dependency_is_imported_by_the_part_that_needs_it(group, folders):
 
 def test_the_bare_install_imports_only_its_own_dependencies():
     # tcmdp and tcmdp.theory must work with `pip install tcmdp` alone: numpy, scipy, matplotlib, tqdm.
+    # The one exception: tcmdp.theory.batched, behind the jax extra (it says so in one line when jax is missing).
     allowed = {_IMPORT_NAMES.get(d, d) for d in _requirements()} | _STDLIB | {"tcmdp"}
     for folder in ("tcmdp", "theory"):
-        extra = sorted(_top_level(_imported_modules(REPO / folder)) - allowed)
+        extra = sorted(_top_level(_imported_modules(REPO / folder, skip="batched")) - allowed)
         assert extra == [], f"{folder}/ imports {extra}, which the bare install does not have"
+    batched = _top_level(_imported_modules(REPO / "theory" / "batched")) - allowed
+    assert batched == {"jax"}, batched
 
 
 def test_extras_split_the_heavy_dependencies_from_the_theory():
@@ -123,7 +129,7 @@ def test_extras_split_the_heavy_dependencies_from_the_theory():
     assert {"torch", "gymnasium", "mujoco", "tensorboard"} <= set(_requirements("deep"))
     assert {"tcmdp[deep]", "ray"} <= set(_requirements("sweep"))
     assert {"tcmdp[deep]", "stable-baselines3"} <= set(_requirements("sb3"))
-    assert _requirements("all") == ["tcmdp[deep,sweep,sb3]"]
+    assert _requirements("all") == ["tcmdp[deep,sweep,sb3,jax]"]
     assert {"pytest", "rliable", "cvxpy"} <= set(_requirements("dev"))
     # The names the runtime checks give users are the extras that exist.
     from tcmdp.extras import EXTRAS

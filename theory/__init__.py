@@ -30,7 +30,9 @@ Public API:
   :func:`robust_theorem2_check` (the robust objective ``J^R``, nature's worst time-constrained sequence);
 - models: :func:`make_pendulum` (+ :class:`PendulumConfig`, :class:`PendulumGrid`, :func:`tabular_policy` to
   turn a Pendulum-v1 policy into a tabular one), :func:`random_factor_mdp`, :func:`river_swim`,
-  :func:`machine_replacement`.
+  :func:`machine_replacement`;
+- batched over thousands of equal-shape models with jax (the ``jax`` extra, imported on its own as
+  ``from tcmdp.theory.batched import ...``): :mod:`tcmdp.theory.batched`.
 """
 
 from tcmdp.theory.formulations import TC, PerPsi, PsiRect, SaRect, covering_l1_budget

@@ -1,0 +1,375 @@
+"""The exact backups and value iteration of :mod:`tcmdp.theory`, in jax, over a :class:`ModelBatch`.
+
+Each backup is written for one model and mapped over the batch with ``jax.vmap``; every call runs in float64
+(``jax.enable_x64`` around the call only, so a caller's own jax code keeps its precision). The equations are those
+of :mod:`tcmdp.theory.operators`, from the one-step backup ``W[g, s, a] = r[g, s, a] + gamma (P_g v_g)[s, a]``:
+
+- ``"nominal"``, every psi: ``(T v)[g, s] = max_a W[g, s, a]``;
+- ``"psi-rect"``: ``(T v)[s] = max_a min_g W[g, s, a]``, ``v`` independent of psi;
+- ``"tc"``, the time-constrained operator on ``(g, s)`` (Theorem 1 of "Time-Constrained Robust MDPs",
+  arXiv:2406.08395; nature sees the action): ``(T v)[g, s] = max_a min_{g' in N(g)} W[g', s, a]``, the min a
+  min-filter over the neighbour table of :func:`neighbour_table`;
+- ``"sa-rect l1"``, the L1 ball of a budget per ``(s, a)`` around the nominal grid point's kernel, with its
+  rewards: ``(T v)[s] = max_a r_nom[s, a] + gamma min_{||p - P_nom(.|s,a)||_1 <= budget} p . v`` (the sort-based
+  inner solution of :func:`tcmdp.theory.inner.l1_worst`);
+- ``"static"``: nature fixes psi for the episode, the value ``min_g`` of the nominal one (its solve only).
+
+:func:`solve_batch` is :func:`tcmdp.theory.value_iteration` for every model at once: ``v_{k+1} = T v_k`` from
+:func:`tcmdp.theory.solvers.stopping.lower_start` until ``gamma / (1 - gamma) ||v_{k+1} - v_k||_inf <= tol``,
+which guarantees ``||v_{k+1} - v*||_inf <= tol`` (the contraction of Theorem 1), each model stopping at its own
+iteration inside one ``lax.while_loop``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cache
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from tcmdp import Ball
+from tcmdp.theory.batched.ensembles import ModelBatch
+from tcmdp.theory.neighbourhood import PsiNeighbourhood
+from tcmdp.theory.solvers.stopping import TOL_ULPS, iteration_cap
+
+FORMULATIONS = ("nominal", "psi-rect", "tc", "sa-rect l1", "static")
+
+
+def neighbour_table(batch: ModelBatch, ball: Ball) -> np.ndarray:
+    """``table[j, g]``: the j-th member of ``N(g) = {g' : ||psi_g' - psi_g|| <= L}`` on the batch's grid.
+
+    The table of :class:`tcmdp.theory.neighbourhood.PsiNeighbourhood` (``shifted``): ``min_j w[table[j]]`` is its
+    erosion. A ball in normalised units has the same neighbourhoods on every model's grid; one in raw units only
+    when every model has the same box.
+
+    Parameters
+    ----------
+    batch : ModelBatch
+        The models.
+    ball : Ball
+        Nature's one-step reach ``B(0, L)``.
+
+    Returns
+    -------
+    ndarray of int, shape ``(J, G)``
+        The neighbour table.
+    """
+    if ball.units != "normalized" and not (np.all(batch.low == batch.low[0]) and np.all(batch.high == batch.high[0])):
+        raise ValueError(f"ball.units must be 'normalized' for models on different boxes Psi, got {ball.units!r}")
+    return np.asarray(PsiNeighbourhood(batch.model(0), ball).shifted)
+
+
+# ----- one model's backups (vmapped below) ----------------------------------------------------------------------
+def q_values(P: jnp.ndarray, r: jnp.ndarray, gamma: jnp.ndarray, v: jnp.ndarray) -> jnp.ndarray:
+    """``W[g, s, a] = r[g, s, a] + gamma sum_s' P_g(s' | s, a) v[g, s']`` of one model (``v`` of shape (S,): every g).
+
+    Parameters
+    ----------
+    P : jax array, shape ``(G, S, A, S)``
+        The kernel.
+    r : jax array, shape ``(G, S, A)``
+        The rewards.
+    gamma : jax array, shape ``()``
+        The discount.
+    v : jax array, shape ``(G, S)`` or ``(S,)``
+        The value.
+
+    Returns
+    -------
+    jax array, shape ``(G, S, A)``
+        ``W``.
+    """
+    if v.ndim == 1:
+        return r + jnp.einsum("gsat,t->gsa", P, gamma * v)
+    return r + jnp.einsum("gsat,gt->gsa", P, gamma * v)
+
+
+def l1_inner(p0: jnp.ndarray, v: jnp.ndarray, budget: jnp.ndarray) -> jnp.ndarray:
+    """``min { p . v : p in simplex, ||p - p0||_1 <= budget }`` for rows ``p0[..., s']`` (dense form of ``l1_worst``).
+
+    Moves ``eps = min(budget / 2, 1 - p0[i*])`` of mass onto ``i* = argmin v``, taking it from the largest ``v``
+    first.
+
+    Parameters
+    ----------
+    p0 : jax array, shape ``(..., S)``
+        Nominal rows.
+    v : jax array, shape ``(S,)``
+        The value.
+    budget : jax array, shape ``(...)``
+        L1 budgets, ``>= 0``.
+
+    Returns
+    -------
+    jax array, shape ``(...)``
+        The minima.
+    """
+    i_star = jnp.argmin(v)
+    order = jnp.argsort(-v, stable=True)
+    p_sorted = p0[..., order]
+    eps = jnp.minimum(budget / 2.0, 1.0 - p0[..., i_star])
+    before = jnp.cumsum(p_sorted, axis=-1) - p_sorted
+    removed = jnp.clip(eps[..., None] - before, 0.0, p_sorted)
+    return jnp.sum((p_sorted - removed) * v[order], axis=-1) + eps * v[i_star]
+
+
+def _backup(kind: str, m: dict, table: jnp.ndarray, v: jnp.ndarray) -> jnp.ndarray:
+    """One model's backup ``T v`` of formulation ``kind`` (module docstring); ``m`` holds its arrays."""
+    if kind == "sa-rect l1":
+        return jnp.max(m["r0"] + m["gamma"] * l1_inner(m["P0"], v, m["budget"]), axis=-1)
+    w = q_values(m["P"], m["r"], m["gamma"], v)
+    if kind == "psi-rect":
+        return jnp.max(jnp.min(w, axis=0), axis=-1)
+    if kind == "tc":
+        return jnp.max(jnp.min(w[table], axis=0), axis=-1)
+    return jnp.max(w, axis=-1)
+
+
+def _greedy(kind: str, m: dict, table: jnp.ndarray, v: jnp.ndarray) -> jnp.ndarray:
+    """The agent's greedy actions of one model's backup at ``v`` (first among ties, as numpy's argmax)."""
+    if kind == "sa-rect l1":
+        return jnp.argmax(m["r0"] + m["gamma"] * l1_inner(m["P0"], v, m["budget"]), axis=-1)
+    w = q_values(m["P"], m["r"], m["gamma"], v)
+    if kind == "psi-rect":
+        return jnp.argmax(jnp.min(w, axis=0), axis=-1)
+    if kind == "tc":
+        return jnp.argmax(jnp.min(w[table], axis=0), axis=-1)
+    return jnp.argmax(w, axis=-1)
+
+
+@cache
+def _compiled(kind: str, what: str):
+    """The jitted, vmapped ``what`` (``"backup"``, ``"greedy"``, ``"first"``, ``"loop"``) of formulation ``kind``."""
+    backup = lambda m, table, v: _backup(kind, m, table, v)  # noqa: E731
+
+    def first(m, table, v):
+        tv = backup(m, table, v)
+        return tv, jnp.max(jnp.abs(tv - v))
+
+    def loop(m, table, v, residual, tol, cap):
+        factor = m["gamma"] / (1.0 - m["gamma"])
+
+        def cond(c):
+            return (factor * c[1] > tol) & (c[2] < cap)
+
+        def body(c):
+            tv = backup(m, table, c[0])
+            return tv, jnp.max(jnp.abs(tv - c[0])), c[2] + 1
+
+        return lax.while_loop(cond, body, (v, residual, jnp.asarray(1)))
+
+    fn = {"backup": backup, "greedy": lambda m, t, v: _greedy(kind, m, t, v), "first": first, "loop": loop}[what]
+    axes = (0, None, 0) if what != "loop" else (0, None, 0, 0, None, 0)
+    return jax.jit(jax.vmap(fn, in_axes=axes))
+
+
+def covering_l1_budget_batch(batch: ModelBatch) -> np.ndarray:
+    """``budget[b, s, a] = max_g ||P_g(.|s,a) - P_nom(.|s,a)||_1`` (:func:`tcmdp.theory.covering_l1_budget`).
+
+    Parameters
+    ----------
+    batch : ModelBatch
+        The models (the centre is each one's :meth:`ModelBatch.nominal_index`).
+
+    Returns
+    -------
+    ndarray, shape ``(B, S, A)``
+        The budgets.
+    """
+    with jax.enable_x64(True):
+        P = jnp.asarray(batch.kernel)
+        nom = jnp.asarray(batch.nominal_index())
+        return np.asarray(_covering(P, nom))
+
+
+@jax.jit
+@jax.vmap
+def _covering(P, g):
+    return jnp.max(jnp.sum(jnp.abs(P - P[g]), axis=-1), axis=0)
+
+
+def _arrays(batch: ModelBatch, kind: str, budget: np.ndarray | float | None) -> dict:
+    """The per-model arrays the backups of ``kind`` read, as float64 jax arrays (inside ``enable_x64``)."""
+    if kind == "sa-rect l1":
+        B, _, S, A = batch.shape
+        if budget is None:
+            budget = covering_l1_budget_batch(batch)
+        budget = np.broadcast_to(np.asarray(budget, dtype=float), (B, S, A))
+        if np.any(~np.isfinite(budget)) or np.any(budget < 0):
+            raise ValueError("budget must be finite and >= 0")
+        nom = batch.nominal_index()
+        m = {"P0": batch.kernel[np.arange(B), nom], "r0": batch.reward[np.arange(B), nom], "budget": budget}
+    else:
+        m = {"P": batch.kernel, "r": batch.reward}
+    m["gamma"] = batch.gamma
+    return {k: jnp.asarray(x, dtype=jnp.float64) for k, x in m.items()}
+
+
+def _table(batch: ModelBatch, kind: str, ball: Ball | None) -> np.ndarray:
+    if kind not in FORMULATIONS:
+        raise ValueError(f"formulation must be one of {list(FORMULATIONS)}, got {kind!r}")
+    if kind == "tc":
+        if not isinstance(ball, Ball):
+            raise ValueError(f"ball must be a Ball for the tc formulation, got {ball!r}")
+        return neighbour_table(batch, ball)
+    return np.zeros((1, batch.shape[1]), dtype=np.int64)
+
+
+def value_shape(batch: ModelBatch, formulation: str) -> tuple[int, ...]:
+    """The shape of the values of ``formulation`` on ``batch``: ``(B, G, S)`` (nominal, tc) or ``(B, S)``."""
+    B, G, S, _ = batch.shape
+    return (B, G, S) if formulation in ("nominal", "tc") else (B, S)
+
+
+def backup_batch(
+    batch: ModelBatch,
+    formulation: str,
+    v: np.ndarray,
+    ball: Ball | None = None,
+    budget: np.ndarray | float | None = None,
+) -> np.ndarray:
+    """One backup ``T v`` of ``formulation`` (module docstring) on every model of the batch.
+
+    Parameters
+    ----------
+    batch : ModelBatch
+        The models.
+    formulation : str
+        ``"nominal"``, ``"psi-rect"``, ``"tc"`` or ``"sa-rect l1"`` (``"static"`` has the nominal backup).
+    v : ndarray
+        Values of shape :func:`value_shape`.
+    ball : Ball, optional
+        Nature's reach (``"tc"``).
+    budget : float or ndarray, shape ``(B, S, A)``, optional
+        The L1 budgets (``"sa-rect l1"``; default :func:`covering_l1_budget_batch`).
+
+    Returns
+    -------
+    ndarray
+        ``T v``, the shape of ``v``.
+    """
+    kind = "nominal" if formulation == "static" else formulation
+    table = _table(batch, kind, ball)
+    v = np.asarray(v, dtype=float)
+    if v.shape != value_shape(batch, kind):
+        raise ValueError(f"v must have shape {value_shape(batch, kind)} for {formulation}, got {v.shape}")
+    with jax.enable_x64(True):
+        return np.asarray(_compiled(kind, "backup")(_arrays(batch, kind, budget), jnp.asarray(table), jnp.asarray(v)))
+
+
+@dataclass(frozen=True)
+class BatchSolution:
+    """The answer of :func:`solve_batch`, one entry per model.
+
+    Attributes
+    ----------
+    v : ndarray
+        ``T v_k``, within ``tol`` of ``v*`` in the sup norm wherever ``converged``; shape :func:`value_shape`
+        (``(B, S)`` for ``"static"``: ``min_g`` of the nominal value).
+    actions : ndarray of int
+        The greedy actions of a backup at the returned value, ``(B, G, S)`` or ``(B, S)``.
+    iterations : ndarray of int, shape ``(B,)``
+        Backups per model.
+    residual : ndarray, shape ``(B,)``
+        The last ``||v_k - v_{k-1}||_inf``.
+    bound : ndarray, shape ``(B,)``
+        ``gamma / (1 - gamma) residual``: the guaranteed error.
+    converged : ndarray of bool, shape ``(B,)``
+        ``bound <= tol`` (False where the iteration cap came first).
+    """
+
+    v: np.ndarray
+    actions: np.ndarray
+    iterations: np.ndarray
+    residual: np.ndarray
+    bound: np.ndarray
+    converged: np.ndarray
+
+
+def tol_floor_batch(batch: ModelBatch) -> np.ndarray:
+    """Per model, the smallest ``tol`` float64 can certify (:func:`tcmdp.theory.solvers.stopping.tol_floor`)."""
+    g = batch.gamma
+    scale = np.maximum(np.abs(batch.reward).max(axis=(1, 2, 3)), 1.0) / (1.0 - g)
+    return TOL_ULPS * np.finfo(float).eps * g / (1.0 - g) * scale
+
+
+def solve_batch(
+    batch: ModelBatch,
+    formulation: str,
+    tol: float = 1e-6,
+    ball: Ball | None = None,
+    budget: np.ndarray | float | None = None,
+) -> BatchSolution:
+    """Value iteration on every model at once, each to ``||v - v*||_inf <= tol`` (module docstring).
+
+    The same iterates, stopping rule and cap (:func:`tcmdp.theory.solvers.stopping.iteration_cap` from the first
+    residual) as :func:`tcmdp.theory.value_iteration`, so the values agree with :func:`tcmdp.theory.solve`'s to
+    within ``2 tol``.
+
+    Parameters
+    ----------
+    batch : ModelBatch
+        The models.
+    formulation : str
+        One of ``FORMULATIONS``: ``"nominal"``, ``"psi-rect"``, ``"tc"``, ``"sa-rect l1"``, ``"static"``.
+    tol : float
+        Guaranteed sup-norm error, above every model's :func:`tol_floor_batch`.
+    ball : Ball, optional
+        Nature's reach (``"tc"``).
+    budget : float or ndarray, shape ``(B, S, A)``, optional
+        The L1 budgets (``"sa-rect l1"``; default :func:`covering_l1_budget_batch`, the covering one).
+
+    Returns
+    -------
+    BatchSolution
+        Values, greedy actions, iterations and the guarantees.
+    """
+    kind = "nominal" if formulation == "static" else formulation
+    table = _table(batch, kind, ball)
+    if not (isinstance(tol, (int, float, np.floating)) and tol > 0):
+        raise ValueError(f"tol must be a number > 0, got {tol!r}")
+    floor = tol_floor_batch(batch)
+    if np.any(tol < floor):
+        b = int(np.argmax(floor))
+        raise ValueError(f"tol={tol:g} is below what float64 can certify for model {b}: use tol >= {floor[b]:.1e}")
+    v0 = np.broadcast_to(
+        (batch.reward.min(axis=(1, 2, 3)) / (1.0 - batch.gamma)).reshape(
+            (-1,) + (1,) * (len(value_shape(batch, kind)) - 1)
+        ),
+        value_shape(batch, kind),
+    )
+    with jax.enable_x64(True):
+        m, t = _arrays(batch, kind, budget), jnp.asarray(table)
+        v1, r1 = _compiled(kind, "first")(m, t, jnp.asarray(v0))
+        caps = np.array([iteration_cap(g, tol, r) for g, r in zip(batch.gamma, np.asarray(r1))])
+        v, residual, k = _compiled(kind, "loop")(m, t, v1, r1, jnp.float64(tol), jnp.asarray(caps))
+        actions = _compiled(kind, "greedy")(m, t, v)
+        v, residual, k, actions = (np.asarray(x) for x in (v, residual, k, actions))
+    bound = batch.gamma / (1.0 - batch.gamma) * residual
+    if formulation == "static":
+        v = v.min(axis=1)
+    return BatchSolution(v, actions, k, residual, bound, bound <= tol)
+
+
+def start_values(batch: ModelBatch, v: np.ndarray) -> np.ndarray:
+    """``J[b] = min_g sum_s mu_b(s) v[b, g, s]`` (or ``mu_b . v[b]``): :func:`tcmdp.theory.start_value`, worst psi_0.
+
+    Parameters
+    ----------
+    batch : ModelBatch
+        The models (their start distributions).
+    v : ndarray, shape ``(B, G, S)`` or ``(B, S)``
+        Values.
+
+    Returns
+    -------
+    ndarray, shape ``(B,)``
+        ``J`` per model.
+    """
+    v = np.asarray(v, dtype=float)
+    if v.ndim == 2:
+        return np.einsum("bs,bs->b", batch.start, v)
+    return np.einsum("bgs,bs->bg", v, batch.start).min(axis=1)
