@@ -142,7 +142,12 @@ def _greedy(kind: str, m: dict, table: jnp.ndarray, v: jnp.ndarray) -> jnp.ndarr
 
 @cache
 def _compiled(kind: str, what: str):
-    """The jitted, vmapped ``what`` (``"backup"``, ``"greedy"``, ``"first"``, ``"loop"``) of formulation ``kind``."""
+    """The jitted, vmapped ``what`` (``"backup"``, ``"greedy"``, ``"first"``, ``"loop"``) of formulation ``kind``.
+
+    ``"loop"`` takes its arrays in chunks, ``(n_chunks, chunk, ...)``, and runs one chunk's while loop to its end
+    before the next (``lax.map``): a chunk's kernels stay in cache for all its iterations, where a loop over the
+    whole batch would stream every kernel from memory at every iteration (several times slower).
+    """
     backup = lambda m, table, v: _backup(kind, m, table, v)  # noqa: E731
 
     def first(m, table, v):
@@ -161,9 +166,21 @@ def _compiled(kind: str, what: str):
 
         return lax.while_loop(cond, body, (v, residual, jnp.asarray(1)))
 
-    fn = {"backup": backup, "greedy": lambda m, t, v: _greedy(kind, m, t, v), "first": first, "loop": loop}[what]
-    axes = (0, None, 0) if what != "loop" else (0, None, 0, 0, None, 0)
-    return jax.jit(jax.vmap(fn, in_axes=axes))
+    if what == "loop":
+        chunk = jax.vmap(loop, in_axes=(0, None, 0, 0, None, 0))
+        return jax.jit(
+            lambda m, t, v, r, tol, cap: lax.map(lambda x: chunk(x[0], t, x[1], x[2], tol, x[3]), (m, v, r, cap))
+        )
+    fn = {"backup": backup, "greedy": lambda m, t, v: _greedy(kind, m, t, v), "first": first}[what]
+    return jax.jit(jax.vmap(fn, in_axes=(0, None, 0)))
+
+
+def _chunked(x: jnp.ndarray, chunk: int) -> jnp.ndarray:
+    """``x`` of shape ``(B, ...)`` as ``(ceil(B / chunk), chunk, ...)``, the last model repeated to fill."""
+    pad = -len(x) % chunk
+    if pad:
+        x = jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)])
+    return x.reshape(-1, chunk, *x.shape[1:])
 
 
 def covering_l1_budget_batch(batch: ModelBatch) -> np.ndarray:
@@ -302,6 +319,7 @@ def solve_batch(
     tol: float = 1e-6,
     ball: Ball | None = None,
     budget: np.ndarray | float | None = None,
+    chunk: int = 4,
 ) -> BatchSolution:
     """Value iteration on every model at once, each to ``||v - v*||_inf <= tol`` (module docstring).
 
@@ -321,6 +339,9 @@ def solve_batch(
         Nature's reach (``"tc"``).
     budget : float or ndarray, shape ``(B, S, A)``, optional
         The L1 budgets (``"sa-rect l1"``; default :func:`covering_l1_budget_batch`, the covering one).
+    chunk : int
+        Models iterated together (a vmapped while loop), one chunk after another: small chunks keep their kernels
+        in cache (``benchmarks/bench_batched.py`` measures the choice).
 
     Returns
     -------
@@ -329,6 +350,8 @@ def solve_batch(
     """
     kind = "nominal" if formulation == "static" else formulation
     table = _table(batch, kind, ball)
+    if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
+        raise ValueError(f"chunk must be an integer >= 1, got {chunk!r}")
     if not (isinstance(tol, (int, float, np.floating)) and tol > 0):
         raise ValueError(f"tol must be a number > 0, got {tol!r}")
     floor = tol_floor_batch(batch)
@@ -345,7 +368,11 @@ def solve_batch(
         m, t = _arrays(batch, kind, budget), jnp.asarray(table)
         v1, r1 = _compiled(kind, "first")(m, t, jnp.asarray(v0))
         caps = np.array([iteration_cap(g, tol, r) for g, r in zip(batch.gamma, np.asarray(r1))])
-        v, residual, k = _compiled(kind, "loop")(m, t, v1, r1, jnp.float64(tol), jnp.asarray(caps))
+        c = min(int(chunk), len(batch))
+        args = (m, v1, r1, jnp.asarray(caps))
+        parts = jax.tree_util.tree_map(lambda x: _chunked(x, c), args)
+        out = _compiled(kind, "loop")(parts[0], t, parts[1], parts[2], jnp.float64(tol), parts[3])
+        v, residual, k = (x.reshape(-1, *x.shape[2:])[: len(batch)] for x in out)
         actions = _compiled(kind, "greedy")(m, t, v)
         v, residual, k, actions = (np.asarray(x) for x in (v, residual, k, actions))
     bound = batch.gamma / (1.0 - batch.gamma) * residual
