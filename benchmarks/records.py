@@ -48,7 +48,7 @@ def _cpu_model() -> str:
 def machine() -> dict[str, object]:
     """The CPU, core count, load average, OS and the versions of the libraries this process has imported."""
     libs = {}
-    for name in ("numpy", "scipy", "torch", "gymnasium", "mujoco"):
+    for name in ("numpy", "scipy", "jax", "torch", "gymnasium", "mujoco"):
         module = sys.modules.get(name)
         if module is not None:
             libs[name] = getattr(module, "__version__", "unknown")

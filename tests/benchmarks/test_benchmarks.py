@@ -175,3 +175,17 @@ def test_bench_theory_memory_only_measures_the_childs_own_peak(tmp_path):
     small = record["rounds"]["21x5@0.99"]
     # The child's own high-water mark: a few kernels' worth (5 MiB each), not its parent's (pytest's) size.
     assert 0 < small["build_peak_bytes"] < 10 * small["kernel_bytes"] < 2**26
+
+
+def test_bench_batched_smoke(tmp_path):
+    pytest.importorskip("jax")
+    proc = run("bench_batched.py", "--models", "8", "--states", "4", "--rounds", "1", records=tmp_path)
+    record = read_record(tmp_path / "bench_batched.json")
+    assert_exit_is_the_verdict(proc, record)
+    assert record["threads"] == {"jax": 1, "numpy": 1, "cores": 1}
+    assert record["extra"]["values_agree"] is True and max(record["rounds"]["gap"]) <= 2e-8
+    ratio, compile_s = record["targets"]
+    assert ratio["goal"] == 20.0 and ratio["per_round"] == pytest.approx(
+        [lo / b for lo, b in zip(record["rounds"]["loop_s"], record["rounds"]["batched_s"])]
+    )
+    assert compile_s["op"] is None and compile_s["measured"] > 0
