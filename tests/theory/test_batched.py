@@ -63,9 +63,8 @@ def test_batched_solve_gives_the_values_of_the_theory_solve_to_1e_10(name):
         for b in range(len(batch)):
             mdp = batch.model(b)
             v = solve(theory_problem(mdp, formulation, ball), tol=tol).v
-            v = v.min(axis=0) if formulation == "static" else v
             assert np.abs(v - sol.v[b]).max() <= 1e-10, (formulation, b)
-            if formulation == "tc":
+            if formulation in ("tc", "static"):
                 assert start_values(batch, sol.v)[b] == pytest.approx(start_value(mdp, v), abs=1e-10)
 
 

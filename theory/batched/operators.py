@@ -12,7 +12,9 @@ of :mod:`tcmdp.theory.operators`, from the one-step backup ``W[g, s, a] = r[g, s
 - ``"sa-rect l1"``, the L1 ball of a budget per ``(s, a)`` around the nominal grid point's kernel, with its
   rewards: ``(T v)[s] = max_a r_nom[s, a] + gamma min_{||p - P_nom(.|s,a)||_1 <= budget} p . v`` (the sort-based
   inner solution of :func:`tcmdp.theory.inner.l1_worst`);
-- ``"static"``: nature fixes psi for the episode, the value ``min_g`` of the nominal one (its solve only).
+- ``"static"``: nature fixes psi for the whole episode; its values are the nominal ones at every psi, and its
+  start value is their worst, ``min_g mu . v[g]`` (:func:`start_values`), as :class:`tcmdp.theory.PerPsi` with
+  :func:`tcmdp.theory.start_value` (a solve only: its backup is the nominal one).
 
 :func:`solve_batch` is :func:`tcmdp.theory.value_iteration` for every model at once: ``v_{k+1} = T v_k`` from
 :func:`tcmdp.theory.solvers.stopping.lower_start` until ``gamma / (1 - gamma) ||v_{k+1} - v_k||_inf <= tol``,
@@ -236,9 +238,9 @@ def _table(batch: ModelBatch, kind: str, ball: Ball | None) -> np.ndarray:
 
 
 def value_shape(batch: ModelBatch, formulation: str) -> tuple[int, ...]:
-    """The shape of the values of ``formulation`` on ``batch``: ``(B, G, S)`` (nominal, tc) or ``(B, S)``."""
+    """The shape of the values of ``formulation`` on ``batch``: ``(B, G, S)`` (nominal, static, tc) or ``(B, S)``."""
     B, G, S, _ = batch.shape
-    return (B, G, S) if formulation in ("nominal", "tc") else (B, S)
+    return (B, G, S) if formulation in ("nominal", "static", "tc") else (B, S)
 
 
 def backup_batch(
@@ -284,8 +286,7 @@ class BatchSolution:
     Attributes
     ----------
     v : ndarray
-        ``T v_k``, within ``tol`` of ``v*`` in the sup norm wherever ``converged``; shape :func:`value_shape`
-        (``(B, S)`` for ``"static"``: ``min_g`` of the nominal value).
+        ``T v_k``, within ``tol`` of ``v*`` in the sup norm wherever ``converged``; shape :func:`value_shape`.
     actions : ndarray of int
         The greedy actions of a backup at the returned value, ``(B, G, S)`` or ``(B, S)``.
     iterations : ndarray of int, shape ``(B,)``
@@ -376,8 +377,6 @@ def solve_batch(
         actions = _compiled(kind, "greedy")(m, t, v)
         v, residual, k, actions = (np.asarray(x) for x in (v, residual, k, actions))
     bound = batch.gamma / (1.0 - batch.gamma) * residual
-    if formulation == "static":
-        v = v.min(axis=1)
     return BatchSolution(v, actions, k, residual, bound, bound <= tol)
 
 
