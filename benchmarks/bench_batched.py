@@ -5,9 +5,9 @@ Models: ``random_factor_batch(default_rng(0), MODELS, STATES, ACTIONS, d=1, n_ps
 formulation at L = 0.25 (L-inf, normalised units: two grid steps of the 9-point grid). Each round times, back to
 back in alternating order, :func:`tcmdp.theory.batched.solve_batch` on the whole batch (compiled) and the loop of
 ``solve(TC(batch.model(b), ball), tol)`` over every model (the models built beforehand, outside the timing); the
-target is loop / batched >= 20x. The first batched call, which traces and compiles, is timed apart: its excess
-over a compiled call is the compile time, reported without a target. Both answers are within ``tol`` of ``v*``,
-so they must agree to ``2 tol`` (checked every round).
+target is loop / batched >= 20x. The first batched call traces and compiles; its compile time (jax's own
+tracing, lowering and compilation durations, from ``jax.monitoring``) is reported apart, without a target. Both
+answers are within ``tol`` of ``v*``, so they must agree to ``2 tol`` (checked every round).
 
 A JSON record goes to ``benchmarks/results/bench_batched.json`` (``$TCMDP_BENCH_RECORDS`` when set); the exit
 status is 0 when the target is met, 1 when not.
@@ -63,9 +63,14 @@ def main() -> int:
     def loop():
         return np.stack([solve(TC(m, ball), tol=args.tol).v for m in models])
 
+    compiling: list[float] = []
+    jax.monitoring.register_event_duration_secs_listener(
+        lambda event, seconds, **_: compiling.append(seconds) if event.startswith("/jax/core/compile/") else None
+    )
     t = time.perf_counter()
     batched()
     first = time.perf_counter() - t
+    compile_s = float(sum(compiling))
     raw: dict[str, list[float]] = {"batched_s": [], "loop_s": [], "ratio": [], "gap": []}
     for r in range(args.rounds):
         runs, seconds = {}, {}
@@ -82,7 +87,6 @@ def main() -> int:
             f"loop / batched {raw['ratio'][-1]:.1f}x, max |gap| {raw['gap'][-1]:.1e}",
             flush=True,
         )
-    compile_s = first - float(np.median(raw["batched_s"]))
     ratio = float(np.median(raw["loop_s"]) / np.median(raw["batched_s"]))
     agree = max(raw["gap"]) <= 2 * args.tol
     label = f"{args.models} models, S={args.states} A={args.actions} G={args.psi}"

@@ -143,11 +143,11 @@ def _greedy(kind: str, m: dict, table: jnp.ndarray, v: jnp.ndarray) -> jnp.ndarr
 
 
 @cache
-def _compiled(kind: str, what: str):
+def _compiled(kind: str, what: str, chunk: int = 1):
     """The jitted, vmapped ``what`` (``"backup"``, ``"greedy"``, ``"first"``, ``"loop"``) of formulation ``kind``.
 
-    ``"loop"`` takes its arrays in chunks, ``(n_chunks, chunk, ...)``, and runs one chunk's while loop to its end
-    before the next (``lax.map``): a chunk's kernels stay in cache for all its iterations, where a loop over the
+    ``"loop"`` takes ``B`` models, a multiple of ``chunk``, and runs one chunk's while loop to its end before the
+    next (``lax.map``): a chunk's kernels stay in cache for all its iterations, where a loop over the
     whole batch would stream every kernel from memory at every iteration (several times slower).
     """
     backup = lambda m, table, v: _backup(kind, m, table, v)  # noqa: E731
@@ -169,20 +169,23 @@ def _compiled(kind: str, what: str):
         return lax.while_loop(cond, body, (v, residual, jnp.asarray(1)))
 
     if what == "loop":
-        chunk = jax.vmap(loop, in_axes=(0, None, 0, 0, None, 0))
-        return jax.jit(
-            lambda m, t, v, r, tol, cap: lax.map(lambda x: chunk(x[0], t, x[1], x[2], tol, x[3]), (m, v, r, cap))
-        )
+        per_chunk = jax.vmap(loop, in_axes=(0, None, 0, 0, None, 0))
+
+        def chunked(m, t, v, r, tol, cap):
+            # (B, ...) -> (B / chunk, chunk, ...) inside the jit, where the reshape costs no copy
+            split = jax.tree_util.tree_map(lambda x: x.reshape(-1, chunk, *x.shape[1:]), (m, v, r, cap))
+            out = lax.map(lambda x: per_chunk(x[0], t, x[1], x[2], tol, x[3]), split)
+            return jax.tree_util.tree_map(lambda x: x.reshape(-1, *x.shape[2:]), out)
+
+        return jax.jit(chunked)
     fn = {"backup": backup, "greedy": lambda m, t, v: _greedy(kind, m, t, v), "first": first}[what]
     return jax.jit(jax.vmap(fn, in_axes=(0, None, 0)))
 
 
-def _chunked(x: jnp.ndarray, chunk: int) -> jnp.ndarray:
-    """``x`` of shape ``(B, ...)`` as ``(ceil(B / chunk), chunk, ...)``, the last model repeated to fill."""
+def _padded(x: jnp.ndarray, chunk: int) -> jnp.ndarray:
+    """``x`` of shape ``(B, ...)`` with its last model repeated up to a multiple of ``chunk`` models."""
     pad = -len(x) % chunk
-    if pad:
-        x = jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)])
-    return x.reshape(-1, chunk, *x.shape[1:])
+    return jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)]) if pad else x
 
 
 def covering_l1_budget_batch(batch: ModelBatch) -> np.ndarray:
@@ -370,10 +373,9 @@ def solve_batch(
         v1, r1 = _compiled(kind, "first")(m, t, jnp.asarray(v0))
         caps = np.array([iteration_cap(g, tol, r) for g, r in zip(batch.gamma, np.asarray(r1))])
         c = min(int(chunk), len(batch))
-        args = (m, v1, r1, jnp.asarray(caps))
-        parts = jax.tree_util.tree_map(lambda x: _chunked(x, c), args)
-        out = _compiled(kind, "loop")(parts[0], t, parts[1], parts[2], jnp.float64(tol), parts[3])
-        v, residual, k = (x.reshape(-1, *x.shape[2:])[: len(batch)] for x in out)
+        parts = jax.tree_util.tree_map(lambda x: _padded(x, c), (m, v1, r1, jnp.asarray(caps)))
+        out = _compiled(kind, "loop", c)(parts[0], t, parts[1], parts[2], jnp.float64(tol), parts[3])
+        v, residual, k = (x[: len(batch)] for x in out)
         actions = _compiled(kind, "greedy")(m, t, v)
         v, residual, k, actions = (np.asarray(x) for x in (v, residual, k, actions))
     bound = batch.gamma / (1.0 - batch.gamma) * residual
