@@ -339,9 +339,7 @@ class RobustTheorem2Check:
     @property
     def ratio(self) -> np.ndarray:
         """``drift / (L' t)`` per gap (0 where the bound is 0), shape ``(T,)``."""
-        out = np.zeros_like(self.drift)
-        np.divide(self.drift, self.bound, out=out, where=self.bound > 0)
-        return out
+        return bound_ratio(self.drift, self.bound)
 
     @property
     def tightness(self) -> float:
@@ -383,6 +381,24 @@ class RobustTheorem2Check:
         for left in range(t, 0, -1):
             path.append(int(self.first_step[left - 1, path[-1]]))
         return np.array(path)
+
+
+def bound_ratio(drift: np.ndarray, bound: np.ndarray) -> np.ndarray:
+    """``drift / bound`` elementwise, 0 where the bound is 0 (how much of Theorem 2's bound a drift uses).
+
+    Parameters
+    ----------
+    drift, bound : ndarray
+        Observed drifts and their bounds ``L' t``, of one shape.
+
+    Returns
+    -------
+    ndarray
+        The ratios.
+    """
+    out = np.zeros_like(drift)
+    np.divide(drift, bound, out=out, where=bound > 0)
+    return out
 
 
 def robust_theorem2_check(

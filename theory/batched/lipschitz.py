@@ -20,6 +20,7 @@ import numpy as np
 from tcmdp import Ball
 from tcmdp.theory.batched.ensembles import ModelBatch
 from tcmdp.theory.batched.operators import neighbour_table
+from tcmdp.theory.lipschitz import bound_ratio
 
 
 @dataclass(frozen=True)
@@ -58,9 +59,7 @@ class BatchTheorem2:
     @property
     def ratio(self) -> np.ndarray:
         """``drift / (L' t)`` (0 where the bound is 0), shape ``(B, T)``."""
-        out = np.zeros_like(self.drift)
-        np.divide(self.drift, self.bound, out=out, where=self.bound > 0)
-        return out
+        return bound_ratio(self.drift, self.bound)
 
     @property
     def tightness(self) -> np.ndarray:

@@ -118,28 +118,20 @@ def l1_inner(p0: jnp.ndarray, v: jnp.ndarray, budget: jnp.ndarray) -> jnp.ndarra
     return jnp.sum((p_sorted - removed) * v[order], axis=-1) + eps * v[i_star]
 
 
-def _backup(kind: str, m: dict, table: jnp.ndarray, v: jnp.ndarray) -> jnp.ndarray:
-    """One model's backup ``T v`` of formulation ``kind`` (module docstring); ``m`` holds its arrays."""
+def _agent_values(kind: str, m: dict, table: jnp.ndarray, v: jnp.ndarray) -> jnp.ndarray:
+    """What the agent maximises over its last axis, ``a``, in one model's backup of ``kind`` (module docstring).
+
+    ``m`` holds the model's arrays: the max over ``a`` is ``T v``, the argmax the greedy actions (the first among
+    ties, as numpy's).
+    """
     if kind == "sa-rect l1":
-        return jnp.max(m["r0"] + m["gamma"] * l1_inner(m["P0"], v, m["budget"]), axis=-1)
+        return m["r0"] + m["gamma"] * l1_inner(m["P0"], v, m["budget"])
     w = q_values(m["P"], m["r"], m["gamma"], v)
     if kind == "psi-rect":
-        return jnp.max(jnp.min(w, axis=0), axis=-1)
+        return jnp.min(w, axis=0)
     if kind == "tc":
-        return jnp.max(jnp.min(w[table], axis=0), axis=-1)
-    return jnp.max(w, axis=-1)
-
-
-def _greedy(kind: str, m: dict, table: jnp.ndarray, v: jnp.ndarray) -> jnp.ndarray:
-    """The agent's greedy actions of one model's backup at ``v`` (first among ties, as numpy's argmax)."""
-    if kind == "sa-rect l1":
-        return jnp.argmax(m["r0"] + m["gamma"] * l1_inner(m["P0"], v, m["budget"]), axis=-1)
-    w = q_values(m["P"], m["r"], m["gamma"], v)
-    if kind == "psi-rect":
-        return jnp.argmax(jnp.min(w, axis=0), axis=-1)
-    if kind == "tc":
-        return jnp.argmax(jnp.min(w[table], axis=0), axis=-1)
-    return jnp.argmax(w, axis=-1)
+        return jnp.min(w[table], axis=0)
+    return w
 
 
 @cache
@@ -150,7 +142,12 @@ def _compiled(kind: str, what: str, chunk: int = 1):
     next (``lax.map``): a chunk's kernels stay in cache for all its iterations, where a loop over the
     whole batch would stream every kernel from memory at every iteration (several times slower).
     """
-    backup = lambda m, table, v: _backup(kind, m, table, v)  # noqa: E731
+
+    def backup(m, table, v):
+        return jnp.max(_agent_values(kind, m, table, v), axis=-1)
+
+    def greedy(m, table, v):
+        return jnp.argmax(_agent_values(kind, m, table, v), axis=-1)
 
     def first(m, table, v):
         tv = backup(m, table, v)
@@ -178,7 +175,7 @@ def _compiled(kind: str, what: str, chunk: int = 1):
             return jax.tree_util.tree_map(lambda x: x.reshape(-1, *x.shape[2:]), out)
 
         return jax.jit(chunked)
-    fn = {"backup": backup, "greedy": lambda m, t, v: _greedy(kind, m, t, v), "first": first}[what]
+    fn = {"backup": backup, "greedy": greedy, "first": first}[what]
     return jax.jit(jax.vmap(fn, in_axes=(0, None, 0)))
 
 
