@@ -121,3 +121,22 @@ def test_04_theory_vs_deep(tmp_path, monkeypatch):
     for r in res["rollouts"]:  # the exact TC adversary, played in Pendulum-v1, lowers every agent's return
         assert r["return, exact TC adversary"] < r["return, psi fixed"] - 50, r
         assert r["worst episode, adversary"] <= r["return, exact TC adversary"], r
+
+
+def test_05_ensembles(tmp_path, monkeypatch):
+    pytest.importorskip("jax")
+    res, _ = run_notebook("05_ensembles", tmp_path, monkeypatch)
+    assert res["full"] is False
+    assert_figures(tmp_path / "05_ensembles", ["conservatism_gaps", "l1_excess", "theorem2_tightness"])
+    rows = res["conservatism"]
+    assert len(rows) == 4 * len(res["radii"])
+    for row in rows:  # psi-rect <= TC(L) <= static, TC non-increasing in L: claimed, so never failing
+        assert row["psi-rect > TC"] == row["TC > static"] == row["TC rises with L"] == 0, row
+        assert -2e-3 <= row["q5"] <= row["q50"] <= row["q95"] <= 1 + 2e-3, row
+        if row["L"] == 0 and row["spread models"]:
+            assert row["q5"] >= 1 - 2e-3, row  # nature cannot move: TC(0) is static
+    for row in res["l1"]:  # rewards independent of psi: the covering L1 set is at most psi-rect
+        if row["ensemble"] != "factor, r(s,a,psi)":
+            assert row["exceeds"] == 0, row
+    for row in res["theorem2"]:
+        assert row["holds"] == 1.0 and 0 <= row["q5"] <= row["max"] <= 1 + 1e-9, row
