@@ -19,6 +19,7 @@ nav:
       - My own policy through the protocols: howto/own-policy.md
       - Run a sweep on a cluster: howto/run-sweep.md
   - Theory: theory.md
+  - Ensembles: ensembles.md
   - Environments: environments.md
   - Training: training.md
   - Evaluation: evaluation.md
