@@ -143,7 +143,7 @@ def test_theorem1_every_batched_operator_is_a_gamma_contraction_on_10000_models(
 
 
 @pytest.mark.parametrize("L", [0.25, 1.0])
-def test_theorem2_holds_on_10000_models_and_is_attained_only_where_rewards_drift(scale_batch, L):
+def test_theorem2_holds_on_10000_models_and_the_kernels_share_is_half_attainable(scale_batch, L):
     batch = scale_batch
     pi = np.random.default_rng(3).integers(0, batch.shape[3], size=(len(batch), batch.shape[2]))
     check = robust_theorem2_batch(batch, Ball(L), pi, horizon=4)

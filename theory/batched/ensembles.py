@@ -90,7 +90,18 @@ class ModelBatch:
         return self.kernel.shape[:4]
 
     def space(self, b: int) -> ParamSpace:
-        """Model ``b``'s box Psi."""
+        """Model ``b``'s box Psi.
+
+        Parameters
+        ----------
+        b : int
+            The model's index in the batch.
+
+        Returns
+        -------
+        ParamSpace
+            Its box, names and nominal psi.
+        """
         return ParamSpace(list(self.names), self.low[b], self.high[b], self.nominal[b])
 
     def model(self, b: int) -> ParametricMDP:
@@ -113,13 +124,30 @@ class ModelBatch:
         )
 
     def take(self, index: np.ndarray | slice) -> ModelBatch:
-        """The sub-batch of the models ``index`` selects (an index array, a mask or a slice)."""
+        """The sub-batch of the models ``index`` selects.
+
+        Parameters
+        ----------
+        index : ndarray or slice
+            An index array, a boolean mask or a slice over the models.
+
+        Returns
+        -------
+        ModelBatch
+            Those models, in that order.
+        """
         pick = np.arange(len(self))[index]
         arrays = {k: getattr(self, k)[pick] for k in ("kernel", "reward", "gamma", "start", "low", "high", "nominal")}
         return ModelBatch(**arrays, grid_shape=self.grid_shape, names=self.names)
 
     def points(self) -> np.ndarray:
-        """Every model's psi grid in physical units, as ``space.grid(grid_shape)`` computes it: shape ``(B, G, d)``."""
+        """Every model's psi grid in physical units, as ``space.grid(grid_shape)`` computes it.
+
+        Returns
+        -------
+        ndarray, shape ``(B, G, d)``
+            The grid points of each model's box.
+        """
         return grid_points(self.low, self.high, self.grid_shape)
 
     def nominal_index(self) -> np.ndarray:
@@ -179,7 +207,20 @@ class ModelBatch:
 
 
 def grid_points(low: np.ndarray, high: np.ndarray, grid_shape: tuple[int, ...]) -> np.ndarray:
-    """The regular grids ``ParamSpace(low[b], high[b]).grid(grid_shape)`` of many boxes at once, ``(B, G, d)``."""
+    """The regular grids ``ParamSpace(low[b], high[b]).grid(grid_shape)`` of many boxes at once.
+
+    Parameters
+    ----------
+    low, high : ndarray, shape ``(B, d)``
+        The boxes' corners.
+    grid_shape : tuple of int
+        Points per dimension.
+
+    Returns
+    -------
+    ndarray, shape ``(B, prod(grid_shape), d)``
+        The grids, last dimension fastest, the same numbers as ``ParamSpace.grid``.
+    """
     axes = [np.linspace(low[:, k], high[:, k], n, axis=1) for k, n in enumerate(grid_shape)]
     idx = np.stack(np.meshgrid(*[np.arange(n) for n in grid_shape], indexing="ij"), axis=-1).reshape(-1, len(axes))
     return np.stack([axes[k][:, idx[:, k]] for k in range(len(axes))], axis=-1)

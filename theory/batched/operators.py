@@ -238,7 +238,20 @@ def _table(batch: ModelBatch, kind: str, ball: Ball | None) -> np.ndarray:
 
 
 def value_shape(batch: ModelBatch, formulation: str) -> tuple[int, ...]:
-    """The shape of the values of ``formulation`` on ``batch``: ``(B, G, S)`` (nominal, static, tc) or ``(B, S)``."""
+    """The shape of the values of ``formulation`` on ``batch``.
+
+    Parameters
+    ----------
+    batch : ModelBatch
+        The models.
+    formulation : str
+        One of ``FORMULATIONS``.
+
+    Returns
+    -------
+    tuple of int
+        ``(B, G, S)`` for nominal, static and tc (a value per psi), ``(B, S)`` for psi-rect and sa-rect l1.
+    """
     B, G, S, _ = batch.shape
     return (B, G, S) if formulation in ("nominal", "static", "tc") else (B, S)
 
@@ -308,7 +321,18 @@ class BatchSolution:
 
 
 def tol_floor_batch(batch: ModelBatch) -> np.ndarray:
-    """Per model, the smallest ``tol`` float64 can certify (:func:`tcmdp.theory.solvers.stopping.tol_floor`)."""
+    """Per model, the smallest ``tol`` float64 can certify (:func:`tcmdp.theory.solvers.stopping.tol_floor`).
+
+    Parameters
+    ----------
+    batch : ModelBatch
+        The models (their rewards' scale and gamma).
+
+    Returns
+    -------
+    ndarray, shape ``(B,)``
+        ``TOL_ULPS * eps * gamma / (1 - gamma) * max(|r|, 1) / (1 - gamma)``.
+    """
     g = batch.gamma
     scale = np.maximum(np.abs(batch.reward).max(axis=(1, 2, 3)), 1.0) / (1.0 - g)
     return TOL_ULPS * np.finfo(float).eps * g / (1.0 - g) * scale

@@ -95,7 +95,20 @@ def machine_kernel(wear: np.ndarray, fail: np.ndarray, n_states: int) -> np.ndar
 
 
 def machine_reward(n_states: int, replace_cost: float = 0.6) -> np.ndarray:
-    """Machine replacement's rewards ``r[s, a]``: revenue falling with wear, a replacement's cost, into [0, 1]."""
+    """Machine replacement's rewards ``r[s, a]``: revenue falling with wear, a replacement's cost, into [0, 1].
+
+    Parameters
+    ----------
+    n_states : int
+        Wear levels ``n >= 3``.
+    replace_cost : float
+        Cost of a replacement, before the rescaling.
+
+    Returns
+    -------
+    ndarray, shape ``(n, 2)``
+        The rewards (operate, replace).
+    """
     revenue = np.linspace(1.0, 0.2, n_states)
     revenue[-1] = 0.0
     raw = np.stack([revenue, np.full(n_states, 1.0 - replace_cost)], axis=1)

@@ -48,7 +48,18 @@ def river_kernel(current: np.ndarray, n_states: int, upstream: object = 0.7, swe
 
 
 def river_reward(n_states: int) -> np.ndarray:
-    """River swim's rewards ``r[s, a]``: 0.005 for resting at the downstream bank, 1 at the upstream end."""
+    """River swim's rewards ``r[s, a]``: 0.005 for resting at the downstream bank, 1 at the upstream end.
+
+    Parameters
+    ----------
+    n_states : int
+        River sections.
+
+    Returns
+    -------
+    ndarray, shape ``(n, 2)``
+        The rewards (left, right).
+    """
     reward = np.zeros((n_states, 2))
     reward[0, LEFT] = 0.005
     reward[n_states - 1, RIGHT] = 1.0
@@ -56,7 +67,18 @@ def river_reward(n_states: int) -> np.ndarray:
 
 
 def river_start(n_states: int) -> np.ndarray:
-    """River swim's start distribution: uniform on the two downstream sections."""
+    """River swim's start distribution: uniform on the two downstream sections.
+
+    Parameters
+    ----------
+    n_states : int
+        River sections.
+
+    Returns
+    -------
+    ndarray, shape ``(n,)``
+        The distribution.
+    """
     start = np.zeros(n_states)
     start[: min(2, n_states)] = 1.0 / min(2, n_states)
     return start
