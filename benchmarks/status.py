@@ -39,9 +39,10 @@ def fmt(value: float, kind: str, goal: bool = False) -> str:
 
 def fmt_measured(target: dict) -> str:
     """A target's measured value as :func:`fmt` shows it, with as many more digits as it takes not to read as the
-    threshold itself (0.5996 against ">= 0.6" is "0.5996x", not "0.60x")."""
+    threshold itself (0.5996 against ">= 0.6" is "0.5996x", not "0.60x"); a value that is the threshold reads as
+    it."""
     value, kind, goal = target["measured"], target["fmt"], target["goal"]
-    if goal is None or kind not in ("ratio", "percent") or abs(value) >= 100:
+    if goal is None or value == goal or kind not in ("ratio", "percent") or abs(value) >= 100:
         return fmt(value, kind)
     scale, suffix, digits = (100, "%", 1) if kind == "percent" else (1, "x", 2)
     while digits < 6 and round(value * scale, digits) == round(goal * scale, digits):
