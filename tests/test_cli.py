@@ -76,7 +76,9 @@ def test_a_subcommand_without_its_extra_is_one_line_naming_the_extra(hidden, arg
 
 
 def test_require_extra_refuses_an_unknown_extra():
-    from tcmdp.extras import require_extra
+    import re
 
-    with pytest.raises(ValueError, match=r"extra must be one of \['deep', 'sweep'\], got 'gpu'"):
+    from tcmdp.extras import EXTRAS, require_extra
+
+    with pytest.raises(ValueError, match=re.escape(f"extra must be one of {list(EXTRAS)}, got 'gpu'")):
         require_extra("gpu", "tcmdp.gpu")
