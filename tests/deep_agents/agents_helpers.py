@@ -29,20 +29,11 @@ LEARNED = -400  # a mean return of 1000 steps above this: the pendulum is swung 
 
 def train_until_learned(out, method: str, steps: int, seed: int) -> tuple[Trainer, list[float]]:
     """``method`` on Pendulum-v1 until the mean return of 1000 steps passes ``LEARNED`` (at most ``steps``): the
-    trainer and every logged window's mean return (5 episodes each, played against the method's own nature)."""
+    trainer and every logged window's mean return (5 episodes each)."""
     # The paper's TD3 except a smaller network and batch (speed) and learning_starts 1000 (Pendulum is short).
-    # The TC methods move psi by at most a tenth of each range per step.
     td3 = TD3Config(learning_starts=1000, hidden=64, batch_size=128)
     cfg = TrainConfig(
-        env="Pendulum-v1",
-        method=method,
-        steps=steps,
-        log_every=1000,
-        checkpoint_every=steps,
-        td3=td3,
-        seed=seed,
-        radius=0.1,
-        radius_units="normalized",
+        env="Pendulum-v1", method=method, steps=steps, log_every=1000, checkpoint_every=steps, td3=td3, seed=seed
     )
     trainer = Trainer(cfg, prepare_run_dir(out, cfg), progress=False)
     means: list[float] = []
