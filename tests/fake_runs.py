@@ -19,9 +19,21 @@ TC_WORST = {
 GRID = 3
 
 
-def make_run(root, method, env, seed, value, with_eval=True, grid_size=GRID, radius=0.001, name=None, config=None):
+def make_run(
+    root,
+    method,
+    env,
+    seed,
+    value,
+    with_eval=True,
+    grid_size=GRID,
+    radius=0.001,
+    name=None,
+    config=None,
+    stop_reason="converged",
+):
     """A run directory as train + evaluate leave it: config (``config`` adds fields to it), an agent file, eval
-    results recording its hash."""
+    results recording its hash; ``stop_reason`` is why its TC worst-case adversary stopped."""
     run = root / (name or f"{method}_{env}_{seed}")
     saved = {"env": env, "method": method, "seed": seed, "radius": radius, **(config or {})}
     atomic_write_json(run / "config.json", saved)
@@ -33,9 +45,9 @@ def make_run(root, method, env, seed, value, with_eval=True, grid_size=GRID, rad
     if with_eval:
         settings = {"steps": 1000, "radius": 0.001, "eval_episodes": 10, "seed": seed, "agent": agent}
         curve = [{"step": s, "return": value + 10 - s} for s in (0, 5, 10)]
-        atomic_write_json(
-            run / "eval" / "tc_worst.json", {"settings": settings, "mean": value, "returns": [value], "curve": curve}
-        )
+        held_out = [{"step": s, "return": value + 10 / s} for s in (100, 200, 300)]
+        tc_worst = {"settings": settings, "mean": value, "returns": [value], "curve": curve, "held_out": held_out}
+        atomic_write_json(run / "eval" / "tc_worst.json", {**tc_worst, "stop_step": 300, "stop_reason": stop_reason})
         space = param_space(env)
         psi = space.grid(grid_size)
         # The return falls with the distance from the box's low corner: the worst point is the high corner.

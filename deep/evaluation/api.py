@@ -54,7 +54,16 @@ class ProtocolSizes:
     fixed_episodes: int = 10
     """Fixed adversaries: episodes per schedule."""
     adversary_steps: int = AdversaryConfig.steps
-    """TC worst case: the adversary's training steps (the paper's 5M)."""
+    """TC worst case: the cap on the adversary's training steps (the paper's 5M); it stops earlier once its
+    held-out score has stopped falling."""
+    adversary_score_every: int = AdversaryConfig.score_every
+    """TC worst case: K, steps between held-out scorings of the adversary (docs/evaluation.md)."""
+    adversary_score_episodes: int = AdversaryConfig.score_episodes
+    """TC worst case: held-out episodes per scoring, the same seeds every time."""
+    adversary_patience: int = AdversaryConfig.patience
+    """TC worst case: W, the adversary stops when its last W held-out scores fell by no more than the tolerance."""
+    adversary_tolerance: float = AdversaryConfig.tolerance
+    """TC worst case: the relative fall of the held-out score that counts as no progress."""
     adversary_radius: float = AdversaryConfig.radius
     """TC worst case: L of the adversary's ball."""
     adversary_units: str = AdversaryConfig.units
@@ -73,7 +82,12 @@ class ProtocolSizes:
             fixed_episodes=self.fixed_episodes,
             adversary_steps=self.adversary_steps,
             adversary_episodes=self.adversary_episodes,
+            adversary_score_every=self.adversary_score_every,
+            adversary_score_episodes=self.adversary_score_episodes,
+            adversary_patience=self.adversary_patience,
         )
+        if not self.adversary_tolerance >= 0:
+            raise ValueError(f"adversary_tolerance must be >= 0, got {self.adversary_tolerance!r}")
         if isinstance(self.seed, bool) or int(self.seed) != self.seed or self.seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
         if self.horizon < 2:
@@ -199,6 +213,10 @@ def evaluate_policy(
                 radius=sizes.adversary_radius,
                 units=sizes.adversary_units,
                 eval_episodes=sizes.adversary_episodes,
+                score_every=sizes.adversary_score_every,
+                score_episodes=sizes.adversary_score_episodes,
+                patience=sizes.adversary_patience,
+                tolerance=sizes.adversary_tolerance,
                 seed=sizes.seed,
             )
             results[protocol] = evaluate_tc_worst(
@@ -312,7 +330,10 @@ def evaluate_run(
         elif protocol == "fixed":
             say(f"fixed adversaries: { {k: round(v['mean'], 1) for k, v in r['schedules'].items()} }")
         else:
-            say(f"tc worst case: {r['mean']:.1f} ± {r['std']:.1f} after {sizes.adversary_steps} adversary steps")
+            say(
+                f"tc worst case: {r['mean']:.1f} ± {r['std']:.1f} after {r['stop_step']} adversary steps "
+                f"({r['stop_reason']})"
+            )
     say(f"results in {out}")
     return results
 

@@ -25,7 +25,16 @@ from tcmdp.options import add_options, field_docs, given_options, plain
 _GROUPS = {
     "static": ("grid_size", "episodes", "n_envs"),
     "fixed adversaries": ("fixed_radius", "horizon", "fixed_episodes"),
-    "tc worst case": ("adversary_steps", "adversary_radius", "adversary_units", "adversary_episodes"),
+    "tc worst case": (
+        "adversary_steps",
+        "adversary_score_every",
+        "adversary_score_episodes",
+        "adversary_patience",
+        "adversary_tolerance",
+        "adversary_radius",
+        "adversary_units",
+        "adversary_episodes",
+    ),
 }
 
 
@@ -39,7 +48,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_options(parser, ProtocolSizes, exclude=grouped)
     for title, names in _GROUPS.items():
         group = parser.add_argument_group(title)
-        add_options(group, ProtocolSizes, only=names, extra={"adversary_units": {"choices": UNITS}})
+        add_options(
+            group,
+            ProtocolSizes,
+            only=names,
+            extra={"adversary_units": {"choices": UNITS}},
+        )
         if title == "static":
             add_options(group, Evaluation, only=("static_chunk",), extra={"static_chunk": {"metavar": "START"}})
 

@@ -4,11 +4,16 @@ The adversary is the plain TD3 agent of :mod:`tcmdp.deep.agents` on nature's sid
 it observes ``z_t = [s_t, a_t, u_t]`` (raw state, the frozen agent's deterministic action, normalised psi),
 plays ``x_t in [-1, 1]^d`` mapped to ``b_t`` in ``B(0, radius)`` (0.001 in the paper), and is rewarded
 ``-r_t``. Its training curve (the agent's episodic return, which should fall) is kept as the paper's
-sanity check. Then ``eval_episodes`` episodes with the adversary's deterministic policy give the score.
-A checkpoint (adversary, buffer, counters, RNG states) in ``eval/tc_worst_state.pt`` lets a killed run
-resume; the episode in flight restarts. It is checksummed and read as tensors and plain values only, as the
-training checkpoints are (:func:`tcmdp.deep.train.checkpoint.read_sealed`): a damaged one is discarded with a
-warning (the adversary trains afresh), and one that holds other objects is refused, never unpickled.
+sanity check. ``steps`` is a cap: every ``score_every`` steps the adversary's deterministic policy is scored on
+``score_episodes`` held-out episodes (the same seeds each time, apart from the training and evaluation episodes'),
+and training stops once that held-out score has stopped falling (:func:`converged`). Then ``eval_episodes``
+episodes with the adversary's deterministic policy give the score.
+A checkpoint (adversary, buffer, counters, held-out scores, stopping state, RNG states) in
+``eval/tc_worst_state.pt`` lets a killed run resume; the episode in flight restarts, so a run resumed from a
+checkpoint taken at an episode's end (``checkpoint_every`` a multiple of the episode length) continues exactly.
+It is checksummed and read as tensors and plain values only, as the training checkpoints are
+(:func:`tcmdp.deep.train.checkpoint.read_sealed`): a damaged one is discarded with a warning (the
+adversary trains afresh), and one that holds other objects is refused, never unpickled.
 
 Why a second TD3 loop beside :meth:`tcmdp.deep.train.Trainer.run`: there the learner is the agent and nature
 is part of the env; here the learner is nature, the frozen agent acts inside each step (it builds the
@@ -21,7 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -36,26 +41,85 @@ from tcmdp.deep.evaluation.protocol import Partial, run_protocol
 from tcmdp.deep.train.checkpoint import read_sealed
 from tcmdp.io import CorruptFile, atomic_write_sealed
 
+SCORE_SEED_OFFSET = 20_000  # held-out episodes' seeds: seed + 20_000 + e (evaluation's are seed + 10_000 + e)
+
+
+def converged(scores: Sequence[float], window: int, tolerance: float) -> bool:
+    """Whether a falling score has stopped falling: the last ``window`` scores beat the best before them by at
+    most ``tolerance`` of its size.
+
+    With ``m_old = min(scores[:-window])`` and ``m_new = min(scores[-window:])`` the rule is
+
+        m_old - m_new <= tolerance * max(|m_old|, 1),
+
+    and it needs ``window + 1`` scores. The adversary minimises the agent's return, so lower is better.
+
+    Parameters
+    ----------
+    scores
+        Held-out scores in the order they were taken.
+    window
+        W, how many of the last scores are compared with the best before them.
+    tolerance
+        The relative fall below which a window counts as no progress.
+
+    Returns
+    -------
+    bool
+        True when the last ``window`` scores fell by no more than the tolerance.
+
+    Examples
+    --------
+    >>> converged([-100.0, -200.0, -201.0, -200.5], window=2, tolerance=0.01)
+    True
+    >>> converged([-100.0, -200.0, -300.0, -400.0], window=2, tolerance=0.01)
+    False
+    """
+    if len(scores) <= window:
+        return False
+    best_before, best_since = min(scores[:-window]), min(scores[-window:])
+    return best_before - best_since <= tolerance * max(abs(best_before), 1.0)
+
 
 @dataclass
 class AdversaryConfig:
-    """The evaluation adversary. The paper trains it for 5M steps with L = 0.001 (its appendix figure)."""
+    """The evaluation adversary. The paper trains it for 5M steps with L = 0.001 (its appendix figure).
+
+    Each field's docstring is also its ``tcmdp evaluate`` option's help where :class:`ProtocolSizes` exposes it.
+    """
 
     steps: int = 5_000_000
+    """The cap on the adversary's training steps (the paper's 5M); training stops earlier once converged."""
     radius: float = 0.001
-    units: str = "raw"  # of the radius, as the TC methods train by default (docs/protocol.md)
+    """L of the adversary's ball, in ``units``."""
+    units: str = "raw"
+    """Units of ``radius``, raw as the TC methods train by default (docs/protocol.md)."""
     eval_episodes: int = 10
+    """Episodes of the final evaluation."""
     checkpoint_every: int = 50_000
+    """Steps between checkpoints of the adversary's training."""
+    score_every: int = 1_000
+    """K: steps between held-out scorings of the adversary's deterministic policy (docs/evaluation.md)."""
+    score_episodes: int = 5
+    """Held-out episodes per scoring, the same seeds every time."""
+    patience: int = 10
+    """W: training stops when the last W held-out scores fell by no more than the tolerance."""
+    tolerance: float = 0.01
+    """Fall of the held-out score, relative to the best before the last W, that counts as no progress."""
     seed: int = 0
+    """Seed of the adversary, its episodes and the held-out episodes."""
     td3: TD3Config = dataclasses.field(default_factory=TD3Config)
+    """The adversary's TD3 hyper-parameters."""
 
     def __post_init__(self) -> None:
         if isinstance(self.td3, dict):
             self.td3 = TD3Config(**self.td3)
-        for name in ("steps", "eval_episodes", "checkpoint_every"):
+        for name in ("steps", "eval_episodes", "checkpoint_every", "score_every", "score_episodes", "patience"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        if isinstance(self.tolerance, bool) or not isinstance(self.tolerance, (int, float)) or not self.tolerance >= 0:
+            raise ValueError(f"tolerance must be a number >= 0, got {self.tolerance!r}")
         Ball(self.radius, units=self.units)
         if self.td3.batch_size is None:
             self.td3 = dataclasses.replace(self.td3, batch_size=256)
@@ -80,6 +144,8 @@ class TCWorstCase:
         self.settings = {"env": env_name, "variant": variant, "agent": agent, **dataclasses.asdict(cfg)}
         self.ball = Ball(cfg.radius, units=cfg.units)
         self.env = make_env(env_name, nature="tc", variant=variant, psi0="uniform", ball=self.ball)
+        # Held-out scoring has its own env: resetting the training env mid-episode would change its episode.
+        self.score_env = make_env(env_name, nature="tc", variant=variant, psi0="uniform", ball=self.ball)
         space = self.env.get_wrapper_attr("param_space")
         self.sd = int(self.env.get_wrapper_attr("state_dim"))
         act_dim = int(self.env.get_wrapper_attr("agent_action_space").shape[0])
@@ -92,6 +158,8 @@ class TCWorstCase:
         self.adversary = Agent(METHODS["TD3"], info, cfg.td3, torch.device(device), self.rng)
         self.buffer = ReplayBuffer(min(cfg.td3.buffer_size, cfg.steps), z_dim, space.d, space, torch.device(device))
         self.step, self.curve = 0, []
+        self.held_out: list[dict] = []  # {"step", "return"}: the mean held-out return at each scoring
+        self.stop: dict | None = None  # {"step", "reason"} once training has stopped
         if state_path.is_file():
             self._load()  # resume a killed run
 
@@ -100,15 +168,22 @@ class TCWorstCase:
         return a, np.concatenate([obs[: self.sd], a, u]).astype(np.float32)
 
     def train(self, progress: bool = True) -> list[dict]:
+        """Train until :func:`converged` on the held-out scores or until ``steps``; returns the training curve."""
         cfg, buf, adv = self.cfg, self.buffer, self.adversary
+        if self.stop is not None:
+            return self.curve
         starts, batch = cfg.td3.learning_starts, cfg.td3.batch_size
-        obs, info = self.env.reset(seed=int(self.rng.integers(2**31)))
-        a, z = self._z(obs, info["u"])
-        ep_return = 0.0
+        episode_over, ep_return = True, 0.0
         zero = np.zeros(self.d, dtype=np.float32)  # the adversary is nature here: no nature of its own
         bar = tqdm(total=cfg.steps, initial=self.step, desc="tc-worst adversary", unit="step", disable=not progress)
         with bar:
-            while self.step < cfg.steps:
+            while self.stop is None:
+                if episode_over:
+                    # Reset at the top of the loop, not where the episode ends: a checkpoint taken at an episode's
+                    # end then holds the RNG before the next episode's seed, so a resumed run draws the same one.
+                    obs, info = self.env.reset(seed=int(self.rng.integers(2**31)))
+                    a, z = self._z(obs, info["u"])
+                    episode_over, ep_return = False, 0.0
                 x = adv.random_action()[0] if self.step < starts else adv.act(z, info["u"])[0]
                 next_obs, r, terminated, truncated, info = self.env.step((a, x))
                 a_next, z_next = self._z(next_obs, info["u"])
@@ -121,24 +196,36 @@ class TCWorstCase:
                 if terminated or truncated:
                     self.curve.append({"step": self.step, "return": ep_return})
                     bar.set_postfix(agent_return=f"{ep_return:.1f}")
-                    obs, info = self.env.reset(seed=int(self.rng.integers(2**31)))
-                    a, z = self._z(obs, info["u"])
-                    ep_return = 0.0
+                    episode_over = True
                 else:
                     a, z = a_next, z_next
-                if self.step % cfg.checkpoint_every == 0 or self.step == cfg.steps:
+                if self.step % cfg.score_every == 0 and self.step >= starts:
+                    self.held_out.append({"step": self.step, "return": float(self.score().mean())})
+                    scores = [h["return"] for h in self.held_out]
+                    if converged(scores, cfg.patience, cfg.tolerance):
+                        self.stop = {"step": self.step, "reason": "converged"}
+                if self.stop is None and self.step == cfg.steps:
+                    self.stop = {"step": self.step, "reason": "cap"}
+                if self.step % cfg.checkpoint_every == 0 or self.stop is not None:
                     self._save()
         return self.curve
 
     def evaluate(self) -> np.ndarray:
         """Returns of ``eval_episodes`` episodes against the adversary's deterministic policy."""
+        return self._episodes(self.env, self.cfg.seed + 10_000, self.cfg.eval_episodes)
+
+    def score(self) -> np.ndarray:
+        """Returns of the ``score_episodes`` held-out episodes against the adversary's deterministic policy."""
+        return self._episodes(self.score_env, self.cfg.seed + SCORE_SEED_OFFSET, self.cfg.score_episodes)
+
+    def _episodes(self, env, first_seed: int, n: int) -> np.ndarray:
         returns = []
-        for e in range(self.cfg.eval_episodes):
-            obs, info = self.env.reset(seed=self.cfg.seed + 10_000 + e)
+        for e in range(n):
+            obs, info = env.reset(seed=first_seed + e)
             total, done = 0.0, False
             while not done:
                 a, z = self._z(obs, info["u"])
-                obs, r, terminated, truncated, info = self.env.step((a, self.adversary.policy(z)))
+                obs, r, terminated, truncated, info = env.step((a, self.adversary.policy(z)))
                 total += float(r)
                 done = terminated or truncated
             returns.append(total)
@@ -151,6 +238,8 @@ class TCWorstCase:
             "buffer": self.buffer.state_dict(),
             "step": self.step,
             "curve": self.curve,
+            "held_out": self.held_out,
+            "stop": self.stop,
             "rng": self.rng.bit_generator.state,
             "torch_rng": torch.get_rng_state(),
         }
@@ -167,6 +256,7 @@ class TCWorstCase:
         self.adversary.load_state_dict(state["adversary"])
         self.buffer.load_state_dict(state["buffer"])
         self.step, self.curve = int(state["step"]), list(state["curve"])
+        self.held_out, self.stop = list(state["held_out"]), state["stop"]
         self.rng.bit_generator.state = state["rng"]
         torch.set_rng_state(state["torch_rng"])
 
@@ -188,6 +278,10 @@ def evaluate_tc_worst(
         "radius": cfg.radius,
         "units": cfg.units,
         "eval_episodes": cfg.eval_episodes,
+        "score_every": cfg.score_every,
+        "score_episodes": cfg.score_episodes,
+        "patience": cfg.patience,
+        "tolerance": cfg.tolerance,
         "seed": cfg.seed,
         "agent": agent,
     }
@@ -198,6 +292,14 @@ def evaluate_tc_worst(
         game = TCWorstCase(env_name, variant, policy, cfg, out.with_name("tc_worst_state.pt"), device, agent)
         curve = game.train(progress)
         returns = game.evaluate()
-        return {"returns": returns.tolist(), "mean": float(returns.mean()), "std": float(returns.std()), "curve": curve}
+        return {
+            "returns": returns.tolist(),
+            "mean": float(returns.mean()),
+            "std": float(returns.std()),
+            "curve": curve,
+            "held_out": game.held_out,
+            "stop_step": game.stop["step"],
+            "stop_reason": game.stop["reason"],
+        }
 
     return run_protocol("tc-worst", out, settings, compute)

@@ -3,7 +3,7 @@
 Writes ``tables.md`` and ``tables.tex`` (raw mean ± std over seeds for every protocol; the three normalised
 tables with their Agg. column; IQM with 95% stratified-bootstrap intervals), ``summary.json`` (every number,
 and every warning), and ``figures/`` (training curves, the static grid as heatmaps, fixed-adversary bars,
-evaluation-adversary curves, schedule trajectories).
+evaluation-adversary curves and held-out scores, schedule trajectories).
 
 Which results are used is decided by :func:`tcmdp.deep.report.runs.collect_runs` (stale, duplicated and
 mismatched evaluations are left out with a warning; no usable evaluation at all is an error). The normalised
@@ -20,7 +20,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from tcmdp.deep.report import figures
-from tcmdp.deep.report.runs import EvaluatedRun, collect_runs
+from tcmdp.deep.report.runs import EvaluatedRun, adversary_capped, cap_note, collect_runs
 from tcmdp.deep.report.tables import (
     METRICS,
     NORMALIZED_METRICS,
@@ -77,6 +77,9 @@ def build_report(
     options = ReportOptions() if options is None else options
     runs, warnings = collect_runs(run_dirs)
     warnings = [*notes, *warnings]
+    capped = adversary_capped(runs)
+    cap_notes = {"tc_worst": [cap_note(capped)] if capped else []}
+    warnings += cap_notes["tc_worst"]
     md = [f"# tcmdp report\n\n{len(runs)} runs: " + ", ".join(sorted({f"{r.label}/{r.env}" for r in runs})) + "\n"]
     md += [f"> warning: {w}\n" for w in warnings]
     tex: list[str] = []
@@ -101,6 +104,7 @@ def build_report(
             continue
         flags = {env: why for env, why in reference_flags(runs, metric).items() if why is not None}
         notes = [f"{env}: {why}; the score's scale is noise, left out of Agg. and IQM" for env, why in flags.items()]
+        notes += cap_notes.get(metric, [])
         summary["flagged"][metric] = flags
         summary["normalized"][metric] = {m: {e: asdict(c) for e, c in row.items()} for m, row in table.items()}
         caption = f"Avg. of normalized {METRICS[metric][2]} over seeds for each method"
@@ -122,8 +126,9 @@ def build_report(
             continue
         summary["raw"][metric] = {m: {e: asdict(c) for e, c in row.items()} for m, row in table.items()}
         caption = f"Avg. of raw {what} over seeds for each method"
-        md.append(to_markdown(table, caption, digits=0))
-        tex.append(to_latex(table, caption, f"tab:raw_{metric}", digits=0))
+        notes = cap_notes.get(metric, [])
+        md.append(to_markdown(table, caption, digits=0, notes=notes))
+        tex.append(to_latex(table, caption, f"tab:raw_{metric}", digits=0, notes=notes))
     made = draw_figures(runs, out / "figures") if options.figures else []
     summary["figures"] = [_relative(p, out) for p in made]
     atomic_write_text(out / "tables.md", "\n".join(md))
@@ -143,5 +148,6 @@ def draw_figures(runs: list[EvaluatedRun], fig_dir: Path) -> list[Path]:
     made += figures.static_grids(runs, fig_dir)
     made += figures.fixed_adversaries(runs, fig_dir)
     made += figures.adversary_curves(runs, fig_dir)
+    made += figures.held_out_curves(runs, fig_dir)
     made += figures.schedule_trajectories(sorted({r.env for r in runs}), fig_dir)
     return made

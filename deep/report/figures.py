@@ -42,12 +42,31 @@ def read_training_curve(run: EvaluatedRun) -> tuple[np.ndarray, np.ndarray] | No
     return None if x.size == 0 else (x.astype(float), y)
 
 
-def _curves_figure(runs: Sequence[EvaluatedRun], read, title: str, xlabel: str):
+def _per_env_figure(runs: Sequence[EvaluatedRun], draw, title: str, xlabel: str, ylabel: str):
+    """One panel per env; ``draw(ax, env)`` plots a panel and says whether it drew anything. None if nothing was."""
     plt = _plt()
     envs = _envs(runs)
     fig, axes = plt.subplots(1, len(envs), figsize=(4.5 * len(envs), 3.4), squeeze=False)
     drawn = False
     for ax, env in zip(axes[0], envs):
+        if draw(ax, env):
+            drawn = True
+            ax.legend(fontsize="x-small")
+        ax.set_title(env)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(ylabel)
+    fig.suptitle(title)
+    fig.tight_layout()
+    if not drawn:
+        plt.close(fig)
+        return None
+    return fig
+
+
+def _curves_figure(runs: Sequence[EvaluatedRun], read, title: str, xlabel: str):
+    """Mean ± std over seeds of each method's curve ``read(run)``, one panel per env."""
+
+    def draw(ax, env: str) -> bool:
         by_method: dict[str, list] = {}
         for run in runs:
             curve = read(run) if run.env == env else None
@@ -58,18 +77,9 @@ def _curves_figure(runs: Sequence[EvaluatedRun], read, title: str, xlabel: str):
             xs, mean, std = _mean_curve(by_method[method])
             (line,) = ax.plot(xs, mean, label=f"{method} (n={len(by_method[method])})", lw=1.2)
             ax.fill_between(xs, mean - std, mean + std, color=line.get_color(), alpha=0.15)
-            drawn = True
-        ax.set_title(env)
-        ax.set_xlabel(xlabel)
-        ax.set_ylabel("episodic return")
-        if by_method:
-            ax.legend(fontsize="x-small")
-    fig.suptitle(title)
-    fig.tight_layout()
-    if not drawn:
-        plt.close(fig)
-        return None
-    return fig
+        return bool(by_method)
+
+    return _per_env_figure(runs, draw, title, xlabel, "episodic return")
 
 
 def training_curves(runs: Sequence[EvaluatedRun], out: Path) -> list[Path]:
@@ -184,6 +194,30 @@ def adversary_curves(runs: Sequence[EvaluatedRun], out: Path) -> list[Path]:
     title = "Agent return while the TC evaluation adversary trains"
     fig = _curves_figure(runs, read_adversary_curve, title, "adversary training step")
     return [] if fig is None else save_figure(fig, out / "adversary_curves")
+
+
+def held_out_curves(runs: Sequence[EvaluatedRun], out: Path) -> list[Path]:
+    """Each run's held-out score of the TC evaluation adversary, its stopping step marked: a dot where it
+    converged, a cross where it hit the step cap (its number is then an upper bound on the worst case)."""
+
+    def draw(ax, env: str) -> bool:
+        colors: dict[str, str] = {}
+        for run in runs:
+            result = run.evals.get("tc_worst.json") or {}
+            held_out = result.get("held_out") or []
+            if run.env != env or not held_out:
+                continue
+            xs, ys = [h["step"] for h in held_out], [h["return"] for h in held_out]
+            label = None if run.label in colors else run.label
+            (line,) = ax.plot(xs, ys, lw=1.0, color=colors.get(run.label), label=label)
+            colors.setdefault(run.label, line.get_color())
+            capped = result.get("stop_reason") == "cap"
+            ax.plot(xs[-1], ys[-1], "x" if capped else "o", color=line.get_color(), ms=7 if capped else 4)
+        return bool(colors)
+
+    title = "TC evaluation adversary's held-out score (o: converged, x: step cap)"
+    fig = _per_env_figure(runs, draw, title, "adversary training step", "held-out return")
+    return [] if fig is None else save_figure(fig, out / "adversary_held_out")
 
 
 def fixed_adversaries(runs: Sequence[EvaluatedRun], out: Path) -> list[Path]:

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import json
 import re
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -256,3 +256,21 @@ def collect_runs(paths: Iterable[str | Path]) -> tuple[list[EvaluatedRun], list[
     if unevaluated:
         warnings.append(f"no usable evaluation in {', '.join(unevaluated)}: left out")
     return evaluated, warnings
+
+
+def adversary_capped(runs: Sequence[EvaluatedRun]) -> list[str]:
+    """The runs whose TC worst-case adversary stopped at its step cap, not converged: their number is an upper
+    bound on the worst case of unknown slack."""
+    return [
+        f"{r.label}/{r.env}/seed {r.seed}"
+        for r in runs
+        if (r.evals.get("tc_worst.json") or {}).get("stop_reason") == "cap"
+    ]
+
+
+def cap_note(capped: Sequence[str]) -> str:
+    """The tables' footnote (and the report's warning) naming the runs of :func:`adversary_capped`."""
+    return (
+        f"TC worst case: the adversary hit its step cap before its held-out score converged in {len(capped)} "
+        f"run(s) ({', '.join(capped)}); their number is an upper bound on the worst case"
+    )

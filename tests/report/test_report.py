@@ -62,12 +62,27 @@ def test_report_renders_tables_and_figures(fixture_runs, tmp_path):
         "training_curves",
         "fixed_adversaries",
         "adversary_curves",
+        "adversary_held_out",
         "schedules_Hopper-v5",
         "static_grid_Hopper-v5",
         "static_grid_Pendulum-v1",
     ):
         assert {f"{stem}.png", f"{stem}.pdf"} <= names
     assert all((out / "figures" / n).stat().st_size > 1000 for n in names)
+
+
+def test_an_adversary_at_its_step_cap_is_flagged(tmp_path, capsys):
+    runs = make_runs(tmp_path)
+    make_run(tmp_path, "TD3", "Hopper-v5", 0, 100.0, stop_reason="cap")  # overwrites that run's results
+    out = tmp_path / "report"
+    cli_main(["report", *map(str, runs), "--out", str(out), "--bootstrap", "50", "--no-figures"])
+    assert "hit its step cap" in capsys.readouterr().err
+    summary = json.loads((out / "summary.json").read_text())
+    [warning] = summary["warnings"]
+    assert "1 run(s) (TD3/Hopper-v5/seed 0)" in warning
+    md, tex = (out / "tables.md").read_text(), (out / "tables.tex").read_text()
+    # A footnote of both tc-worst tables (normalised and raw), of no other; Markdown also lists the warning.
+    assert md.count("hit its step cap") == 3 and tex.count("hit its step cap") == 2
 
 
 def test_normalized_tables_cover_each_env_with_its_references(tmp_path):
