@@ -19,6 +19,10 @@ from tcmdp.space import ParamSpace, as_points
 
 NORMS = ("inf", "2")
 UNITS = ("normalized", "raw")
+# The one default L of every entry point (Ball, make_env and the gymnasium ids, the schedules, tcmdp train,
+# tcmdp evaluate): docs/protocol.md#one-unit-for-l says why normalised units and why 0.1.
+DEFAULT_RADIUS = 0.1
+DEFAULT_UNITS = "normalized"
 _TOL = 1e-9
 
 
@@ -33,7 +37,7 @@ class Ball:
 
     radius: float
     norm: str = "inf"
-    units: str = "normalized"
+    units: str = DEFAULT_UNITS
 
     def __post_init__(self) -> None:
         if isinstance(self.radius, (bool, np.bool_)):

@@ -13,7 +13,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from tcmdp.ball import Ball
+from tcmdp.ball import DEFAULT_RADIUS, Ball
 from tcmdp.space import ParamSpace
 
 
@@ -241,15 +241,17 @@ FIXED_ADVERSARIES = ("random", "cosine", "linear", "exponential", "logarithmic")
 def make_schedule(
     name: str,
     space: ParamSpace,
-    radius: float = 0.1,
+    radius: float = DEFAULT_RADIUS,
     horizon: int = 1000,
     ball: Ball | None = None,
     psi: object | None = None,
 ) -> Schedule:
-    """Build a schedule by name. ``radius`` (or ``ball``) drives ``random`` and ``cosine``;
+    """Build a schedule by name. ``radius`` (normalised units) or ``ball`` drives ``random`` and ``cosine``;
     ``horizon`` (T) drives ``linear``, ``exponential`` and ``logarithmic``; ``psi`` fixes ``constant``."""
     if name not in SCHEDULES:
         raise ValueError(f"schedule must be one of {sorted(SCHEDULES)}, got {name!r}")
+    if name == "cosine" and ball is not None and ball.units != "normalized":
+        raise ValueError(f"ball units must be 'normalized' for the cosine schedule (its amplitude), got {ball.units!r}")
     if name == "constant":
         return Constant(space, psi)
     if name == "uniform":

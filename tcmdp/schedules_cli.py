@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tcmdp.ball import Ball
+from tcmdp.ball import DEFAULT_RADIUS, Ball
 from tcmdp.env_registry import PARAM_SPACES, param_space
 from tcmdp.io import atomic_write_csv
 from tcmdp.plotting import pyplot, save_figure
@@ -23,7 +23,12 @@ from tcmdp.space import ParamSpace
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--env", default="Pendulum-v1", help=f"whose Psi to use: {', '.join(PARAM_SPACES)}")
     parser.add_argument("--schedules", nargs="+", default=list(SCHEDULES), metavar="NAME", help="default: all")
-    parser.add_argument("--radius", type=float, default=0.1, help="L of random and cosine (default 0.1)")
+    parser.add_argument(
+        "--radius",
+        type=float,
+        default=DEFAULT_RADIUS,
+        help=f"L of random and cosine, in normalised units (default {DEFAULT_RADIUS})",
+    )
     parser.add_argument("--horizon", type=int, default=1000, help="episode length T (default 1000)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("runs/schedules"), help="output directory")

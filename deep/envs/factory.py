@@ -7,13 +7,14 @@ import math
 import gymnasium as gym
 
 from tcmdp import ENV_NAMES, PARAM_SPACES, Ball
+from tcmdp.ball import DEFAULT_RADIUS, DEFAULT_UNITS
 from tcmdp.deep.envs.natures import RARLNature, ScheduleNature, TCNature
 from tcmdp.deep.envs.observations import OBS_WRAPPERS, VARIANTS
 from tcmdp.deep.envs.parametric import PSI0_RULES, ParametricEnv
 from tcmdp.schedules import Schedule, make_schedule
 
 NATURES = ("none", "schedule", "tc", "rarl")
-DEFAULT_BALL = Ball(0.1)
+DEFAULT_BALL = Ball(DEFAULT_RADIUS, units=DEFAULT_UNITS)
 
 
 def _choice(field: str, value: object, allowed: tuple[str, ...]) -> None:
@@ -36,10 +37,10 @@ def make_env(
     - ``nature="none"``: psi fixed for the episode by the psi_0 rule ``psi0`` ("uniform": domain
       randomisation; "nominal"), or by ``reset(options={"psi": psi})``.
     - ``nature="schedule"``: ``schedule`` (a name of ``tcmdp.SCHEDULES`` or a ``Schedule`` on this env's
-      Psi) moves psi every step; a named schedule gets ``ball`` (default ``Ball(0.1)``) for its radius and
-      the episode length for its horizon. psi_0 is the schedule's.
+      Psi) moves psi every step; a named schedule gets ``ball`` (default ``DEFAULT_BALL``: L = 0.1 normalised,
+      the default of every entry point) for its radius and the episode length for its horizon. psi_0 is the schedule's.
     - ``nature="tc"``: ``action = (a_t, x_t)``, ``psi_{t+1} = proj(psi_t + ball.action_to_b(x_t))``,
-      ``ball`` defaulting to ``Ball(0.1)``. ``nature="rarl"``: same action, psi_{t+1} anywhere in Psi.
+      ``ball`` defaulting to ``DEFAULT_BALL``. ``nature="rarl"``: same action, psi_{t+1} anywhere in Psi.
     - ``variant``: "vanilla" ``s_t``, "stacked" ``[s_t, s_{t-1}, a_{t-1}]``, "oracle" ``[s_t, u_t]``.
     - ``max_episode_steps``: default gymnasium's (1000 for MuJoCo, 200 for Pendulum).
     - ``render_mode``: passed to ``gym.make(name)`` ("rgb_array" for videos).

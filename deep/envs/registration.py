@@ -24,6 +24,7 @@ import gymnasium as gym
 from gymnasium.envs.registration import EnvSpec
 
 from tcmdp import Ball
+from tcmdp.ball import DEFAULT_RADIUS, DEFAULT_UNITS
 from tcmdp.deep.envs.factory import ENV_NAMES, make_env
 
 NAMESPACE = "tcmdp"
@@ -53,9 +54,9 @@ def make_registered(
     variant: str = "vanilla",
     psi0: str = "uniform",
     schedule: str | None = None,
-    radius: float = 0.1,
+    radius: float = DEFAULT_RADIUS,
     norm: str = "inf",
-    units: str = "normalized",
+    units: str = DEFAULT_UNITS,
     horizon: int | None = None,
     render_mode: str | None = None,
 ) -> gym.Env:

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from tcmdp import Ball
+from tcmdp.ball import DEFAULT_RADIUS, DEFAULT_UNITS
 from tcmdp.deep.envs import ENV_NAMES, VARIANTS, make_env
 from tcmdp.deep.evaluation.protocol import PROTOCOLS, positive
 from tcmdp.deep.evaluation.tc_worst import AdversaryConfig, evaluate_tc_worst
@@ -35,7 +36,8 @@ Policy = Callable[[np.ndarray], np.ndarray]
 
 @dataclasses.dataclass(frozen=True)
 class ProtocolSizes:
-    """How large each protocol is; the defaults are the paper's.
+    """How large each protocol is; the sizes default to the paper's, the radii to the L of every entry point
+    (docs/protocol.md#one-unit-for-l; the paper preset evaluates at the paper's 0.001 raw).
 
     Each field's docstring is also its ``tcmdp evaluate`` option's help (:mod:`tcmdp.options`), and a sweep spec's
     ``[eval]`` table takes the same names.
@@ -47,8 +49,10 @@ class ProtocolSizes:
     """Static protocol: episodes per grid point."""
     n_envs: int = 50
     """Static protocol: sub-envs stepped together."""
-    fixed_radius: float = 0.1
-    """Fixed adversaries: L of the schedules (normalised units)."""
+    fixed_radius: float = DEFAULT_RADIUS
+    """Fixed adversaries: L of the schedules, in fixed_units."""
+    fixed_units: str = DEFAULT_UNITS
+    """Fixed adversaries: units of that L; the schedules are defined in normalized units only."""
     horizon: int = 1000
     """Fixed adversaries: episode length."""
     fixed_episodes: int = 10
@@ -67,7 +71,7 @@ class ProtocolSizes:
     adversary_radius: float = AdversaryConfig.radius
     """TC worst case: L of the adversary's ball."""
     adversary_units: str = AdversaryConfig.units
-    """TC worst case: units of that L, raw as the TC methods train by default (docs/protocol.md)."""
+    """TC worst case: units of that L, normalized or raw (docs/protocol.md#one-unit-for-l)."""
     adversary_episodes: int = AdversaryConfig.eval_episodes
     """TC worst case: evaluation episodes."""
     seed: int = 0
@@ -92,9 +96,11 @@ class ProtocolSizes:
             raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
         if self.horizon < 2:
             raise ValueError(f"horizon must be >= 2 (a schedule needs two steps), got {self.horizon}")
-        for name in ("fixed_radius", "adversary_radius"):
+        if self.fixed_units != "normalized":
+            raise ValueError(f"fixed_units must be 'normalized' (the schedules' units), got {self.fixed_units!r}")
+        for name, units in (("fixed_radius", self.fixed_units), ("adversary_radius", self.adversary_units)):
             try:
-                Ball(getattr(self, name), units=self.adversary_units if name == "adversary_radius" else "normalized")
+                Ball(getattr(self, name), units=units)
             except ValueError as exc:
                 raise ValueError(f"{name}: {exc}") from exc
 
@@ -201,6 +207,7 @@ def evaluate_policy(
                 policy,
                 out / "fixed.json",
                 radius=sizes.fixed_radius,
+                units=sizes.fixed_units,
                 horizon=sizes.horizon,
                 episodes=sizes.fixed_episodes,
                 seed=sizes.seed,

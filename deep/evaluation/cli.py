@@ -24,7 +24,7 @@ from tcmdp.options import add_options, field_docs, given_options, plain
 # The help's groups of ProtocolSizes fields; a field in none of them is listed with the general options.
 _GROUPS = {
     "static": ("grid_size", "episodes", "n_envs"),
-    "fixed adversaries": ("fixed_radius", "horizon", "fixed_episodes"),
+    "fixed adversaries": ("fixed_radius", "fixed_units", "horizon", "fixed_episodes"),
     "tc worst case": (
         "adversary_steps",
         "adversary_score_every",
@@ -52,7 +52,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
             group,
             ProtocolSizes,
             only=names,
-            extra={"adversary_units": {"choices": UNITS}},
+            extra={"adversary_units": {"choices": UNITS}, "fixed_units": {"choices": ("normalized",)}},
         )
         if title == "static":
             add_options(group, Evaluation, only=("static_chunk",), extra={"static_chunk": {"metavar": "START"}})

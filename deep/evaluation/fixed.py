@@ -17,6 +17,7 @@ import numpy as np
 from tqdm import tqdm
 
 from tcmdp import Ball
+from tcmdp.ball import DEFAULT_RADIUS, DEFAULT_UNITS
 from tcmdp.deep.envs import make_env
 from tcmdp.deep.evaluation.protocol import Partial, positive, run_protocol
 from tcmdp.schedules import FIXED_ADVERSARIES
@@ -63,7 +64,8 @@ def evaluate_fixed(
     policy: Callable[[np.ndarray], np.ndarray],
     out: Path,
     schedules: Sequence[str] = FIXED_ADVERSARIES,
-    radius: float = 0.1,
+    radius: float = DEFAULT_RADIUS,
+    units: str = DEFAULT_UNITS,
     horizon: int = 1000,
     episodes: int = 10,
     seed: int = 0,
@@ -71,14 +73,18 @@ def evaluate_fixed(
     agent: str = "",
 ) -> dict:
     """Run (or resume, schedule by schedule) the fixed-adversary protocol and write ``out``; returns the result.
-    ``agent`` identifies the evaluated agent: results of another agent are never reused."""
+    ``agent`` identifies the evaluated agent: results of another agent are never reused. ``radius`` is in
+    ``units``, which must be ``"normalized"``: the schedules are defined in normalised units."""
     positive(horizon=horizon, episodes=episodes)
+    if units != "normalized":
+        raise ValueError(f"units must be 'normalized' (the schedules' units), got {units!r}")
     for name in schedules:
         if name not in FIXED_ADVERSARIES:
             raise ValueError(f"schedule must be one of {list(FIXED_ADVERSARIES)}, got {name!r}")
     settings = {
         "schedules": list(schedules),
         "radius": radius,
+        "units": units,
         "horizon": horizon,
         "episodes": episodes,
         "seed": seed,

@@ -35,6 +35,7 @@ import torch
 from tqdm import tqdm
 
 from tcmdp import Ball
+from tcmdp.ball import DEFAULT_RADIUS, DEFAULT_UNITS
 from tcmdp.deep.agents import METHODS, Agent, EnvInfo, ReplayBuffer, TD3Config
 from tcmdp.deep.envs import make_env
 from tcmdp.deep.evaluation.protocol import Partial, run_protocol
@@ -83,17 +84,17 @@ def converged(scores: Sequence[float], window: int, tolerance: float) -> bool:
 
 @dataclass
 class AdversaryConfig:
-    """The evaluation adversary. The paper trains it for 5M steps with L = 0.001 (its appendix figure).
+    """The evaluation adversary. The paper trains it for 5M steps with L = 0.001 raw (its appendix figure).
 
     Each field's docstring is also its ``tcmdp evaluate`` option's help where :class:`ProtocolSizes` exposes it.
     """
 
     steps: int = 5_000_000
     """The cap on the adversary's training steps (the paper's 5M); training stops earlier once converged."""
-    radius: float = 0.001
-    """L of the adversary's ball, in ``units``."""
-    units: str = "raw"
-    """Units of ``radius``, raw as the TC methods train by default (docs/protocol.md)."""
+    radius: float = DEFAULT_RADIUS
+    """L of the adversary's ball, in ``units`` (the default of every entry point; the paper's is 0.001 raw)."""
+    units: str = DEFAULT_UNITS
+    """Units of ``radius``: ``normalized`` or ``raw`` (docs/protocol.md#one-unit-for-l)."""
     eval_episodes: int = 10
     """Episodes of the final evaluation."""
     checkpoint_every: int = 50_000

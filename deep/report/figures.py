@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tcmdp.ball import Ball
+from tcmdp.ball import DEFAULT_RADIUS, Ball
 from tcmdp.deep.report.runs import EvaluatedRun
 from tcmdp.deep.report.tables import ENV_ORDER, ordered_rows, raw_table
 from tcmdp.deep.train.metrics import training_curve
@@ -255,7 +255,9 @@ def fixed_adversaries(runs: Sequence[EvaluatedRun], out: Path) -> list[Path]:
     return save_figure(fig, out / "fixed_adversaries")
 
 
-def schedule_trajectories(envs: Sequence[str], out: Path, radius: float = 0.1, horizon: int = 1000) -> list[Path]:
+def schedule_trajectories(
+    envs: Sequence[str], out: Path, radius: float = DEFAULT_RADIUS, horizon: int = 1000
+) -> list[Path]:
     """The psi trajectory each fixed schedule draws (seed 0), one figure per env."""
     paths: list[Path] = []
     for env in envs:

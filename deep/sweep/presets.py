@@ -63,6 +63,7 @@ PAPER = SweepSpec(
         "fixed_episodes": 10,
         "adversary_steps": 5_000_000,
         "adversary_radius": 0.001,
+        "adversary_units": "raw",
     },
 )
 
@@ -105,6 +106,7 @@ PENDULUM = SweepSpec(
         "fixed_episodes": 10,
         "adversary_steps": 2000,
         "adversary_radius": 0.001,
+        "adversary_units": "raw",
     },
 )
 

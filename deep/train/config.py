@@ -11,6 +11,7 @@ from typing import Any
 import torch
 
 from tcmdp import Ball
+from tcmdp.ball import DEFAULT_RADIUS, DEFAULT_UNITS
 from tcmdp.deep.agents import METHODS, Method, TD3Config, resolve_method
 from tcmdp.deep.envs import ENV_NAMES, make_env
 from tcmdp.deep.train.metrics import METRIC_FORMATS
@@ -37,11 +38,12 @@ class TrainConfig:
     """Seeds torch, numpy and the env: the same seed gives the same run on the CPU."""
     device: str = "cpu"
     """``cpu`` or ``cuda[:N]``."""
-    radius: float = 0.001
-    """L of the TC ball (L-inf) of the TC-* methods, in ``radius_units``."""
-    radius_units: str = "raw"
-    """Units of ``radius``: ``raw`` (physical units per dimension, as the paper's released code trains at 0.001) or
-    ``normalized`` (L is a fraction of each dimension's range).
+    radius: float = DEFAULT_RADIUS
+    """L of the TC ball (L-inf) of the TC-* methods, in ``radius_units`` (the default of every entry point,
+    docs/protocol.md#one-unit-for-l; the paper presets train at 0.001 raw)."""
+    radius_units: str = DEFAULT_UNITS
+    """Units of ``radius``: ``normalized`` (L is a fraction of each dimension's range) or ``raw`` (physical units
+    per dimension, as the paper's released code trains at 0.001).
 
     A ``config.json`` without ``radius_units`` (written before it existed) reads as normalised, what those runs were
     trained in."""

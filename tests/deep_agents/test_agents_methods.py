@@ -119,11 +119,11 @@ def test_radius_reaches_the_tc_game(tmp_path, units, per_step):
     assert 0.75 * per_step < np.abs(space.normalize(psi_next) - space.normalize(psi)).max() <= per_step + 1e-5
 
 
-def test_training_radius_defaults_to_the_papers_and_old_configs_read_as_normalised(tmp_path):
-    cfg = TrainConfig(method="TC-RARL")
-    assert (cfg.radius, cfg.radius_units, cfg.ball()) == (0.001, "raw", Ball(0.001, units="raw"))
+def test_old_configs_without_radius_units_read_as_normalised(tmp_path):
+    cfg = TrainConfig(method="TC-RARL", radius=0.001, radius_units="raw")
+    assert cfg.ball() == Ball(0.001, units="raw")
     saved = {k: v for k, v in cfg.to_json().items() if k != "radius_units"}
-    (tmp_path / "config.json").write_text(json.dumps({**saved, "radius": 0.1}))
-    assert TrainConfig.from_json(tmp_path / "config.json").ball() == Ball(0.1, units="normalized")
+    (tmp_path / "config.json").write_text(json.dumps({**saved, "radius": 0.05}))
+    assert TrainConfig.from_json(tmp_path / "config.json").ball() == Ball(0.05, units="normalized")
     with pytest.raises(ValueError, match="units must be one of"):
         TrainConfig(method="TC-RARL", radius_units="metres")

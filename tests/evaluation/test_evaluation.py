@@ -100,7 +100,7 @@ def test_fixed_resumes_from_partial_results_schedule_by_schedule(tmp_path):
     out = tmp_path / "fixed.json"
     kw = {"schedules": ["cosine", "linear"], "radius": 0.1, "horizon": 15, "episodes": 2, "seed": 4}
     whole = evaluate_fixed("Pendulum-v1", "vanilla", pd_policy, tmp_path / "whole.json", progress=False, **kw)
-    settings = {**kw, "agent": ""}
+    settings = {**kw, "units": "normalized", "agent": ""}
     # "cosine" is done in the partial file (with numbers no rollout gives): it is taken as is, not redone.
     marker = {"returns": [1.0, 2.0], "mean": 1.5, "std": 0.5, "psi_path_episode0": [[1.0, 1.0]]}
     Partial(out.with_suffix(".partial.json"), settings).save("cosine", marker)

@@ -49,15 +49,15 @@ def test_units_table_matches_the_uncertainty_sets():
     assert rows == expected
 
 
-def test_cli_defaults_are_the_papers_radius_in_raw_units():
-    cfg = config_from_args(parse(train_arguments, ["--method", "TC-RARL"]))
-    assert cfg.ball() == Ball(0.001, units="raw")
+def test_the_papers_radius_in_raw_units_is_given_with_its_units():
+    # The shared default of every entry point is tests/test_radius_default.py's; here the paper's L, flag by flag.
     cfg = config_from_args(
-        parse(train_arguments, ["--method", "TC-RARL", "--radius", "0.1", "--radius-units", "normalized"])
+        parse(train_arguments, ["--method", "TC-RARL", "--radius", "0.001", "--radius-units", "raw"])
     )
-    assert cfg.ball() == Ball(0.1)
-    sizes = ProtocolSizes(**given_options(ProtocolSizes, parse(evaluate_arguments, ["run"])))
+    assert cfg.ball() == Ball(0.001, units="raw")
+    argv = ["run", "--adversary-radius", "0.001", "--adversary-units", "raw"]
+    sizes = ProtocolSizes(**given_options(ProtocolSizes, parse(evaluate_arguments, argv)))
     assert (sizes.adversary_radius, sizes.adversary_units) == (0.001, "raw")
-    assert AdversaryConfig().units == "raw"
+    assert AdversaryConfig().units == "normalized"
     with pytest.raises(ValueError, match="units must be one of"):
         AdversaryConfig(units="metres")
