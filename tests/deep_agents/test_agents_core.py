@@ -150,10 +150,12 @@ def test_buffer_stores_psi_pairs_and_wraps():
 
 
 def test_tc_m2td3_adversary_is_trained_and_lowers_q(tmp_path, learning_seed, record_property):
-    cfg = tiny_config(method="TC-M2TD3", steps=600, radius=0.5, learning_starts=200, seed=learning_seed)
+    cfg = tiny_config(
+        method="TC-M2TD3", steps=600, radius=0.5, radius_units="raw", learning_starts=200, seed=learning_seed
+    )
     trainer = train(cfg, tmp_path / "run", callback=None)
     agent = trainer.agent
-    untrained = tiny_config(method="TC-M2TD3", steps=1, radius=0.5, seed=learning_seed)  # as initialised
+    untrained = tiny_config(method="TC-M2TD3", steps=1, radius=0.5, radius_units="raw", seed=learning_seed)
     fresh = Trainer(untrained, prepare_run_dir(tmp_path / "fresh", untrained), progress=False).agent
     for trained, initial in zip(agent.adversary.parameters(), fresh.adversary.parameters()):
         assert not torch.equal(trained, initial)  # same seed, so only training changed them
