@@ -1,4 +1,4 @@
-"""Benchmark of tcmdp.theory.batched: one batched value iteration over many models against the loop over
+"""Benchmark of tcmdp.theory.batched: one batched safeguarded solve over many models against the loop over
 ``tcmdp.theory.solve``, both on one thread (the process is pinned to one core) and to the same tolerance.
 
 Models: ``random_factor_batch(default_rng(0), MODELS, STATES, ACTIONS, d=1, n_psi=PSI, gamma=0.9)``, the TC

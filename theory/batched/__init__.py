@@ -14,7 +14,7 @@ this package is imported explicitly (``from tcmdp.theory.batched import ...``)::
 - models: :class:`ModelBatch` (``B x G x S x A x S`` kernels, ``B x G x S x A`` rewards, :meth:`ModelBatch.model`
   gives one as a :class:`tcmdp.theory.ParametricMDP`), the seeded ensembles :func:`random_factor_batch`,
   :func:`river_swim_batch`, :func:`machine_replacement_batch`;
-- backups and value iteration (:mod:`tcmdp.theory.batched.operators`): :func:`backup_batch`, :func:`solve_batch`
+- backups and the safeguarded solve (:mod:`tcmdp.theory.batched.operators`): :func:`backup_batch`, :func:`solve_batch`
   for ``FORMULATIONS`` (nominal, psi-rect, TC, sa-rect L1, static), :func:`start_values`,
   :func:`covering_l1_budget_batch`, :func:`neighbour_table`;
 - Theorem 2 (:mod:`tcmdp.theory.batched.lipschitz`): :func:`lipschitz_constants_batch`,

@@ -1,4 +1,4 @@
-"""The exact backups and value iteration of :mod:`tcmdp.theory`, in jax, over a :class:`ModelBatch`.
+"""The exact backups and a safeguarded solve of :mod:`tcmdp.theory`, in jax, over a :class:`ModelBatch`.
 
 Each backup is written for one model and mapped over the batch with ``jax.vmap``; every call runs in float64
 (``jax.enable_x64`` around the call only, so a caller's own jax code keeps its precision). The equations are those
@@ -16,10 +16,11 @@ of :mod:`tcmdp.theory.operators`, from the one-step backup ``W[g, s, a] = r[g, s
   start value is their worst, ``min_g mu . v[g]`` (:func:`start_values`), as :class:`tcmdp.theory.PerPsi` with
   :func:`tcmdp.theory.start_value` (a solve only: its backup is the nominal one).
 
-:func:`solve_batch` is :func:`tcmdp.theory.value_iteration` for every model at once: ``v_{k+1} = T v_k`` from
-:func:`tcmdp.theory.solvers.stopping.lower_start` until ``gamma / (1 - gamma) ||v_{k+1} - v_k||_inf <= tol``,
-which guarantees ``||v_{k+1} - v*||_inf <= tol`` (the contraction of Theorem 1), each model stopping at its own
-iteration inside one ``lax.while_loop``.
+:func:`solve_batch` is :func:`tcmdp.theory.solvers.safeguarded_mpi` for every model at once: from
+:func:`tcmdp.theory.solvers.stopping.lower_start`, sweeps of the chain frozen at each backup's decisions propose
+the next iterate and the safeguard keeps it or takes the value-iteration step, until value iteration's rule
+``gamma / (1 - gamma) ||T v - v||_inf <= tol`` guarantees ``||T v - v*||_inf <= tol`` (the contraction of
+Theorem 1), each model stopping at its own iteration inside one ``lax.while_loop``.
 """
 
 from __future__ import annotations
@@ -35,6 +36,8 @@ from jax import lax
 from tcmdp import Ball
 from tcmdp.theory.batched.ensembles import ModelBatch
 from tcmdp.theory.neighbourhood import PsiNeighbourhood
+from tcmdp.theory.solvers.mpi import MPIConfig
+from tcmdp.theory.solvers.safeguard import SLACK
 from tcmdp.theory.solvers.stopping import TOL_ULPS, iteration_cap
 
 FORMULATIONS = ("nominal", "psi-rect", "tc", "sa-rect l1", "static")
@@ -89,8 +92,9 @@ def q_values(P: jnp.ndarray, r: jnp.ndarray, gamma: jnp.ndarray, v: jnp.ndarray)
     return r + jnp.einsum("gsat,gt->gsa", P, gamma * v)
 
 
-def l1_inner(p0: jnp.ndarray, v: jnp.ndarray, budget: jnp.ndarray) -> jnp.ndarray:
-    """``min { p . v : p in simplex, ||p - p0||_1 <= budget }`` for rows ``p0[..., s']`` (dense form of ``l1_worst``).
+def l1_minimiser(p0: jnp.ndarray, v: jnp.ndarray, budget: jnp.ndarray) -> jnp.ndarray:
+    """The minimiser of ``min { p . v : p in simplex, ||p - p0||_1 <= budget }`` for rows ``p0[..., s']`` (dense form
+    of ``l1_worst``).
 
     Moves ``eps = min(budget / 2, 1 - p0[i*])`` of mass onto ``i* = argmin v``, taking it from the largest ``v``
     first.
@@ -106,8 +110,8 @@ def l1_inner(p0: jnp.ndarray, v: jnp.ndarray, budget: jnp.ndarray) -> jnp.ndarra
 
     Returns
     -------
-    jax array, shape ``(...)``
-        The minima.
+    jax array, shape ``(..., S)``
+        The minimising rows ``p`` (the minima are ``p . v``).
     """
     i_star = jnp.argmin(v)
     order = jnp.argsort(-v, stable=True)
@@ -115,28 +119,108 @@ def l1_inner(p0: jnp.ndarray, v: jnp.ndarray, budget: jnp.ndarray) -> jnp.ndarra
     eps = jnp.minimum(budget / 2.0, 1.0 - p0[..., i_star])
     before = jnp.cumsum(p_sorted, axis=-1) - p_sorted
     removed = jnp.clip(eps[..., None] - before, 0.0, p_sorted)
-    return jnp.sum((p_sorted - removed) * v[order], axis=-1) + eps * v[i_star]
+    return (p0 - removed[..., jnp.argsort(order)]).at[..., i_star].add(eps)
 
 
-def _agent_values(kind: str, m: dict, table: jnp.ndarray, v: jnp.ndarray) -> jnp.ndarray:
-    """What the agent maximises over its last axis, ``a``, in one model's backup of ``kind`` (module docstring).
+def _linearised(kind: str, m: dict, table: jnp.ndarray, v: jnp.ndarray) -> tuple:
+    """One model's backup of ``kind`` (module docstring) with its decisions, as the frozen chain they make.
 
-    ``m`` holds the model's arrays: the max over ``a`` is ``T v``, the argmax the greedy actions (the first among
-    ties, as numpy's).
+    ``m`` holds the model's arrays. Returns ``(T v, a, r_d, P_d, src)``: the greedy actions ``a`` (the first among
+    ties, as numpy's) and, with nature's choice frozen too, ``(T^d u)[i] = r_d[i] + gamma P_d[i] . u[src[i]]`` for
+    every entry ``i`` of the value (``u`` seen as ``(G, S)``, one row for the values independent of psi), so that
+    ``T^d v = T v``.
     """
     if kind == "sa-rect l1":
-        return m["r0"] + m["gamma"] * l1_inner(m["P0"], v, m["budget"])
-    w = q_values(m["P"], m["r"], m["gamma"], v)
+        p = l1_minimiser(m["P0"], v, m["budget"])  # (S, A, S)
+        w = m["r0"] + m["gamma"] * (p @ v)
+        a = jnp.argmax(w, axis=-1)
+        s = jnp.arange(v.shape[0])
+        return w[s, a], a, m["r0"][s, a], p[s, a], jnp.zeros_like(a)
+    w = q_values(m["P"], m["r"], m["gamma"], v)  # (G, S, A)
+    G, S, _ = w.shape
     if kind == "psi-rect":
-        return jnp.min(w, axis=0)
-    if kind == "tc":
-        return jnp.min(w[table], axis=0)
-    return w
+        w_min, at = jnp.min(w, axis=0), jnp.argmin(w, axis=0)  # nature's psi per (s, a)
+    elif kind == "tc":
+        wt = w[table]  # (J, G, S, A)
+        w_min, at = jnp.min(wt, axis=0), table[jnp.argmin(wt, axis=0), jnp.arange(G)[:, None, None]]
+    else:
+        w_min, at = w, jnp.broadcast_to(jnp.arange(G)[:, None, None], w.shape)
+    a = jnp.argmax(w_min, axis=-1)
+    tv = jnp.max(w_min, axis=-1)
+    # materialised first: fused into the gathers below, XLA would recompute the argmin and argmax per element
+    a, g = lax.optimization_barrier((a, jnp.take_along_axis(at, a[..., None], axis=-1)[..., 0]))
+    s = jnp.arange(S)
+    r_d, P_d = m["r"][g, s, a], m["P"][g, s, a]
+    return tv, a, r_d, P_d, g if v.ndim == 2 else jnp.zeros_like(g)
+
+
+_MPI = MPIConfig()
+
+
+def _mpi(linearised, gamma: jnp.ndarray, v: jnp.ndarray, tol: jnp.ndarray, cap: jnp.ndarray) -> tuple:
+    """One model's safeguarded modified policy iteration (:func:`tcmdp.theory.solvers.safeguarded_mpi`), from ``v``.
+
+    Each outer iteration freezes the decisions of ``T v`` (``linearised``, :func:`_linearised`), sweeps the frozen
+    chain ``u <- T^d u`` from ``u = T v`` up to ``m`` times (gathers and dot products, no max or min), shifts the
+    result by ``gamma / (1 - gamma)`` times the midpoint of the last sweep's change ``d`` (the centre of MacQueen's
+    bounds ``u + gamma / (1 - gamma) [min d, max d]`` on the chain's fixed point: the sweeps shrink ``d``'s spread
+    fast but its mean only by gamma per sweep, so they stop once ``max d - min d <= inner_rtol ||T v - v||``), backs
+    up ``u`` and keeps it only under the safeguard of :func:`tcmdp.theory.solvers.safeguard.safeguarded` (monotone
+    test with its slack while every step passed it, else ``||T u - u|| <= gamma ||T v - v||``); a rejected
+    candidate makes the next iteration the value-iteration step ``v <- T v``. ``m`` starts at ``start_inner``,
+    doubles after an acceptance up to ``max_inner`` and is divided by ``shrink`` after a rejection, as in
+    :class:`tcmdp.theory.solvers.MPIConfig`'s defaults. It stops by value iteration's rule,
+    ``gamma / (1 - gamma) ||T v - v||_inf <= tol``, or at ``cap`` outer iterations.
+
+    Returns ``(T v, ||T v - v||_inf, outer iterations, backups, sweeps, greedy actions at T v)``.
+    """
+    factor = gamma / (1.0 - gamma)
+
+    def sweeps(u, lin, count, rtol):
+        _, _, r_d, P_d, src = lin
+
+        def body(c):
+            nxt = r_d + gamma * jnp.sum(P_d * c[1].reshape(-1, u.shape[-1])[src], axis=-1)
+            return c[0] + 1, nxt, nxt - c[1]
+
+        def going(c):
+            return (c[0] < count) & ((c[0] == 0) | (jnp.max(c[2]) - jnp.min(c[2]) > rtol))
+
+        j, u, d = lax.while_loop(going, body, (jnp.asarray(0), u, jnp.zeros_like(u)))
+        return j, u + factor * 0.5 * (jnp.max(d) + jnp.min(d))
+
+    def cond(c):
+        return (factor * c[3] > tol) & (c[7] < cap)
+
+    def body(c):
+        v, tv, lin, res, monotone, m, pending, k, backups, swept = c
+        j, u = sweeps(tv, lin, jnp.where(pending, 0, m), _MPI.inner_rtol * res)
+        lin_u = linearised(u)
+        tu = lin_u[0]
+        res_u = jnp.max(jnp.abs(tu - u))
+        slack = SLACK * (1.0 - gamma) * res
+        passes = monotone & jnp.all(tu >= u - slack) & jnp.all(u >= tv - slack)
+        shrinks = res_u <= gamma * res
+        accept = ~pending & (passes | shrinks)
+        take = pending | accept  # after a rejection u = T v: the value-iteration step
+        new = jax.tree_util.tree_map(lambda a, b: jnp.where(take, a, b), (tv, tu, lin_u, res_u), (v, tv, lin, res))
+        m = jnp.where(
+            pending, m, jnp.where(accept, jnp.minimum(2 * m, _MPI.max_inner), jnp.maximum(1, m // _MPI.shrink))
+        )
+        monotone = monotone & (pending | passes | ~shrinks)
+        k = k + jnp.where(pending, 0, 1)
+        return (*new, monotone, m, ~pending & ~accept, k, backups + 1, swept + j)
+
+    lin = linearised(v)
+    res = jnp.max(jnp.abs(lin[0] - v))
+    start = (v, lin[0], lin, res, jnp.all(lin[0] >= v), jnp.asarray(max(1, _MPI.start_inner)), jnp.asarray(False))
+    out = lax.while_loop(cond, body, (*start, jnp.asarray(0), jnp.asarray(1), jnp.asarray(0)))
+    return out[1], out[3], out[7], out[8], out[9], linearised(out[1])[1]
 
 
 @cache
 def _compiled(kind: str, what: str, chunk: int = 1):
-    """The jitted, vmapped ``what`` (``"backup"``, ``"greedy"``, ``"first"``, ``"loop"``) of formulation ``kind``.
+    """The jitted, vmapped ``what`` (``"backup"``, ``"first"``, ``"loop"``) of formulation ``kind``.
 
     ``"loop"`` takes ``B`` models, a multiple of ``chunk``, and runs one chunk's while loop to its end before the
     next (``lax.map``): a chunk's kernels stay in cache for all its iterations, where a loop over the
@@ -144,38 +228,26 @@ def _compiled(kind: str, what: str, chunk: int = 1):
     """
 
     def backup(m, table, v):
-        return jnp.max(_agent_values(kind, m, table, v), axis=-1)
-
-    def greedy(m, table, v):
-        return jnp.argmax(_agent_values(kind, m, table, v), axis=-1)
+        return _linearised(kind, m, table, v)[0]
 
     def first(m, table, v):
         tv = backup(m, table, v)
         return tv, jnp.max(jnp.abs(tv - v))
 
-    def loop(m, table, v, residual, tol, cap):
-        factor = m["gamma"] / (1.0 - m["gamma"])
-
-        def cond(c):
-            return (factor * c[1] > tol) & (c[2] < cap)
-
-        def body(c):
-            tv = backup(m, table, c[0])
-            return tv, jnp.max(jnp.abs(tv - c[0])), c[2] + 1
-
-        return lax.while_loop(cond, body, (v, residual, jnp.asarray(1)))
+    def loop(m, table, v, tol, cap):
+        return _mpi(lambda u: _linearised(kind, m, table, u), m["gamma"], v, tol, cap)
 
     if what == "loop":
-        per_chunk = jax.vmap(loop, in_axes=(0, None, 0, 0, None, 0))
+        per_chunk = jax.vmap(loop, in_axes=(0, None, 0, None, 0))
 
-        def chunked(m, t, v, r, tol, cap):
+        def chunked(m, t, v, tol, cap):
             # (B, ...) -> (B / chunk, chunk, ...) inside the jit, where the reshape costs no copy
-            split = jax.tree_util.tree_map(lambda x: x.reshape(-1, chunk, *x.shape[1:]), (m, v, r, cap))
-            out = lax.map(lambda x: per_chunk(x[0], t, x[1], x[2], tol, x[3]), split)
+            split = jax.tree_util.tree_map(lambda x: x.reshape(-1, chunk, *x.shape[1:]), (m, v, cap))
+            out = lax.map(lambda x: per_chunk(x[0], t, x[1], tol, x[2]), split)
             return jax.tree_util.tree_map(lambda x: x.reshape(-1, *x.shape[2:]), out)
 
         return jax.jit(chunked)
-    fn = {"backup": backup, "greedy": greedy, "first": first}[what]
+    fn = {"backup": backup, "first": first}[what]
     return jax.jit(jax.vmap(fn, in_axes=(0, None, 0)))
 
 
@@ -303,7 +375,9 @@ class BatchSolution:
     actions : ndarray of int
         The greedy actions of a backup at the returned value, ``(B, G, S)`` or ``(B, S)``.
     iterations : ndarray of int, shape ``(B,)``
-        Backups per model.
+        Backups per model (candidates' and value-iteration steps').
+    sweeps : ndarray of int, shape ``(B,)``
+        Sweeps of frozen chains per model.
     residual : ndarray, shape ``(B,)``
         The last ``||v_k - v_{k-1}||_inf``.
     bound : ndarray, shape ``(B,)``
@@ -315,6 +389,7 @@ class BatchSolution:
     v: np.ndarray
     actions: np.ndarray
     iterations: np.ndarray
+    sweeps: np.ndarray
     residual: np.ndarray
     bound: np.ndarray
     converged: np.ndarray
@@ -346,11 +421,11 @@ def solve_batch(
     budget: np.ndarray | float | None = None,
     chunk: int = 4,
 ) -> BatchSolution:
-    """Value iteration on every model at once, each to ``||v - v*||_inf <= tol`` (module docstring).
+    """Safeguarded modified policy iteration on every model at once, each to ``||v - v*||_inf <= tol``.
 
-    The same iterates, stopping rule and cap (:func:`tcmdp.theory.solvers.stopping.iteration_cap` from the first
-    residual) as :func:`tcmdp.theory.value_iteration`, so the values agree with :func:`tcmdp.theory.solve`'s to
-    within ``2 tol``.
+    The safeguard, stopping rule and cap (:func:`tcmdp.theory.solvers.stopping.iteration_cap` from the first
+    residual, at the safeguard's rate) of :func:`tcmdp.theory.solvers.safeguarded_mpi`, with its frozen-chain
+    sweeps extrapolated (:func:`_mpi`), so the values agree with :func:`tcmdp.theory.solve`'s to within ``2 tol``.
 
     Parameters
     ----------
@@ -391,16 +466,15 @@ def solve_batch(
     )
     with jax.enable_x64(True):
         m, t = _arrays(batch, kind, budget), jnp.asarray(table)
-        v1, r1 = _compiled(kind, "first")(m, t, jnp.asarray(v0))
-        caps = np.array([iteration_cap(g, tol, r) for g, r in zip(batch.gamma, np.asarray(r1))])
+        _, r0 = _compiled(kind, "first")(m, t, jnp.asarray(v0))
+        caps = [iteration_cap(g, tol, r, g + 2 * SLACK * (1.0 - g)) for g, r in zip(batch.gamma, np.asarray(r0))]
         c = min(int(chunk), len(batch))
-        parts = jax.tree_util.tree_map(lambda x: _padded(x, c), (m, v1, r1, jnp.asarray(caps)))
-        out = _compiled(kind, "loop", c)(parts[0], t, parts[1], parts[2], jnp.float64(tol), parts[3])
-        v, residual, k = (x[: len(batch)] for x in out)
-        actions = _compiled(kind, "greedy")(m, t, v)
-        v, residual, k, actions = (np.asarray(x) for x in (v, residual, k, actions))
+        parts = jax.tree_util.tree_map(lambda x: _padded(x, c), (m, jnp.asarray(v0), jnp.asarray(caps)))
+        out = _compiled(kind, "loop", c)(parts[0], t, parts[1], jnp.float64(tol), parts[2])
+        v, residual, _, backups, sweeps, actions = (x[: len(batch)] for x in out)
+        v, residual, backups, sweeps, actions = (np.asarray(x) for x in (v, residual, backups, sweeps, actions))
     bound = batch.gamma / (1.0 - batch.gamma) * residual
-    return BatchSolution(v, actions, k, residual, bound, bound <= tol)
+    return BatchSolution(v, actions, backups, sweeps, residual, bound, bound <= tol)
 
 
 def start_values(batch: ModelBatch, v: np.ndarray) -> np.ndarray:
