@@ -147,7 +147,7 @@ def _linearised(kind: str, m: dict, table: jnp.ndarray, v: jnp.ndarray) -> tuple
         w_min, at = w, jnp.broadcast_to(jnp.arange(G)[:, None, None], w.shape)
     a = jnp.argmax(w_min, axis=-1)
     tv = jnp.max(w_min, axis=-1)
-    # materialised first: fused into the gathers below, XLA would recompute the argmin and argmax per element
+    # kept out of the gathers' fusions below, where XLA may recompute the argmin and argmax per gathered element
     a, g = lax.optimization_barrier((a, jnp.take_along_axis(at, a[..., None], axis=-1)[..., 0]))
     s = jnp.arange(S)
     r_d, P_d = m["r"][g, s, a], m["P"][g, s, a]
