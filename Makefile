@@ -23,19 +23,12 @@ demo: setup
 	$(BIN)/tcmdp schedules --out $(OUT)/schedules
 	$(BIN)/tcmdp sweep demo --out $(OUT)
 
-# The float code paths of the other CPU kinds, for the learning and numeric torch tests (marker floatpath): torch's
-# generic kernels, and an AMD EPYC's AVX2 paths in ATen, oneDNN and MKL.
-FLOAT_PATHS := "ATEN_CPU_CAPABILITY=default" \
-	"ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2 MKL_ENABLE_INSTRUCTIONS=AVX2"
-
 test: setup
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile
-	@for path in $(FLOAT_PATHS); do \
-		echo "floatpath tests under $$path"; \
-		env $$path $(BIN)/python -m pytest -q -n 2 --dist loadfile -m floatpath || exit 1; \
-	done
+	# The learning and numeric torch tests again, on the float code paths of the other CPU kinds.
+	$(BIN)/python tests/float_paths.py
 
 lint: setup
 	$(BIN)/ruff check .

@@ -7,11 +7,8 @@ on an Intel Xeon (AVX-512), and the same seed then trains another run. A learnin
 on every path: this script is how that is checked. Each test records its margin (how far past its threshold the
 run landed; positive passes) as a junit property, and the table shows the smallest over the seeds.
 
-The paths are those ``make test`` reruns the ``floatpath`` tests under, plus the machine's own:
-
-- ``native``: what torch picks on this CPU;
-- ``default``: ``ATEN_CPU_CAPABILITY=default`` (torch's generic kernels);
-- ``avx2``: ``ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2 MKL_ENABLE_INSTRUCTIONS=AVX2`` (an AMD EPYC's).
+The paths are ``tests/float_paths.py``'s: the machine's own, and the two ``make test`` reruns the ``floatpath``
+tests on.
 
     python benchmarks/learning_seeds.py                 # 10 seeds x 3 paths; docs/learning_seeds.md + record
     python benchmarks/learning_seeds.py --seeds 2 --paths native --no-doc --record-dir /tmp   # a smoke run
@@ -33,11 +30,9 @@ from tqdm import tqdm
 
 from tcmdp.io import atomic_write_text
 
-PATHS: dict[str, dict[str, str]] = {
-    "native": {},
-    "default": {"ATEN_CPU_CAPABILITY": "default"},
-    "avx2": {"ATEN_CPU_CAPABILITY": "avx2", "ONEDNN_MAX_CPU_ISA": "AVX2", "MKL_ENABLE_INSTRUCTIONS": "AVX2"},
-}
+sys.path.insert(0, str(records.ROOT / "tests"))
+from float_paths import PATHS  # noqa: E402  (the paths make test reruns the floatpath tests on)
+
 DOC = records.ROOT / "docs" / "learning_seeds.md"
 
 
