@@ -71,6 +71,36 @@ class Ball:
         """``diam(Psi)`` in this ball's norm and units: the L at which nature reaches all of Psi in one step."""
         return float(self.length(space, space.width))
 
+    def reach(self, space: ParamSpace, horizon: int) -> np.ndarray:
+        """Fraction of each dimension's range nature can cross in ``horizon`` steps.
+
+        One step moves dimension ``k`` by at most ``L s_k`` (``s = scale(space)``; in either norm the whole
+        step may go into one dimension), so over ``T`` steps
+
+            reach_k = min(1, T L s_k / (high_k - low_k)).
+
+        Parameters
+        ----------
+        space
+            Psi.
+        horizon
+            T, the episode's length in steps.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``reach_k`` per dimension, in [0, 1].
+
+        Examples
+        --------
+        >>> from tcmdp import Ball, param_space
+        >>> Ball(0.001, units="raw").reach(param_space("Pendulum-v1"), 200).round(3).tolist()
+        [0.133, 0.133]
+        """
+        if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
+            raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
+        return np.minimum(1.0, horizon * self.radius * self.scale(space) / space.width)
+
     def action_to_b(self, x: object, d: int) -> np.ndarray:
         """Map an adversary action ``x in [-1, 1]^d`` to ``b in B(0, L)``.
 

@@ -65,13 +65,32 @@ def test_every_entry_point_shares_one_default_radius_with_its_units(name, defaul
 def test_the_paper_presets_keep_the_papers_radius():
     from tcmdp.deep.sweep.presets import PRESETS
 
-    for name in ("paper", "pendulum"):
+    for name in ("paper", "pendulum-paper-radius"):
         spec = PRESETS[name]
         assert (spec.eval["adversary_radius"], spec.eval["adversary_units"]) == (0.001, "raw"), name
         for run in spec.runs():
             assert run.config["radius_units"] == "raw", run.key
             if run.grid != "radius-ablation":
                 assert run.config["radius"] == 0.001, run.key
+
+
+def test_the_pendulum_preset_matches_the_papers_reach_per_episode():
+    import numpy as np
+
+    from tcmdp import param_space
+    from tcmdp.deep.sweep.presets import PAPER_ENVS, PRESETS
+
+    paper = Ball(0.001, units="raw")
+    median = np.median(np.concatenate([paper.reach(param_space(e), 1000) for e in PAPER_ENVS]))
+    spec = PRESETS["pendulum"]
+    L, units = spec.eval["adversary_radius"], spec.eval["adversary_units"]
+    assert units == "normalized"
+    np.testing.assert_allclose(Ball(L).reach(param_space("Pendulum-v1"), 200), median, rtol=5e-3)
+    radii = {(run.grid, run.config["radius"], run.config["radius_units"]) for run in spec.runs()}
+    main = {r for r in radii if r[0] == "main"}
+    assert main == {("main", L, "normalized")}
+    ablation = sorted(r[1] for r in radii if r[0] == "radius-ablation")
+    np.testing.assert_allclose(ablation, [L, 10 * L, 100 * L], rtol=5e-3)
 
 
 def test_the_schedules_refuse_a_radius_in_raw_units():

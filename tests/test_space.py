@@ -78,6 +78,29 @@ def test_raw_units_move_in_physical_units():
     assert Ball(0.5, units="normalized").step(space, [5.0], [0.5])[0] == pytest.approx(10.0)
 
 
+@given(sp=spaces(), ball=balls, horizon=st.integers(1, 2000), data=st.data())
+@settings(max_examples=50, deadline=None)
+def test_reach_bounds_the_walk_of_a_nature_that_always_pushes_one_way(sp, ball, horizon, data):
+    # Pushing every dimension up from the bottom corner is the farthest an L-inf nature can go in T steps.
+    reach = ball.reach(sp, horizon)
+    assert np.all((0 <= reach) & (reach <= 1))
+    steps = min(horizon, 50)
+    psi = sp.low.copy()
+    x = np.ones(sp.d) if ball.norm == "inf" else np.eye(sp.d)[data.draw(st.integers(0, sp.d - 1))]
+    for _ in range(steps):
+        psi = ball.step(sp, psi, ball.action_to_b(x, sp.d))
+    crossed = (psi - sp.low) / sp.width
+    np.testing.assert_array_less(crossed, ball.reach(sp, steps) + 1e-9)
+    if ball.norm == "inf":
+        np.testing.assert_allclose(crossed, ball.reach(sp, steps), atol=1e-9)
+
+
+def test_reach_refuses_a_horizon_that_is_not_a_positive_integer():
+    for horizon in (0, -1, 2.5, True):
+        with pytest.raises(ValueError, match="horizon must be a positive integer"):
+            Ball(0.1).reach(param_space("Pendulum-v1"), horizon)
+
+
 def test_diameter():
     space = ParamSpace(["a", "b"], [0, 0], [3, 4])
     assert Ball(1, "inf").diameter(space) == pytest.approx(1)

@@ -4,16 +4,51 @@ budget) and ``paper`` (the paper's sweep: 5 MuJoCo envs x 12 methods x 10 seeds 
 Radii follow the paper ("Time-Constrained Robust MDPs", arXiv:2406.08395): the TC methods train at
 L = 0.001 (section 5: the fixed adversaries' L = 0.1 "is 100 times larger than in our training methods"),
 measured in raw physical units as its released code does (an L-inf box of half-width L per dimension).
+Pendulum-v1 is not in the paper: its preset trains and evaluates at the radius whose reach per episode matches
+the paper's (:func:`matched_radius`), and ``pendulum-paper-radius`` keeps 0.001 raw.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
+import gymnasium as gym
+import numpy as np
+
+from tcmdp import Ball, param_space
 from tcmdp.deep.methods import METHODS
 from tcmdp.deep.sweep.spec import Grid, SweepSpec, spec_from_toml
 
 PAPER_RADIUS = {"radius": 0.001, "radius_units": "raw"}
+PAPER_ENVS = ("Ant-v5", "HalfCheetah-v5", "Hopper-v5", "HumanoidStandup-v5", "Walker2d-v5")
+
+
+def matched_radius(env: str) -> float:
+    """The normalised L-inf radius at which one episode of ``env`` lets nature cross the fraction of each range
+    that the paper's radius (0.001 raw) lets it cross in one episode of the paper's envs, taking the median over
+    their 15 parameters (:meth:`tcmdp.Ball.reach`; docs/protocol.md#a-radius-that-means-the-same-on-every-env).
+
+    With ``T`` the episode's length and ``m`` that median reach, ``L = m / T`` (a normalised step of L moves every
+    parameter by L of its range), given to 3 significant digits.
+
+    Parameters
+    ----------
+    env
+        A name of ``tcmdp.ENV_NAMES``.
+
+    Returns
+    -------
+    float
+        L in normalised units.
+    """
+    paper = Ball(PAPER_RADIUS["radius"], units=PAPER_RADIUS["radius_units"])
+    reach = np.concatenate([paper.reach(param_space(e), gym.spec(e).max_episode_steps) for e in PAPER_ENVS])
+    return float(f"{np.median(reach) / gym.spec(env).max_episode_steps:.3g}")
+
+
+PENDULUM_L = matched_radius("Pendulum-v1")
+PENDULUM_RADIUS = {"radius": PENDULUM_L, "radius_units": "normalized"}
 TC_ABLATION = ("TC-RARL", "Oracle-TC-RARL", "TC-M2TD3", "Oracle-TC-M2TD3")
 
 # One method of each family, one seed, 5k training steps and small evaluations: every stage of the pipeline runs
@@ -48,7 +83,7 @@ PAPER = SweepSpec(
     grids=(
         Grid(
             "main",
-            envs=("Ant-v5", "HalfCheetah-v5", "Hopper-v5", "HumanoidStandup-v5", "Walker2d-v5"),
+            envs=PAPER_ENVS,
             methods=tuple(METHODS),
             seeds=tuple(range(10)),
             train={"steps": 5_000_000, "checkpoint_every": 100_000, "log_every": 5_000, **PAPER_RADIUS},
@@ -70,8 +105,9 @@ PAPER = SweepSpec(
 # The paper's protocol on Pendulum-v1 (2-D Psi: mass, length in [0.5, 2]), with the training and the TC
 # adversary cut to where their learning curves flatten (the measurements that chose the budget, and its wall
 # time: docs/sweep.md#how-the-pendulum-preset-was-sized). The three protocols keep the paper's sizes; the radius
-# ablation runs one seed at the two extra radii. Trainings run in waves of seeds, so a sweep stopped early has
-# every method at the same number of seeds.
+# is the one whose reach per episode matches the paper's (matched_radius), and the radius ablation runs one seed
+# at 10 and 100 times it. Trainings run in waves of seeds, so a sweep stopped early has every method at the same
+# number of seeds.
 PENDULUM = SweepSpec(
     name="pendulum",
     grids=(
@@ -80,7 +116,7 @@ PENDULUM = SweepSpec(
             envs=("Pendulum-v1",),
             methods=tuple(METHODS),
             seeds=tuple(range(5)),
-            train={"steps": 8000, "checkpoint_every": 2000, "log_every": 1000, **PAPER_RADIUS},
+            train={"steps": 8000, "checkpoint_every": 2000, "log_every": 1000, **PENDULUM_RADIUS},
             td3={"learning_starts": 1000},
         ),
         Grid(
@@ -92,8 +128,8 @@ PENDULUM = SweepSpec(
                 "steps": 8000,
                 "checkpoint_every": 2000,
                 "log_every": 1000,
-                "radius": [0.001, 0.01, 0.1],
-                "radius_units": "raw",
+                "radius": [PENDULUM_L, float(f"{10 * PENDULUM_L:.3g}"), float(f"{100 * PENDULUM_L:.3g}")],
+                "radius_units": "normalized",
             },
             td3={"learning_starts": 1000},
         ),
@@ -105,12 +141,32 @@ PENDULUM = SweepSpec(
         "horizon": 200,
         "fixed_episodes": 10,
         "adversary_steps": 2000,
-        "adversary_radius": 0.001,
-        "adversary_units": "raw",
+        "adversary_radius": PENDULUM_L,
+        "adversary_units": "normalized",
     },
 )
 
-PRESETS: dict[str, SweepSpec] = {"demo": DEMO, "pendulum": PENDULUM, "paper": PAPER}
+
+def _at_papers_radius(spec: SweepSpec, name: str) -> SweepSpec:
+    """``spec`` with every training and the TC evaluation at the paper's 0.001 raw (its radius ablation at
+    0.001, 0.01 and 0.1 raw, as the paper's ten-fold steps)."""
+    grids = []
+    for grid in spec.grids:
+        radius = [0.001, 0.01, 0.1] if isinstance(grid.train.get("radius"), list) else PAPER_RADIUS["radius"]
+        grids.append(dataclasses.replace(grid, train={**grid.train, "radius": radius, "radius_units": "raw"}))
+    paper_eval = {"adversary_radius": PAPER_RADIUS["radius"], "adversary_units": PAPER_RADIUS["radius_units"]}
+    return dataclasses.replace(spec, name=name, grids=tuple(grids), eval={**spec.eval, **paper_eval})
+
+
+# The pendulum preset at the paper's radius in raw units, as the committed pilot answer was run.
+PENDULUM_PAPER_RADIUS = _at_papers_radius(PENDULUM, "pendulum-paper-radius")
+
+PRESETS: dict[str, SweepSpec] = {
+    "demo": DEMO,
+    "pendulum": PENDULUM,
+    "pendulum-paper-radius": PENDULUM_PAPER_RADIUS,
+    "paper": PAPER,
+}
 
 
 def load_spec(name: str) -> SweepSpec:

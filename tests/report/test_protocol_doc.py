@@ -61,3 +61,22 @@ def test_the_papers_radius_in_raw_units_is_given_with_its_units():
     assert AdversaryConfig().units == "normalized"
     with pytest.raises(ValueError, match="units must be one of"):
         AdversaryConfig(units="metres")
+
+
+def test_matched_radius_table_matches_the_presets_rule():
+    import gymnasium as gym
+    import numpy as np
+
+    from tcmdp.deep.sweep.presets import matched_radius
+
+    rows = re.findall(r"^\| (\S+-v\d) \| (\d+) \| ([\d.]+) \| ([\d.]+) \| ([\d.]+) \|$", PROTOCOL.read_text(), re.M)
+    paper = Ball(0.001, units="raw")
+    expected = []
+    for env, space in PARAM_SPACES.items():
+        horizon = gym.spec(env).max_episode_steps
+        L = matched_radius(env)
+        reach = Ball(L).reach(space, horizon)
+        assert np.ptp(reach) == 0  # a normalised radius reaches the same fraction of every range
+        median = f"{np.median(paper.reach(space, horizon)):.3f}"
+        expected.append((env, str(horizon), median, f"{L:g}", f"{reach[0]:.3f}"))
+    assert rows == expected
