@@ -13,6 +13,7 @@ import importlib.util
 EXTRAS: dict[str, tuple[str, ...]] = {
     "deep": ("torch", "gymnasium", "mujoco", "tensorboard"),
     "sweep": ("ray",),
+    "sb3": ("stable_baselines3",),
     "jax": ("jax",),
 }
 

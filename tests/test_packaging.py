@@ -135,8 +135,8 @@ def test_extras_split_the_heavy_dependencies_from_the_theory():
     from tcmdp.extras import EXTRAS
 
     assert set(EXTRAS) <= set(_project()["optional-dependencies"])
-    for extra, modules in EXTRAS.items():  # these import names are their distributions' names
-        assert set(modules) <= set(_requirements(extra)), (extra, modules)
+    for extra, modules in EXTRAS.items():  # import names are distribution names with "_" for "-"
+        assert {m.replace("_", "-") for m in modules} <= set(_requirements(extra)), (extra, modules)
 
 
 def test_torch_has_a_lower_bound_and_no_cap():

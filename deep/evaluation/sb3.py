@@ -22,14 +22,7 @@ from typing import Any
 import numpy as np
 
 from tcmdp.deep.evaluation.api import Policy
-
-
-def _sb3() -> Any:
-    try:
-        import stable_baselines3
-    except ImportError as exc:
-        raise ValueError("--policy sb3:... needs Stable-Baselines3: pip install 'tcmdp[sb3]'") from exc
-    return stable_baselines3
+from tcmdp.extras import require_extra
 
 
 def sb3_policy(model: Any) -> Policy:
@@ -83,7 +76,9 @@ def load_sb3_policy(path: Path | str, device: str = "cpu", trust_pickle: bool = 
             f"--policy sb3:{path}: Stable-Baselines3 loads its files with cloudpickle, which runs any code the file"
             " holds; pass --trust-sb3-pickle (trust_pickle=True) if you trust this file as you would a program"
         )
-    sb3 = _sb3()
+    require_extra("sb3", "--policy sb3:...")
+    import stable_baselines3 as sb3
+
     name = sb3_algorithm(path)
     algorithm = getattr(sb3, name, None)
     if algorithm is None:

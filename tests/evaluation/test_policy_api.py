@@ -133,3 +133,21 @@ def test_evaluate_cli_bad_policy_input_is_a_clean_error(argv, message, capsys):
         cli_main(["evaluate", *argv])
     assert exc.value.code == 2
     assert message in capsys.readouterr().err
+
+
+def test_an_sb3_policy_without_the_extra_names_it(tmp_path, monkeypatch):
+    import importlib.util
+
+    from tcmdp.deep.evaluation.sb3 import load_sb3_policy
+    from tcmdp.extras import MissingExtraError
+
+    model = tmp_path / "model.zip"
+    model.write_bytes(b"PK")
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "stable_baselines3" else real(name, *a)
+    )
+    with pytest.raises(
+        MissingExtraError, match=r"--policy sb3:\.\.\. needs the 'sb3' extra .*pip install 'tcmdp\[sb3\]'"
+    ):
+        load_sb3_policy(model, trust_pickle=True)
