@@ -96,7 +96,8 @@ def main(argv: list[str] | None = None) -> int:
     print(text)
     runs = [r for by_seed in results.values() for res in by_seed.values() for r in res.values()]
     fraction = sum(r["passed"] for r in runs) / len(runs)
-    command = "python benchmarks/learning_seeds.py" + (" " + " ".join(sys.argv[1:]) if sys.argv[1:] else "")
+    given = [str(records.portable(a)) for a in sys.argv[1:]]
+    command = "python benchmarks/learning_seeds.py" + (" " + " ".join(given) if given else "")
     if not args.no_doc:
         commit = records.commit()
         atomic_write_text(

@@ -21,7 +21,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from tcmdp.io import atomic_write_json, git_commit
+from tcmdp.io import atomic_write_json, git_commit, portable_path
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
@@ -114,6 +114,14 @@ def target(
     }
 
 
+def portable(value: object) -> object:
+    """An argument as a committed record may hold it: an absolute path made relative to the checkout, or to
+    ``.../`` and its last parts outside it (:func:`tcmdp.io.portable_path`)."""
+    if isinstance(value, os.PathLike) or (isinstance(value, str) and os.path.isabs(value)):
+        return portable_path(value, ROOT, keep=1)
+    return value
+
+
 def write_record(
     name: str,
     *,
@@ -160,8 +168,8 @@ def write_record(
         "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "machine": machine(),
         "threads": dict(threads),
-        "argv": sys.argv[1:],
-        "args": dict(args),
+        "argv": [portable(a) for a in sys.argv[1:]],
+        "args": {k: portable(v) for k, v in args.items()},
         "unit": unit,
         "rounds": rounds,
         "targets": list(targets),

@@ -20,7 +20,12 @@ import numpy as np
 
 from tcmdp import Ball
 from tcmdp.deep.train.metrics import training_curve  # noqa: F401  (the notebooks' learning curves)
-from tcmdp.io import atomic_write_csv, atomic_write_json, atomic_write_text
+from tcmdp.io import (
+    atomic_write_csv,
+    atomic_write_json,
+    atomic_write_text,
+    portable_path,  # noqa: F401  (the notebooks name runs without the machine's paths)
+)
 from tcmdp.markdown import markdown_table
 from tcmdp.plotting import save_figure
 from tcmdp.theory import (

@@ -34,7 +34,7 @@ from tqdm import tqdm
 
 from paper_figures.analysis import deep_tabular_policy, to_gym_return, write_table
 from tcmdp import Ball
-from tcmdp.io import atomic_write_json, read_json
+from tcmdp.io import atomic_write_json, portable_path, read_json
 from tcmdp.plotting import save_figure
 from tcmdp.theory import (
     TC,
@@ -166,7 +166,9 @@ def _run_rows(mdp, run_dir: str, references, tol: float) -> list[dict[str, Any]]
 
     torch.set_num_threads(1)
     pi, _ = deep_tabular_policy(Path(run_dir), mdp)
-    return agent_rows(mdp, run_dir, pi, references, run_about(Path(run_dir), mdp), tol)
+    # Named relative to the current directory: the tables are committed, and must not hold a machine's paths.
+    name = portable_path(run_dir, Path.cwd())
+    return agent_rows(mdp, name, pi, references, run_about(Path(run_dir), mdp), tol)
 
 
 def _cache_path(out: Path, run_dir: Path) -> Path:
@@ -202,7 +204,9 @@ def runs_rows(
 
     def keep(run: str, result: list[dict[str, Any]]) -> None:
         rows[run] = result
-        atomic_write_json(_cache_path(out, Path(run)), {"settings": settings, "run": run, "rows": result})
+        atomic_write_json(
+            _cache_path(out, Path(run)), {"settings": settings, "run": portable_path(run, Path.cwd()), "rows": result}
+        )
         bar.update()
 
     if todo:

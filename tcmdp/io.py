@@ -96,6 +96,39 @@ def remove_stale_temporaries(folder: str | os.PathLike) -> list[Path]:
     return removed
 
 
+def portable_path(path: str | os.PathLike, root: str | os.PathLike, keep: int = 4) -> str:
+    """``path`` as a file meant to be committed or shared may name it: no machine's absolute paths.
+
+    Relative to ``root`` when it lies under it; otherwise ``.../`` and its last ``keep`` parts (a run directory
+    ``.../runs/Pendulum-v1/TD3/seed-0`` stays recognisable without the home directory it sat in).
+
+    Parameters
+    ----------
+    path
+        Any path, absolute or relative to the current directory.
+    root
+        The directory the result is relative to (a checkout, a sweep folder).
+    keep
+        How many trailing parts name a path outside ``root``.
+
+    Returns
+    -------
+    str
+        The portable name.
+
+    Examples
+    --------
+    >>> portable_path("/repo/runs/demo/seed-0", "/repo")
+    'runs/demo/seed-0'
+    >>> portable_path("/home/me/sweeps/pendulum/runs/Pendulum-v1/TD3/seed-0", "/repo")
+    '.../runs/Pendulum-v1/TD3/seed-0'
+    """
+    full, base = Path(os.path.abspath(path)), Path(os.path.abspath(root))
+    if full == base or base in full.parents:
+        return full.relative_to(base).as_posix() or "."
+    return "/".join(("...", *full.parts[-keep:]))
+
+
 def read_json(path: str | os.PathLike, remedy: str = "restore it or remove it") -> Any:
     """The JSON value of the file ``path``.
 

@@ -9,6 +9,7 @@ measured what, what was asked for): the text says what the code is and does.
 
 from __future__ import annotations
 
+import json
 import re
 import shutil
 import subprocess
@@ -131,3 +132,42 @@ def test_slug_matches_mkdocs():
     assert slug("The game") == "the-game"
     assert slug("Choices where the paper is silent") == "choices-where-the-paper-is-silent"
     assert slug("psi, Psi and `L`") == "psi-psi-and-l"
+
+
+# An absolute path of the machine that wrote a file: a home, a temporary folder, a Python environment.
+MACHINE_PATH = re.compile(r"(?<![\w.~-])/(?:home|Users|tmp|work|root|mnt|private|var/folders)/|site-packages")
+
+
+def committed_outputs() -> list[tuple[Path, str]]:
+    """Every result a clone holds, as text: data files (JSON, CSV, Markdown) and the notebooks' outputs."""
+    outputs = []
+    for path in repo_files() + [p for p in _tracked(".json", ".csv")]:
+        if path.suffix == ".ipynb":
+            cells = json.loads(path.read_text())["cells"]
+            text = json.dumps([c.get("outputs", []) for c in cells if c.get("cell_type") == "code"])
+        elif path.suffix in {".json", ".csv", ".md"}:
+            text = path.read_text(errors="replace")
+        else:
+            continue
+        outputs.append((path, text))
+    return outputs
+
+
+def _tracked(*suffixes: str) -> list[Path]:
+    out = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, check=True).stdout.decode()
+    return [ROOT / p for p in out.split("\0") if p and Path(p).suffix in suffixes and (ROOT / p).is_file()]
+
+
+def test_no_committed_result_holds_a_machines_paths():
+    hits = []
+    for path, text in committed_outputs():
+        for m in MACHINE_PATH.finditer(text):
+            hits.append(f"{path.relative_to(ROOT)}: ...{text[max(0, m.start() - 40) : m.end() + 40]!r}...")
+    assert not hits, "absolute paths of a machine in committed files (write them relative):\n" + "\n".join(hits)
+
+
+def test_machine_paths_are_caught():
+    for text in ("/home/me/runs", '"/tmp/lsrec"', "/work/sweeps/pendulum/runs", "lib/python3.11/site-packages/x"):
+        assert MACHINE_PATH.search(text), text
+    for text in ("runs/pendulum/runs/Pendulum-v1", ".../lsrec", "docs/protocol.md", "https://example.org/home/"):
+        assert not MACHINE_PATH.search(text), text

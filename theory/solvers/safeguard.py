@@ -12,7 +12,7 @@ import time
 from typing import Any
 
 import numpy as np
-from tqdm.auto import tqdm
+from tqdm import tqdm
 
 from tcmdp.theory.formulations import Formulation
 from tcmdp.theory.solvers.result import SolveResult

@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from tqdm.auto import tqdm
+from tqdm import tqdm
 
 from tcmdp.theory.formulations import Formulation
 from tcmdp.theory.solvers.result import SolveResult
