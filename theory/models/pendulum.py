@@ -136,6 +136,36 @@ class PendulumGrid:
         i = np.clip(np.rint((np.asarray(thdot) - self.thdot[0]) / dw).astype(int), 0, len(self.thdot) - 1)
         return j * len(self.thdot) + i
 
+    def spread(self, th: np.ndarray, thdot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The 4 grid states around ``(th, thdot)`` and their bilinear weights (periodic in th, thdot clipped).
+
+        The model's next-state rule (module docstring): a successor ``(th', thdot')`` of the dynamics is the
+        distribution ``sum_k weights[..., k] delta(states[..., k])``, whose mean coordinates are ``(th', thdot')``.
+
+        Parameters
+        ----------
+        th, thdot : ndarray
+            Angles (any real number: they wrap) and speeds, broadcast together.
+
+        Returns
+        -------
+        tuple of ndarray
+            ``(states, weights)``, each of the broadcast shape with a last axis of 4.
+        """
+        n_theta, n_thdot = len(self.theta), len(self.thdot)
+        x = np.mod(th + np.pi, 2 * np.pi) / (2 * np.pi / n_theta)
+        j0 = np.floor(x).astype(np.int64)
+        fx = x - j0
+        j0 %= n_theta
+        j1 = (j0 + 1) % n_theta
+        y = (thdot + MAX_SPEED) / (2 * MAX_SPEED / (n_thdot - 1))
+        i0 = np.clip(np.floor(y).astype(np.int64), 0, n_thdot - 2)
+        fy = np.clip(y - i0, 0.0, 1.0)
+        n = n_thdot
+        states = np.stack([j0 * n + i0, j1 * n + i0, j0 * n + i0 + 1, j1 * n + i0 + 1], axis=-1)
+        weights = np.stack([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy], axis=-1)
+        return states, weights
+
     def observations(self) -> np.ndarray:
         """Pendulum-v1 observations of every grid state.
 
@@ -227,7 +257,7 @@ def make_pendulum(config: PendulumConfig | None = None) -> ParametricMDP:
     chunk = max(1, _CHUNK_ROWS // (S * A))
     for lo in range(0, G, chunk):
         hi = min(G, lo + chunk)
-        c, p = _bilinear(grid, cfg, points[lo:hi], lo * S)
+        c, p = _bilinear(grid, points[lo:hi], lo * S)
         cols[4 * lo * S * A : 4 * hi * S * A] = c
         probs[4 * lo * S * A : 4 * hi * S * A] = p
     kernel = sp.csr_matrix((probs, cols, np.arange(0, 4 * n_rows + 1, 4, dtype=index)), shape=(n_rows, G * S))
@@ -326,24 +356,14 @@ def pendulum_bytes(config: PendulumConfig) -> int:
     return rows * (4 * 12 + 8) + 6 * 8 * rows + (5 * 12 + 8 + 10 * 8) * G * S
 
 
-def _bilinear(grid: PendulumGrid, cfg: PendulumConfig, points: np.ndarray, offset: int):
+def _bilinear(grid: PendulumGrid, points: np.ndarray, offset: int):
     """Sorted successor columns and bilinear weights of the rows of the psi ``points`` (row order (g, a, s))."""
     th, w = grid.coords()
     S = grid.n_states
     mass, length = points[:, 0, None, None], points[:, 1, None, None]
     new_th, new_w = pendulum_step(th[None, None, :], w[None, None, :], grid.torque[None, :, None], mass, length)
-    x = np.mod(new_th + np.pi, 2 * np.pi) / (2 * np.pi / cfg.n_theta)
-    j0 = np.floor(x).astype(np.int64)
-    fx = x - j0
-    j0 %= cfg.n_theta
-    j1 = (j0 + 1) % cfg.n_theta
-    y = (new_w + MAX_SPEED) / (2 * MAX_SPEED / (cfg.n_thdot - 1))
-    i0 = np.clip(np.floor(y).astype(np.int64), 0, cfg.n_thdot - 2)
-    fy = np.clip(y - i0, 0.0, 1.0)
-    base = (offset + np.arange(len(points)) * S)[:, None, None, None]
-    n = cfg.n_thdot
-    cols = np.stack([j0 * n + i0, j1 * n + i0, j0 * n + i0 + 1, j1 * n + i0 + 1], axis=-1) + base
-    probs = np.stack([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy], axis=-1)
+    cols, probs = grid.spread(new_th, new_w)
+    cols += (offset + np.arange(len(points)) * S)[:, None, None, None]
     order = np.argsort(cols, axis=-1)  # canonical CSR (sorted columns) avoids a re-sort in validation
     return np.take_along_axis(cols, order, axis=-1).ravel(), np.take_along_axis(probs, order, axis=-1).ravel()
 
