@@ -241,12 +241,14 @@ def information_rows(
 
 
 # --- 04: theory against deep ----------------------------------------------------------------------------------
-def to_gym_return(mdp: ParametricMDP, J: float) -> float:
-    """A discretised-pendulum value (rewards ``r = 1 - c / c_max``) as a discounted sum of gymnasium's reward
-    ``-c``: ``-c = c_max (r - 1)``, so the return is ``c_max (J - 1 / (1 - gamma))`` (always <= 0)."""
+def to_gym_return(mdp: ParametricMDP, J: float, horizon: int | None = None) -> float:
+    """A discretised-pendulum value (rewards ``r = 1 - c / c_max``) as a sum of gymnasium's reward ``-c``:
+    ``-c = c_max (r - 1)``, so a discounted ``J`` is the return ``c_max (J - 1 / (1 - gamma))``, and an undiscounted
+    sum ``J`` over ``horizon`` steps is the episode return ``c_max (J - horizon)`` (both always <= 0)."""
     from tcmdp.theory.models.pendulum import MAX_COST
 
-    return float(MAX_COST * (J - 1.0 / (1.0 - mdp.gamma)))
+    steps = 1.0 / (1.0 - mdp.gamma) if horizon is None else float(horizon)
+    return float(MAX_COST * (J - steps))
 
 
 def train_pendulum_agent(
@@ -288,16 +290,22 @@ def train_pendulum_agent(
 def deep_tabular_policy(run_dir: Path, mdp: ParametricMDP) -> tuple[np.ndarray, str]:
     """A trained agent's deterministic actor as a tabular policy on the pendulum grid (``tcmdp.theory.tabular_policy``,
     torque split between the two nearest grid torques); returns ``(pi, variant)``."""
-    from tcmdp.deep.evaluation.policy import rowwise_policy
     from tcmdp.deep.train import load_agent
-    from tcmdp.theory import tabular_policy
 
     agent, _ = load_agent(run_dir)
+    return agent_tabular_policy(agent, mdp, str(run_dir)), agent.method.variant
+
+
+def agent_tabular_policy(agent: Any, mdp: ParametricMDP, name: str = "the agent") -> np.ndarray:
+    """A loaded deep agent's deterministic actor as a tabular policy on the pendulum grid (``(S, A)`` for a vanilla
+    agent, ``(G, S, A)`` for an oracle one); a stacked agent, whose policy needs the previous step, is refused."""
+    from tcmdp.deep.evaluation.policy import rowwise_policy
+    from tcmdp.theory import tabular_policy
+
     variant = agent.method.variant
     if variant == "stacked":
-        raise ValueError(f"a stacked agent has no tabular policy on (s, psi): {run_dir}")
-    actor = rowwise_policy(agent.core.actor)
-    return tabular_policy(mdp, actor, oracle=variant == "oracle"), variant
+        raise ValueError(f"a stacked agent has no tabular policy on (s, psi): {name}")
+    return tabular_policy(mdp, rowwise_policy(agent.core.actor), oracle=variant == "oracle")
 
 
 def deep_against_theory(mdp: ParametricMDP, policies: dict[str, np.ndarray], L: float, tol: float = 1e-2):

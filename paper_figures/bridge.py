@@ -169,7 +169,8 @@ def _run_rows(mdp, run_dir: str, references, tol: float) -> list[dict[str, Any]]
     return agent_rows(mdp, run_dir, pi, references, run_about(Path(run_dir), mdp), tol)
 
 
-def _cache_path(out: Path, run_dir: Path) -> Path:
+def run_cache_path(out: Path, run_dir: Path) -> Path:
+    """Where a run's results are kept under ``out``: ``out/agents/<hash of its resolved path>.json``."""
     return out / "agents" / (hashlib.sha1(str(Path(run_dir).resolve()).encode()).hexdigest()[:16] + ".json")
 
 
@@ -192,7 +193,7 @@ def runs_rows(
         run_about(run, mdp)
     todo, rows = [], {}
     for run in run_dirs:
-        cache = _cache_path(out, run)
+        cache = run_cache_path(out, run)
         kept = json.loads(cache.read_text()) if cache.is_file() else {}
         if kept.get("settings") == settings:
             rows[str(run)] = kept["rows"]
@@ -202,7 +203,7 @@ def runs_rows(
 
     def keep(run: str, result: list[dict[str, Any]]) -> None:
         rows[run] = result
-        atomic_write_json(_cache_path(out, Path(run)), {"settings": settings, "run": run, "rows": result})
+        atomic_write_json(run_cache_path(out, Path(run)), {"settings": settings, "run": run, "rows": result})
         bar.update()
 
     if todo:

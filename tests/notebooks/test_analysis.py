@@ -45,6 +45,9 @@ def test_gym_return_is_the_discounted_sum_of_minus_cost():
     from tcmdp.theory.models.pendulum import MAX_COST
 
     assert analysis.to_gym_return(mdp, 0.0) == pytest.approx(-MAX_COST / (1 - mdp.gamma))  # c = c_max always
+    # An undiscounted sum over an episode of T steps: the same two ends.
+    assert analysis.to_gym_return(mdp, 200.0, horizon=200) == pytest.approx(0.0)
+    assert analysis.to_gym_return(mdp, 0.0, horizon=200) == pytest.approx(-200 * MAX_COST)
 
 
 def test_policies_under_the_same_tests_on_river_swim():
