@@ -92,7 +92,8 @@ def check_resolved(mdp: ParametricMDP, ball: Ball) -> None:
     for k, n in enumerate(mdp.grid_shape):
         steps = r[k] * (n - 1)
         if r[k] < 1 - _TOL and abs(steps - round(steps)) > 1e-6:
-            good = [m for m in range(2, 402) if abs(r[k] * (m - 1) - round(r[k] * (m - 1))) <= 1e-6]
+            # The fewest points whose spacing divides the reach: j steps of 1 / (m - 1) for the smallest such j.
+            good = [m for j in range(1, 101) if abs(r[k] * ((m := round(j / r[k]) + 1) - 1) - j) <= 1e-6]
             hint = f"; {good[0]} points per dimension would resolve it" if good else ""
             raise ValueError(
                 f"radius {ball.radius} {ball.units} is {steps:.4g} steps of the {n}-point psi grid in dimension {k} "
@@ -284,8 +285,8 @@ def exact_episodes(
     Returns
     -------
     dict
-        Per nature (``exact``, ``zero``): returns, mean and its interval; the exact value in gym units (psi_0
-        uniform on the grid, and picked by nature) and the nature's cost.
+        Per nature (``exact``, ``zero``): returns, mean and its interval; the model's exact value in gym units
+        (psi_0 uniform on the grid, and picked by nature) for the nature's ``objective``, and the nature's cost.
     """
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
@@ -298,6 +299,8 @@ def exact_episodes(
             out[who.name] = {"returns": returns.tolist(), "mean": mean, "ci95": [low, high]}
     finally:
         env.close()
+    horizon = nature.horizon
+    out["objective"] = f"undiscounted {horizon}-step return" if horizon else f"discounted, gamma {nature.mdp.gamma}"
     out["exact_value_gym"] = to_gym_return(nature.mdp, nature.start_value("mean"), nature.horizon)
     out["exact_value_gym_worst_psi0"] = to_gym_return(nature.mdp, nature.start_value("worst"), nature.horizon)
     out["cost"] = nature.cost()

@@ -152,13 +152,16 @@ def test_it_lowers_a_fixed_controllers_return_against_nature_zero(mdp, pi):
         assert low < result["exact"]["mean"] < high
     assert result["exact_value_gym"] >= result["exact_value_gym_worst_psi0"]
     assert result["interval"].startswith("95% Student t")
+    assert result["objective"] == "undiscounted 200-step return"
 
 
 def test_a_radius_the_grid_cannot_resolve_is_refused(mdp, pi):
     with pytest.raises(ValueError, match=r"radius 0\.3 normalized .* cannot resolve it; 11 points per dimension"):
         ExactNature(mdp, Ball(0.3), pi)
-    with pytest.raises(ValueError, match=r"radius 0\.3 raw .* cannot resolve it"):
-        ExactNature(mdp, Ball(0.3, units="raw"), pi)
+    with pytest.raises(ValueError, match=r"radius 0\.3 raw .* cannot resolve it; 6 points per dimension"):
+        ExactNature(mdp, Ball(0.3, units="raw"), pi)  # 0.2 of the range
+    with pytest.raises(ValueError, match=r"radius 0\.001 raw .* 1501 points per dimension"):
+        ExactNature(mdp, Ball(0.001, units="raw"), pi)  # the paper's radius
     with pytest.raises(ValueError, match="L-inf ball"):
         ExactNature(mdp, Ball(STEP, norm="2"), pi)
     with pytest.raises(ValueError, match="radius must be > 0"):
@@ -220,3 +223,5 @@ def test_the_cli_on_a_tiny_trained_run(tmp_path):
     assert len(result["exact"]["returns"]) == len(result["zero"]["returns"]) == 3
     assert result["agent"].startswith("agent-") and result["cost"]["solve_seconds"] > 0
     assert result["settings"]["radius"] == STEP and result["settings"]["units"] == "normalized"
+    nature = ExactNature.from_run(run, make_pendulum(SMALL), Ball(STEP))
+    assert analysis.to_gym_return(nature.mdp, nature.start_value(), 200) == pytest.approx(result["exact_value_gym"])
