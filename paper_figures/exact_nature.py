@@ -71,16 +71,12 @@ INTERVAL = "95% Student t interval of the mean over episodes"
 _TOL = 1e-9  # the relative slack of tcmdp.neighbours: grid points exactly L apart are neighbours
 
 
-def reach(mdp: ParametricMDP, ball: Ball) -> np.ndarray:
-    """How far ``ball`` moves psi per step in each dimension, in normalised units: ``L * scale_k / width_k``."""
-    return ball.radius * ball.scale(mdp.space) / mdp.space.width
-
-
 def check_resolved(mdp: ParametricMDP, ball: Ball) -> None:
     """Refuse a ball the psi grid cannot resolve, with a ``ValueError`` naming the radius.
 
-    The grid resolves an L-inf ball of radius L > 0 when in every dimension ``k`` the reach ``r_k`` (:func:`reach`)
-    is a whole number of grid steps, ``r_k (n_k - 1)`` an integer, or covers the whole range (``r_k >= 1``).
+    The grid resolves an L-inf ball of radius L > 0 when in every dimension ``k`` the reach ``r_k`` of one step (the
+    fraction of the range it crosses, ``ball.reach(space, 1)``) is a whole number of grid steps, ``r_k (n_k - 1)``
+    an integer, or the whole range (``r_k = 1``).
     """
     if mdp.grid_shape is None or mdp.info.get("model") != "pendulum":
         raise ValueError("the exact nature needs the discretised pendulum of tcmdp.theory.make_pendulum")
@@ -88,7 +84,7 @@ def check_resolved(mdp: ParametricMDP, ball: Ball) -> None:
         raise ValueError(f"the exact nature needs an L-inf ball (a box of grid steps), got norm {ball.norm!r}")
     if ball.radius <= 0:
         raise ValueError(f"radius must be > 0 for the exact nature (at 0 nature cannot move), got {ball.radius!r}")
-    r = reach(mdp, ball)
+    r = ball.reach(mdp.space, 1)
     for k, n in enumerate(mdp.grid_shape):
         steps = r[k] * (n - 1)
         if r[k] < 1 - _TOL and abs(steps - round(steps)) > 1e-6:
@@ -173,7 +169,7 @@ class ExactNature:
         self.values = exact_values(mdp, ball, policy, horizon, tol)
         self.solve_seconds = time.perf_counter() - start
         self._u = mdp.space.normalize(mdp.points)
-        self._limit = reach(mdp, ball) * (1 + _TOL) + _TOL
+        self._limit = ball.reach(mdp.space, 1) * (1 + _TOL) + _TOL
         self._t, self._steps, self._scored = 0, 0, 0
 
     @classmethod
