@@ -27,8 +27,9 @@ import numpy as np
 from tcmdp import Ball
 from tcmdp.ball import DEFAULT_RADIUS, DEFAULT_UNITS
 from tcmdp.deep.envs import ENV_NAMES, VARIANTS, make_env
+from tcmdp.deep.evaluation.planning import PlanningConfig
 from tcmdp.deep.evaluation.protocol import PROTOCOLS, positive
-from tcmdp.deep.evaluation.tc_worst import AdversaryConfig, evaluate_tc_worst
+from tcmdp.deep.evaluation.tc_worst import NATURES, AdversaryConfig, evaluate_tc_worst, nature_names
 from tcmdp.io import RunLock, atomic_write_json, file_sha256
 
 Policy = Callable[[np.ndarray], np.ndarray]
@@ -73,7 +74,15 @@ class ProtocolSizes:
     adversary_units: str = AdversaryConfig.units
     """TC worst case: units of that L, normalized or raw (docs/protocol.md#one-unit-for-l)."""
     adversary_episodes: int = AdversaryConfig.eval_episodes
-    """TC worst case: evaluation episodes."""
+    """TC worst case: evaluation episodes, the same for every nature."""
+    natures: str = ",".join(NATURES)
+    """TC worst case: the natures played, comma-separated: learned (the adversary above, trained first), planning
+    (a lookahead in the simulator, no training); the lowest mean is the worst case (docs/evaluation.md#the-natures)."""
+    planning_horizon: int = PlanningConfig.horizon
+    """TC worst case: H, the planning nature's lookahead steps per candidate move."""
+    planning_samples: int = PlanningConfig.samples
+    """TC worst case: random candidate moves per step of the planning nature, beside the ball's corners, zero and
+    face centres."""
     seed: int = 0
     """Seed of every protocol."""
 
@@ -90,6 +99,12 @@ class ProtocolSizes:
             adversary_score_episodes=self.adversary_score_episodes,
             adversary_patience=self.adversary_patience,
         )
+        # One spelling of each choice ("learned,planning"), so that equal choices give equal settings.
+        object.__setattr__(self, "natures", ",".join(nature_names(self.natures)))
+        try:
+            PlanningConfig(self.planning_horizon, self.planning_samples)
+        except ValueError as exc:
+            raise ValueError(f"planning_{exc}") from exc
         if not self.adversary_tolerance >= 0:
             raise ValueError(f"adversary_tolerance must be >= 0, got {self.adversary_tolerance!r}")
         if isinstance(self.seed, bool) or int(self.seed) != self.seed or self.seed < 0:
@@ -225,6 +240,8 @@ def evaluate_policy(
                 patience=sizes.adversary_patience,
                 tolerance=sizes.adversary_tolerance,
                 seed=sizes.seed,
+                natures=nature_names(sizes.natures),
+                planning=PlanningConfig(sizes.planning_horizon, sizes.planning_samples, sizes.seed),
             )
             results[protocol] = evaluate_tc_worst(
                 env_name, variant, policy, out / "tc_worst.json", adversary, device, progress, agent
@@ -337,12 +354,19 @@ def evaluate_run(
         elif protocol == "fixed":
             say(f"fixed adversaries: { {k: round(v['mean'], 1) for k, v in r['schedules'].items()} }")
         else:
-            say(
-                f"tc worst case: {r['mean']:.1f} ± {r['std']:.1f} after {r['stop_step']} adversary steps "
-                f"({r['stop_reason']})"
-            )
+            say(tc_worst_line(r))
     say(f"results in {out}")
     return results
+
+
+def tc_worst_line(result: dict) -> str:
+    """The news line of a TC worst-case result: the worst case, the nature that made it, and every nature's mean."""
+    each = []
+    for name, r in result["natures"].items():
+        how = f" after {result['stop_step']} adversary steps ({result['stop_reason']})" if name == "learned" else ""
+        each.append(f"{name} {r['mean']:.1f}{how}")
+    head = f"tc worst case: {result['mean']:.1f} ± {result['std']:.1f} ({result['worst_nature']})"
+    return f"{head}; {', '.join(each)}"
 
 
 def _saved_policy(evaluation: Evaluation) -> tuple[Policy, str, str, Path, str]:

@@ -34,6 +34,9 @@ _GROUPS = {
         "adversary_radius",
         "adversary_units",
         "adversary_episodes",
+        "natures",
+        "planning_horizon",
+        "planning_samples",
     ),
 }
 

@@ -1,4 +1,11 @@
-"""Time-constrained worst case: a TD3 adversary trained against the frozen agent, then evaluated.
+"""Time-constrained worst case: natures played against the frozen agent, the lowest return the worst case.
+
+:func:`evaluate_tc_worst` plays each nature of :data:`NATURES` that the config names, and any natures its caller
+builds, on the same evaluation episodes (seeds ``seed + 10_000 + e``) in one episode loop
+(:func:`tcmdp.deep.evaluation.natures.nature_episodes`); ``tc_worst.json`` records each nature's returns, mean, std
+and cost, and the lowest mean as the TC worst case. ``planning`` is
+:class:`~tcmdp.deep.evaluation.planning.PlanningNature`, which needs no training; ``learned`` is the adversary
+below, trained first (:class:`LearnedNature` plays its deterministic policy). Without ``learned`` nothing trains.
 
 The adversary is the plain TD3 agent of :mod:`tcmdp.deep.agents` on nature's side of the game (docs/design.md#the-game):
 it observes ``z_t = [s_t, a_t, u_t]`` (raw state, the frozen agent's deterministic action, normalised psi),
@@ -7,13 +14,14 @@ plays ``x_t in [-1, 1]^d`` mapped to ``b_t`` in ``B(0, radius)`` (0.001 in the p
 sanity check. ``steps`` is a cap: every ``score_every`` steps the adversary's deterministic policy is scored on
 ``score_episodes`` held-out episodes (the same seeds each time, apart from the training and evaluation episodes'),
 and training stops once that held-out score has stopped falling (:func:`converged`). Then ``eval_episodes``
-episodes with the adversary's deterministic policy give the score.
+episodes with the adversary's deterministic policy give its score.
 A checkpoint (adversary, buffer, counters, held-out scores, stopping state, RNG states) in
 ``eval/tc_worst_state.pt`` lets a killed run resume; the episode in flight restarts, so a run resumed from a
 checkpoint taken at an episode's end (``checkpoint_every`` a multiple of the episode length) continues exactly.
 It is checksummed and read as tensors and plain values only, as the training checkpoints are
 (:func:`tcmdp.deep.train.checkpoint.read_sealed`): a damaged one is discarded with a warning (the
-adversary trains afresh), and one that holds other objects is refused, never unpickled.
+adversary trains afresh), and one that holds other objects is refused, never unpickled. The choice of the other
+natures is not part of its settings: another choice reuses the trained adversary.
 
 Why a second TD3 loop beside :meth:`tcmdp.deep.train.Trainer.run`: there the learner is the agent and nature
 is part of the env; here the learner is nature, the frozen agent acts inside each step (it builds the
@@ -38,11 +46,43 @@ from tcmdp import Ball
 from tcmdp.ball import DEFAULT_RADIUS, DEFAULT_UNITS
 from tcmdp.deep.agents import METHODS, Agent, EnvInfo, ReplayBuffer, TD3Config
 from tcmdp.deep.envs import make_env
+from tcmdp.deep.evaluation.natures import Nature, nature_episodes
+from tcmdp.deep.evaluation.planning import PlanningConfig, PlanningNature
 from tcmdp.deep.evaluation.protocol import Partial, run_protocol
 from tcmdp.deep.train.checkpoint import read_sealed
 from tcmdp.io import CorruptFile, atomic_write_sealed
 
 SCORE_SEED_OFFSET = 20_000  # held-out episodes' seeds: seed + 20_000 + e (evaluation's are seed + 10_000 + e)
+EVAL_SEED_OFFSET = 10_000
+NATURES = ("learned", "planning")  # the natures the protocol builds itself (callers may add their own)
+# AdversaryConfig fields that choose the other natures: they leave the adversary's checkpoint valid.
+_OTHER_NATURES = ("natures", "planning")
+
+
+def nature_names(value: str | Sequence[str], field: str = "natures") -> tuple[str, ...]:
+    """The natures ``value`` names (``"learned,planning"`` or a sequence of names), checked against :data:`NATURES`.
+
+    Parameters
+    ----------
+    value
+        Comma-separated names, or a sequence of names.
+    field
+        What the ``ValueError`` calls the value.
+
+    Returns
+    -------
+    tuple of str
+        The names, in the order given.
+
+    Examples
+    --------
+    >>> nature_names("planning, learned")
+    ('planning', 'learned')
+    """
+    names = tuple(n.strip() for n in value.split(",")) if isinstance(value, str) else tuple(value)
+    if not names or any(n not in NATURES for n in names) or len(set(names)) != len(names):
+        raise ValueError(f"{field} must name distinct natures among {list(NATURES)}, got {value!r}")
+    return names
 
 
 def converged(scores: Sequence[float], window: int, tolerance: float) -> bool:
@@ -111,10 +151,18 @@ class AdversaryConfig:
     """Seed of the adversary, its episodes and the held-out episodes."""
     td3: TD3Config = dataclasses.field(default_factory=TD3Config)
     """The adversary's TD3 hyper-parameters."""
+    natures: tuple[str, ...] = NATURES
+    """The natures played on the evaluation episodes: ``learned`` (this adversary, trained first) and ``planning``
+    (:class:`~tcmdp.deep.evaluation.planning.PlanningNature`, no training); the lowest mean is the worst case."""
+    planning: PlanningConfig = dataclasses.field(default_factory=PlanningConfig)
+    """The planning nature's lookahead."""
 
     def __post_init__(self) -> None:
         if isinstance(self.td3, dict):
             self.td3 = TD3Config(**self.td3)
+        if isinstance(self.planning, dict):
+            self.planning = PlanningConfig(**self.planning)
+        self.natures = nature_names(self.natures)
         for name in ("steps", "eval_episodes", "checkpoint_every", "score_every", "score_episodes", "patience"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
@@ -126,6 +174,35 @@ class AdversaryConfig:
             self.td3 = dataclasses.replace(self.td3, batch_size=256)
         # A short adversary run still learns: never wait longer than a quarter of it.
         self.td3 = dataclasses.replace(self.td3, learning_starts=min(self.td3.learning_starts, self.steps // 4))
+
+
+class LearnedNature:
+    """The trained adversary as a nature: ``x_t = mu(z_t)``, its deterministic policy on ``z_t = [s_t, a_t, u_t]``.
+
+    Parameters
+    ----------
+    adversary
+        The TD3 adversary.
+    state_dim
+        The raw state's length: the first entries of the agent's observation.
+    training_steps
+        The steps it trained for, reported by :meth:`cost`.
+    """
+
+    name = "learned"
+
+    def __init__(self, adversary: Agent, state_dim: int, training_steps: int) -> None:
+        self.adversary, self.sd, self.training_steps = adversary, state_dim, training_steps
+
+    def reset(self, env, seed: int) -> None:
+        pass
+
+    def act(self, env, obs: np.ndarray, a: np.ndarray, info: dict) -> np.ndarray:
+        return self.adversary.policy(np.concatenate([obs[: self.sd], a, info["u"]]).astype(np.float32))
+
+    def cost(self) -> dict[str, float]:
+        """No simulator steps while it plays; its training steps beside."""
+        return {"sim_steps_per_step": 0.0, "training_steps": float(self.training_steps)}
 
 
 class TCWorstCase:
@@ -142,7 +219,8 @@ class TCWorstCase:
         agent: str = "",
     ) -> None:
         self.cfg, self.policy, self.state_path = cfg, policy, state_path
-        self.settings = {"env": env_name, "variant": variant, "agent": agent, **dataclasses.asdict(cfg)}
+        adversary = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in _OTHER_NATURES}
+        self.settings = {"env": env_name, "variant": variant, "agent": agent, **adversary}
         self.ball = Ball(cfg.radius, units=cfg.units)
         self.env = make_env(env_name, nature="tc", variant=variant, psi0="uniform", ball=self.ball)
         # Held-out scoring has its own env: resetting the training env mid-episode would change its episode.
@@ -211,26 +289,20 @@ class TCWorstCase:
                     self._save()
         return self.curve
 
+    def nature(self) -> LearnedNature:
+        """The adversary's deterministic policy as a :class:`~tcmdp.deep.evaluation.natures.Nature`."""
+        return LearnedNature(self.adversary, self.sd, self.step)
+
     def evaluate(self) -> np.ndarray:
         """Returns of ``eval_episodes`` episodes against the adversary's deterministic policy."""
-        return self._episodes(self.env, self.cfg.seed + 10_000, self.cfg.eval_episodes)
+        return nature_episodes(
+            self.env, self.policy, self.nature(), self.cfg.seed + EVAL_SEED_OFFSET, self.cfg.eval_episodes
+        )
 
     def score(self) -> np.ndarray:
         """Returns of the ``score_episodes`` held-out episodes against the adversary's deterministic policy."""
-        return self._episodes(self.score_env, self.cfg.seed + SCORE_SEED_OFFSET, self.cfg.score_episodes)
-
-    def _episodes(self, env, first_seed: int, n: int) -> np.ndarray:
-        returns = []
-        for e in range(n):
-            obs, info = env.reset(seed=first_seed + e)
-            total, done = 0.0, False
-            while not done:
-                a, z = self._z(obs, info["u"])
-                obs, r, terminated, truncated, info = env.step((a, self.adversary.policy(z)))
-                total += float(r)
-                done = terminated or truncated
-            returns.append(total)
-        return np.array(returns)
+        first = self.cfg.seed + SCORE_SEED_OFFSET
+        return nature_episodes(self.score_env, self.policy, self.nature(), first, self.cfg.score_episodes)
 
     def _save(self) -> None:
         state = {
@@ -271,9 +343,44 @@ def evaluate_tc_worst(
     device: str = "cpu",
     progress: bool = True,
     agent: str = "",
+    natures: Sequence[Nature] = (),
 ) -> dict:
-    """Run (or resume) the TC worst-case protocol and write ``out``; returns the result. ``agent`` identifies
-    the evaluated agent: neither results nor an adversary checkpoint of another agent are reused."""
+    """Run (or resume) the TC worst-case protocol and write ``out``; returns the result.
+
+    Each nature of ``cfg.natures`` (the learned adversary is trained first, or resumed from
+    ``eval/tc_worst_state.pt``), then each of ``natures``, plays the same ``eval_episodes`` episodes (seeds
+    ``seed + 10_000 + e``) against ``policy``; the TC worst case is the lowest mean return among them.
+
+    Parameters
+    ----------
+    env_name, variant
+        The env and the observation ``policy`` takes.
+    policy
+        The frozen agent, batched: ``obs (n, obs_dim) -> actions (n, act_dim)``.
+    out
+        The result file, ``eval/tc_worst.json``.
+    cfg
+        The adversary, the natures to run and the evaluation episodes.
+    device
+        Where the adversary trains.
+    progress
+        A progress bar for the adversary's training.
+    agent
+        Identifies the evaluated agent: neither results nor an adversary checkpoint of another agent are reused.
+    natures
+        Natures built by the caller (for example an exact nature of a discretised model), played after those of
+        ``cfg.natures``; their names are part of the settings, so a result with other natures is recomputed.
+
+    Returns
+    -------
+    dict
+        ``natures: {name: {returns, mean, std, cost}}``; ``returns``, ``mean``, ``std`` of the lowest-mean nature,
+        named by ``worst_nature``; with the learned nature, its ``curve``, ``held_out``, ``stop_step`` and
+        ``stop_reason``.
+    """
+    names = [*cfg.natures, *(n.name for n in natures)]
+    if len(set(names)) != len(names):
+        raise ValueError(f"natures must have distinct names, got {names}")
     settings = {
         "steps": cfg.steps,
         "radius": cfg.radius,
@@ -285,22 +392,41 @@ def evaluate_tc_worst(
         "tolerance": cfg.tolerance,
         "seed": cfg.seed,
         "agent": agent,
+        "natures": names,
+        "planning": dataclasses.asdict(cfg.planning) if "planning" in names else None,
     }
 
     def compute(partial: Partial) -> dict:
         # One chunk, the adversary's training, resumes from its own torch checkpoint (networks and replay buffer
         # do not fit a JSON partial file), so ``partial`` stays empty.
-        game = TCWorstCase(env_name, variant, policy, cfg, out.with_name("tc_worst_state.pt"), device, agent)
-        curve = game.train(progress)
-        returns = game.evaluate()
-        return {
-            "returns": returns.tolist(),
-            "mean": float(returns.mean()),
-            "std": float(returns.std()),
-            "curve": curve,
-            "held_out": game.held_out,
-            "stop_step": game.stop["step"],
-            "stop_reason": game.stop["reason"],
-        }
+        players: list[Nature] = []
+        learned: dict = {}
+        if "learned" in cfg.natures:
+            game = TCWorstCase(env_name, variant, policy, cfg, out.with_name("tc_worst_state.pt"), device, agent)
+            curve = game.train(progress)
+            players.append(game.nature())
+            learned = {
+                "curve": curve,
+                "held_out": game.held_out,
+                "stop_step": game.stop["step"],
+                "stop_reason": game.stop["reason"],
+            }
+        if "planning" in cfg.natures:
+            players.append(PlanningNature(policy, cfg.planning))
+        players += natures
+        env = make_env(env_name, nature="tc", variant=variant, psi0="uniform", ball=Ball(cfg.radius, units=cfg.units))
+        per: dict[str, dict] = {}
+        for nature in players:
+            returns = nature_episodes(env, policy, nature, cfg.seed + EVAL_SEED_OFFSET, cfg.eval_episodes)
+            per[nature.name] = {
+                "returns": returns.tolist(),
+                "mean": float(returns.mean()),
+                "std": float(returns.std()),
+                "cost": nature.cost(),
+            }
+        env.close()
+        worst = min(per, key=lambda name: per[name]["mean"])
+        fields = {k: per[worst][k] for k in ("returns", "mean", "std")}
+        return {**fields, "worst_nature": worst, "natures": per, **learned}
 
     return run_protocol("tc-worst", out, settings, compute)

@@ -138,7 +138,7 @@ def test_fixed_adversaries_follow_tcmdp_schedules(name):
 
 
 def test_tc_worst_adversary_trains_keeps_its_curve_and_resumes(tmp_path):
-    cfg = AdversaryConfig(steps=420, radius=0.01, eval_episodes=2, checkpoint_every=100, seed=1)
+    cfg = AdversaryConfig(steps=420, radius=0.01, eval_episodes=2, checkpoint_every=100, seed=1, natures=("learned",))
     cfg.td3.batch_size = 32
     result = evaluate_tc_worst("Pendulum-v1", "vanilla", pd_policy, tmp_path / "tc_worst.json", cfg, progress=False)
     # Pendulum episodes last 200 steps: two finished during training, each with the agent's return.
@@ -170,6 +170,8 @@ def eval_args(run_dir, protocol="all", step=None, **sizes):
         fixed_episodes=2,
         adversary_steps=40,
         adversary_episodes=1,
+        planning_horizon=1,
+        planning_samples=0,
     )
     return Evaluation(run_dir=run_dir, protocol=protocol, step=step), ProtocolSizes(**(tiny | sizes))
 

@@ -20,9 +20,11 @@ TINY = ProtocolSizes(
     fixed_episodes=1,
     adversary_steps=40,
     adversary_episodes=1,
+    planning_horizon=1,
+    planning_samples=0,
 )
 TINY_ARGS = "--grid-size 2 --episodes 1 --n-envs 4 --horizon 20 --fixed-episodes 1"
-TINY_ARGS += " --adversary-steps 40 --adversary-episodes 1"
+TINY_ARGS += " --adversary-steps 40 --adversary-episodes 1 --planning-horizon 1 --planning-samples 0"
 
 
 @pytest.fixture(scope="module")

@@ -67,6 +67,7 @@ def tiny(**overrides):
             "score_every": 100,
             "score_episodes": 1,
             "seed": 2,
+            "natures": ("learned",),  # the stopping rule is the learned adversary's alone
             **overrides,
         }
     )

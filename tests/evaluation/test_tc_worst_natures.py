@@ -1,0 +1,136 @@
+"""The TC worst case over several natures: each one's number, the lowest as the worst case, and its settings."""
+
+import json
+
+import numpy as np
+import pytest
+from test_evaluation import pd_policy
+from test_planning import swing_up
+
+from tcmdp.deep.evaluation.api import ProtocolSizes
+from tcmdp.deep.evaluation.cli import add_arguments
+from tcmdp.deep.evaluation.natures import ZeroNature
+from tcmdp.deep.evaluation.planning import PlanningConfig
+from tcmdp.deep.evaluation.tc_worst import AdversaryConfig, TCWorstCase, evaluate_tc_worst
+from tcmdp.options import given_options
+
+QUICK = PlanningConfig(horizon=2, samples=0)
+
+
+class Counting(ZeroNature):
+    """The zero nature under a name of its own, counting the episodes it played."""
+
+    name = "counted"
+
+    def __init__(self):
+        super().__init__(2)
+        self.episodes = 0
+
+    def reset(self, env, seed):
+        self.episodes += 1
+
+
+def adversary(**overrides):
+    cfg = AdversaryConfig(
+        **{
+            "steps": 400,
+            "radius": 0.05,
+            "eval_episodes": 2,
+            "checkpoint_every": 200,
+            "score_every": 100,
+            "score_episodes": 1,
+            "patience": 2,
+            "seed": 2,
+            "planning": QUICK,
+            **overrides,
+        }
+    )
+    cfg.td3.batch_size = 32
+    return cfg
+
+
+def test_planning_alone_trains_no_adversary(tmp_path):
+    out = tmp_path / "tc_worst.json"
+    result = evaluate_tc_worst(
+        "Pendulum-v1", "vanilla", swing_up, out, adversary(natures=("planning",)), progress=False
+    )
+    assert not (tmp_path / "tc_worst_state.pt").exists()
+    assert "curve" not in result and "stop_reason" not in result
+    assert list(result["natures"]) == ["planning"] and result["worst_nature"] == "planning"
+    planning = result["natures"]["planning"]
+    assert result["returns"] == planning["returns"] and len(planning["returns"]) == 2
+    assert planning["mean"] == pytest.approx(np.mean(planning["returns"]))
+    assert planning["cost"]["sim_steps_per_step"] == pytest.approx(9 * (2 * 199 + 1) / 200)
+    assert json.loads(out.read_text())["natures"] == result["natures"]
+
+
+def test_both_natures_and_a_callers_on_the_same_episodes_the_lowest_is_the_worst_case(tmp_path):
+    out = tmp_path / "tc_worst.json"
+    extra = Counting()
+    result = evaluate_tc_worst("Pendulum-v1", "vanilla", swing_up, out, adversary(), progress=False, natures=[extra])
+    natures = result["natures"]
+    assert list(natures) == ["learned", "planning", "counted"] and extra.episodes == 2
+    worst = min(natures, key=lambda n: natures[n]["mean"])
+    assert result["worst_nature"] == worst and result["mean"] == natures[worst]["mean"]
+    assert result["std"] == natures[worst]["std"] and result["returns"] == natures[worst]["returns"]
+    assert natures["planning"]["mean"] < natures["counted"]["mean"]  # the zero nature is the weakest here
+    # The learned adversary's own diagnostics stay, and its returns are those of its own evaluation.
+    assert result["stop_reason"] in ("converged", "cap") and result["held_out"]
+    assert natures["learned"]["cost"]["training_steps"] == result["stop_step"]
+    game = TCWorstCase("Pendulum-v1", "vanilla", swing_up, adversary(), tmp_path / "tc_worst_state.pt")
+    assert natures["learned"]["returns"] == game.evaluate().tolist()
+    assert result["settings"]["natures"] == ["learned", "planning", "counted"]
+
+
+def test_a_changed_choice_of_natures_recomputes(tmp_path):
+    out = tmp_path / "tc_worst.json"
+    cfg = adversary(natures=("planning",))
+    counted = Counting()
+    first = evaluate_tc_worst("Pendulum-v1", "vanilla", pd_policy, out, cfg, progress=False, natures=[counted])
+    assert counted.episodes == 2
+    again = evaluate_tc_worst("Pendulum-v1", "vanilla", pd_policy, out, cfg, progress=False, natures=[counted])
+    assert again == first and counted.episodes == 2  # the same settings: not recomputed
+    without = evaluate_tc_worst("Pendulum-v1", "vanilla", pd_policy, out, cfg, progress=False)
+    assert list(without["natures"]) == ["planning"] and without["settings"]["natures"] == ["planning"]
+    assert without["natures"]["planning"] == first["natures"]["planning"]
+    other = adversary(natures=("planning",), planning=PlanningConfig(horizon=1, samples=0))
+    changed = evaluate_tc_worst("Pendulum-v1", "vanilla", pd_policy, out, other, progress=False)
+    assert changed["settings"]["planning"]["horizon"] == 1
+    assert changed["natures"]["planning"]["cost"]["sim_steps_per_step"] == 9
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        ({"natures": ()}, "natures must name distinct natures among .*got \\(\\)"),
+        ({"natures": ("planning", "exact")}, "natures must .*'exact'"),
+        ({"natures": ("learned", "learned")}, "natures must name distinct"),
+    ],
+)
+def test_bad_natures_are_refused(overrides, message):
+    with pytest.raises(ValueError, match=message):
+        AdversaryConfig(**overrides)
+
+
+def test_a_callers_nature_may_not_take_a_built_in_name(tmp_path):
+    clash = ZeroNature(2)
+    clash.name = "planning"
+    with pytest.raises(ValueError, match="distinct names"):
+        evaluate_tc_worst("Pendulum-v1", "vanilla", pd_policy, tmp_path / "t.json", adversary(), natures=[clash])
+
+
+def test_the_command_line_and_protocol_sizes_choose_the_natures():
+    import argparse
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    args = parser.parse_args(["run", "--natures", "planning, learned", "--planning-horizon", "3"])
+    sizes = ProtocolSizes(**given_options(ProtocolSizes, args))
+    assert (sizes.natures, sizes.planning_horizon, sizes.planning_samples) == ("planning,learned", 3, 4)
+    assert ProtocolSizes().natures == "learned,planning"
+    with pytest.raises(ValueError, match="natures must .*got 'learned,zero'"):
+        ProtocolSizes(natures="learned,zero")
+    with pytest.raises(ValueError, match="planning_horizon must be a positive integer, got 0"):
+        ProtocolSizes(planning_horizon=0)
+    with pytest.raises(ValueError, match="planning_samples must be a non-negative integer, got -2"):
+        ProtocolSizes(planning_samples=-2)
