@@ -31,9 +31,12 @@ def make_run(
     name=None,
     config=None,
     stop_reason="converged",
+    natures=None,
 ):
     """A run directory as train + evaluate leave it: config (``config`` adds fields to it), an agent file, eval
-    results recording its hash; ``stop_reason`` is why its TC worst-case adversary stopped."""
+    results recording its hash; ``stop_reason`` is why its TC worst-case adversary stopped; ``natures``
+    (``{name: mean}``, the lowest of them ``value``) the TC worst case's natures (None: a result written before
+    natures were recorded)."""
     run = root / (name or f"{method}_{env}_{seed}")
     saved = {"env": env, "method": method, "seed": seed, "radius": radius, **(config or {})}
     atomic_write_json(run / "config.json", saved)
@@ -47,7 +50,11 @@ def make_run(
         curve = [{"step": s, "return": value + 10 - s} for s in (0, 5, 10)]
         held_out = [{"step": s, "return": value + 10 / s} for s in (100, 200, 300)]
         tc_worst = {"settings": settings, "mean": value, "returns": [value], "curve": curve, "held_out": held_out}
-        atomic_write_json(run / "eval" / "tc_worst.json", {**tc_worst, "stop_step": 300, "stop_reason": stop_reason})
+        tc_worst |= {"stop_step": 300, "stop_reason": stop_reason}
+        if natures is not None:
+            tc_worst["natures"] = {n: {"returns": [m], "mean": m, "std": 0.0, "cost": {}} for n, m in natures.items()}
+            tc_worst["worst_nature"] = min(natures, key=natures.get)
+        atomic_write_json(run / "eval" / "tc_worst.json", tc_worst)
         space = param_space(env)
         psi = space.grid(grid_size)
         # The return falls with the distance from the box's low corner: the worst point is the high corner.

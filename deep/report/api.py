@@ -1,9 +1,10 @@
 """The report of evaluated run directories: :func:`build_report`, the work of ``tcmdp report``.
 
-Writes ``tables.md`` and ``tables.tex`` (raw mean ± std over seeds for every protocol; the three normalised
-tables with their Agg. column; IQM with 95% stratified-bootstrap intervals), ``summary.json`` (every number,
-and every warning), and ``figures/`` (training curves, the static grid as heatmaps, fixed-adversary bars,
-evaluation-adversary curves and held-out scores, schedule trajectories).
+Writes ``tables.md`` and ``tables.tex`` (raw mean ± std over seeds for every protocol, and for each nature the
+TC worst case played, right after its table; the three normalised tables with their Agg. column; IQM with 95%
+stratified-bootstrap intervals), ``summary.json`` (every number, and every warning), and ``figures/`` (training
+curves, the static grid as heatmaps, fixed-adversary bars, evaluation-adversary curves and held-out scores,
+schedule trajectories).
 
 Which results are used is decided by :func:`tcmdp.deep.report.runs.collect_runs` (stale, duplicated and
 mismatched evaluations are left out with a warning; no usable evaluation at all is an error). The normalised
@@ -20,7 +21,15 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from tcmdp.deep.report import figures
-from tcmdp.deep.report.runs import EvaluatedRun, adversary_capped, cap_note, collect_runs
+from tcmdp.deep.report.runs import (
+    NATURE_METRIC,
+    EvaluatedRun,
+    adversary_capped,
+    cap_note,
+    collect_runs,
+    nature_metrics,
+    worst_nature_note,
+)
 from tcmdp.deep.report.tables import (
     METRICS,
     NORMALIZED_METRICS,
@@ -80,6 +89,9 @@ def build_report(
     capped = adversary_capped(runs)
     cap_notes = {"tc_worst": [cap_note(capped)] if capped else []}
     warnings += cap_notes["tc_worst"]
+    cap_notes[NATURE_METRIC.format("learned")] = cap_notes["tc_worst"]
+    by_nature = worst_nature_note(runs)
+    cap_notes["tc_worst"] = cap_notes["tc_worst"] + ([by_nature] if by_nature else [])
     md = [f"# tcmdp report\n\n{len(runs)} runs: " + ", ".join(sorted({f"{r.label}/{r.env}" for r in runs})) + "\n"]
     md += [f"> warning: {w}\n" for w in warnings]
     tex: list[str] = []
@@ -120,7 +132,12 @@ def build_report(
         iqm_caption = f"IQM of the normalized {METRICS[metric][2]} with 95% stratified bootstrap CIs"
         md.append(iqm_markdown(rows, iqm_caption))
         tex.append(iqm_latex(rows, iqm_caption, f"tab:iqm_{metric}"))
+    captions: dict[str, str] = {}
     for metric, (_, _, what) in METRICS.items():
+        captions[metric] = what
+        if metric == "tc_worst":  # each nature's table right after the worst case they make
+            captions |= nature_metrics(runs)
+    for metric, what in captions.items():
         table = raw_table(runs, metric)
         if not table:
             continue

@@ -40,6 +40,7 @@ METRICS: dict[str, tuple[str, tuple[str, ...], str]] = {
         for name in FIXED_ADVERSARIES
     },
 }
+NATURE_METRIC = "tc_worst.{}"  # one nature's mean return in the TC worst case (eval/tc_worst.json's natures)
 EVAL_FILES = tuple(dict.fromkeys(filename for filename, _, _ in METRICS.values()))
 # Settings that do not make two evaluations incomparable: the agent is checked on its own, seeds are seeds, and
 # a fixed-adversary file evaluated on fewer schedules still has comparable numbers for those it has.
@@ -151,6 +152,32 @@ def _read_metrics(run: EvaluatedRun) -> None:
             value = value.get(key) if isinstance(value, dict) else None
         if value is not None:
             run.metrics[metric] = float(value)
+    # Results written before the protocol played several natures have no "natures": their one number is tc_worst.
+    for name, result in ((run.evals.get("tc_worst.json") or {}).get("natures") or {}).items():
+        run.metrics[NATURE_METRIC.format(name)] = float(result["mean"])
+
+
+def nature_metrics(runs: Sequence[EvaluatedRun]) -> dict[str, str]:
+    """``{metric: caption}`` of every nature the runs' TC worst case played, in the order first met: the
+    metric ``tc_worst.NAME`` is that nature's mean return (the TC worst case is the lowest of them)."""
+    out: dict[str, str] = {}
+    for run in runs:
+        for name in (run.evals.get("tc_worst.json") or {}).get("natures") or {}:
+            out.setdefault(NATURE_METRIC.format(name), f"TC worst-case performance against the {name} nature alone")
+    return out
+
+
+def worst_nature_note(runs: Sequence[EvaluatedRun]) -> str | None:
+    """The TC worst-case tables' footnote saying which nature gave each run's worst case (None without natures)."""
+    counts: dict[str, int] = {}
+    for run in runs:
+        worst = (run.evals.get("tc_worst.json") or {}).get("worst_nature")
+        if worst is not None:
+            counts[worst] = counts.get(worst, 0) + 1
+    if not counts:
+        return None
+    each = ", ".join(f"{name} in {n}" for name, n in sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
+    return f"TC worst case: the lowest of its natures' means, by run: {each} (each nature's own table follows)"
 
 
 def _dedupe(paths: Iterable[str | Path], warnings: list[str]) -> list[Path]:

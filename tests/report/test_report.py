@@ -282,3 +282,22 @@ def test_mean_static_grid_by_hand(tmp_path):
     assert values.shape == (3, 3)
     assert values[0, 0] == pytest.approx(50.0) and values[2, 1] == pytest.approx(50.0 - 150.0)
     assert np.unravel_index(np.argmin(values), values.shape) == (2, 2)
+
+
+def test_each_nature_of_the_tc_worst_case_has_its_own_table(tmp_path):
+    natures = {0: {"learned": 120.0, "planning": 100.0}, 1: {"learned": 180.0, "planning": 200.0}}
+    runs = [make_run(tmp_path, "TD3", "Hopper-v5", s, min(n.values()), natures=n) for s, n in natures.items()]
+    runs.append(make_run(tmp_path, "TD3", "Pendulum-v1", 0, -500.0))  # written before natures were recorded
+    out = tmp_path / "report"
+    summary = build_report(runs, out, ReportOptions(bootstrap=50, figures=False))
+    assert summary["raw"]["tc_worst"]["TD3"]["Hopper-v5"]["mean"] == 140  # the lowest nature of each run: 100, 180
+    assert summary["raw"]["tc_worst.learned"]["TD3"] == {
+        "Hopper-v5": {"mean": 150, "std": 30, "n": 2, "flagged": False}
+    }
+    assert summary["raw"]["tc_worst.planning"]["TD3"]["Hopper-v5"]["mean"] == 150
+    assert "Pendulum-v1" not in summary["raw"]["tc_worst.planning"]["TD3"]
+    md = (out / "tables.md").read_text()
+    # The per-nature tables follow the worst case's, whose footnote says which nature gave each run's number.
+    worst = md.index("raw time-constrained worst-case")
+    assert worst < md.index("against the learned nature alone") < md.index("static worst-case")
+    assert "by run: learned in 1, planning in 1" in md[worst:]
