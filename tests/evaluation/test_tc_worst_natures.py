@@ -6,12 +6,13 @@ import numpy as np
 import pytest
 from test_evaluation import pd_policy
 from test_planning import swing_up
+from test_tc_worst_stop import tiny
 
 from tcmdp.deep.evaluation.api import ProtocolSizes
 from tcmdp.deep.evaluation.cli import add_arguments
 from tcmdp.deep.evaluation.natures import ZeroNature
 from tcmdp.deep.evaluation.planning import PlanningConfig
-from tcmdp.deep.evaluation.tc_worst import AdversaryConfig, TCWorstCase, evaluate_tc_worst
+from tcmdp.deep.evaluation.tc_worst import NATURES, AdversaryConfig, TCWorstCase, evaluate_tc_worst
 from tcmdp.options import given_options
 
 QUICK = PlanningConfig(horizon=2, samples=0)
@@ -31,22 +32,9 @@ class Counting(ZeroNature):
 
 
 def adversary(**overrides):
-    cfg = AdversaryConfig(
-        **{
-            "steps": 400,
-            "radius": 0.05,
-            "eval_episodes": 2,
-            "checkpoint_every": 200,
-            "score_every": 100,
-            "score_episodes": 1,
-            "patience": 2,
-            "seed": 2,
-            "planning": QUICK,
-            **overrides,
-        }
-    )
-    cfg.td3.batch_size = 32
-    return cfg
+    """A small adversary (``tiny`` of the stopping-rule tests) beside a quick planning nature."""
+    both = {"steps": 400, "radius": 0.05, "eval_episodes": 2, "patience": 2, "natures": NATURES, "planning": QUICK}
+    return tiny(**(both | overrides))
 
 
 def test_planning_alone_trains_no_adversary(tmp_path):
