@@ -36,6 +36,8 @@ radius = 0.001
 learning_starts = 100
 [eval]
 grid_size = 3
+natures = "planning"
+planning_horizon = 5
 protocols = ["static", "fixed"]
 [[grid]]
 name = "ablation"
@@ -65,6 +67,7 @@ radius = [0.001, 0.1]
         "td3": {"learning_starts": 100},
     }
     assert spec.evaluation()["grid_size"] == 3 and spec.evaluation()["episodes"] == 5  # ProtocolSizes default
+    assert (spec.evaluation()["natures"], spec.evaluation()["planning_horizon"]) == ("planning", 5)
     TrainConfig(**ablation[1].config)  # a valid config
     # Static grid: 3^2 = 9 points in chunks of n_envs (default 50): one chunk, so no shard tasks.
     kinds = [t.kind for t in build_tasks(spec, tmp_path, "cpu") if t.run.key == keys[0]]
@@ -91,6 +94,7 @@ def test_static_grid_is_split_into_shard_tasks(tmp_path):
         ('envs = ["Pendulum-v1"]\nmethods = ["TD3"]\nseeds = [-1]', "seeds must be non-negative integers"),
         ('envs = ["Pendulum-v1"]\nmethods = ["TD3"]', "['seeds'] missing"),
         ('envs = ["Pendulum-v1"]\nmethods = ["TD3"]\nseeds = [0]\n[eval]\ngrid = 3', "['grid'] are not options"),
+        ('envs = ["Pendulum-v1"]\nmethods = ["TD3"]\nseeds = [0]\n[eval]\nnatures = "exact"', "natures must name"),
         ('envs = ["Pendulum-v1"]\nmethods = ["TD3"]\nseeds = [0]\nradius = []', "radius is an empty list"),
         ("envs = [", "is not valid TOML"),
     ],
