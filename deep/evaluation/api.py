@@ -187,7 +187,8 @@ def evaluate_policy(
     -------
     dict
         ``{protocol: result}``: ``static`` has ``worst``, ``worst_psi``, ``average`` and the grid's means;
-        ``fixed`` has ``schedules[name]["mean"]``; ``tc-worst`` has ``mean``, ``std`` and the adversary's curve.
+        ``fixed`` has ``schedules[name]["mean"]``; ``tc-worst`` has ``mean`` and ``std`` of its lowest nature
+        (``worst_nature``), each nature's numbers under ``natures``, and the learned adversary's curve.
     """
     from tcmdp.deep.evaluation.fixed import evaluate_fixed
     from tcmdp.deep.evaluation.static import evaluate_static
