@@ -147,8 +147,7 @@ class PlanningNature:
         self.cfg = PlanningConfig() if cfg is None else cfg
         self.policy = policy
         self._scratch: list[gym.Env] = []
-        self._kind: tuple[str, str] | None = None
-        self._rng = np.random.default_rng(self.cfg.seed)
+        self._kind: tuple[str, str] | None = None  # the env id and variant the scratch envs were built for
         self._steps = self._sim_steps = self._calls = self._rows = 0
 
     def reset(self, env: gym.Env, seed: int) -> None:
@@ -168,6 +167,7 @@ class PlanningNature:
             self._scratch = [make_env(name, variant=variant) for _ in range(len(fixed) + self.cfg.samples)]
             for k, scratch in enumerate(self._scratch):
                 scratch.reset(seed=k)  # gymnasium's order check: a step needs a reset first
+            self._set_psi = [scratch.get_wrapper_attr("set_psi") for scratch in self._scratch]
             self._kind = (name, variant)
         self._rng = np.random.default_rng([self.cfg.seed, seed])
 
@@ -199,10 +199,9 @@ class PlanningNature:
             psi = self.ball.step(self.space, psi, b)  # the TC nature's step rule, for every candidate at once
             stepped = np.flatnonzero(alive)
             for i in stepped:
-                scratch = self._scratch[i]
-                scratch.get_wrapper_attr("set_psi")(psi[i])
+                self._set_psi[i](psi[i])
                 # Truncation comes at k = left - 1, the lookahead's last step anyway: its tail is empty.
-                obs[i], r, terminated, _, _ = scratch.step(actions[i])
+                obs[i], r, terminated, _, _ = self._scratch[i].step(actions[i])
                 totals[i] += float(r)
                 lengths[i] += 1
                 alive[i] = not terminated
