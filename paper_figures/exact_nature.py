@@ -59,6 +59,7 @@ from tcmdp import Ball
 from tcmdp.ball import DEFAULT_RADIUS, DEFAULT_UNITS, UNITS
 from tcmdp.deep.envs import make_env
 from tcmdp.deep.evaluation.natures import ZeroNature, nature_episodes
+from tcmdp.deep.evaluation.tc_worst import EVAL_SEED_OFFSET
 from tcmdp.io import atomic_write_json, file_sha256, portable_path, read_json
 from tcmdp.theory import PendulumConfig, PsiNeighbourhood, make_pendulum, start_value, worst_case_oracle
 from tcmdp.theory.mdp import ParametricMDP
@@ -66,7 +67,6 @@ from tcmdp.theory.models.pendulum import pendulum_step
 from tcmdp.theory.operators import as_policy
 
 HORIZON = 200  # Pendulum-v1's episode length
-EVAL_SEED_OFFSET = 10_000  # the TC worst-case protocol's evaluation episodes: seed + 10_000 + e
 INTERVAL = "95% Student t interval of the mean over episodes"
 _TOL = 1e-9  # the relative slack of tcmdp.neighbours: grid points exactly L apart are neighbours
 

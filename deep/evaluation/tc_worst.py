@@ -53,7 +53,7 @@ from tcmdp.deep.train.checkpoint import read_sealed
 from tcmdp.io import CorruptFile, atomic_write_sealed
 
 SCORE_SEED_OFFSET = 20_000  # held-out episodes' seeds: seed + 20_000 + e (evaluation's are seed + 10_000 + e)
-EVAL_SEED_OFFSET = 10_000
+EVAL_SEED_OFFSET = 10_000  # the evaluation episodes of every nature: seed + 10_000 + e
 NATURES = ("learned", "planning")  # the natures the protocol builds itself (callers may add their own)
 # AdversaryConfig fields that choose the other natures: they leave the adversary's checkpoint valid.
 _OTHER_NATURES = ("natures", "planning")
