@@ -1,0 +1,243 @@
+"""Is the TC worst case a worst case? Each nature of the protocol against the exact TC nature, on Pendulum-v1.
+
+    tcmdp train --env Pendulum-v1 --method TD3 --seed 0 --steps 15000 --learning-starts 1000 --out runs/wc/TD3-s0
+    ...                                                   # the same for each method and seed to check
+    python benchmarks/worst_case_check.py runs/wc/* --out runs/wc-check --episodes 20 --adversary-steps 30000
+
+For every trained agent the TC worst-case protocol (:func:`tcmdp.deep.evaluation.tc_worst.evaluate_tc_worst`)
+plays, on the same evaluation episodes (seeds ``seed + 10_000 + e``), four natures at one radius: the learned
+adversary (trained until its held-out score stops falling, or to the cap), the planning nature, the exact TC
+nature of the discretised pendulum (:class:`paper_figures.exact_nature.ExactNature`, 200-step solution) and the
+zero nature (psi fixed at psi_0). The episodes are shared, so each nature's gap to the exact one is a paired
+difference: its mean over episodes with a Student t interval at the Bonferroni level ``1 - 0.05 / m`` for the
+``m`` comparisons (two natures per agent), simultaneous over all of them. A nature is *as harmful as the exact
+one* when that interval reaches 0 or below; otherwise it is less harmful by the gap's lower bound at least.
+
+Per agent the run's results (``OUT/<name>/tc_worst.json``, resumable) stay under ``--out``; the record
+(``benchmarks/results/worst_case_check.json``: commit, machine, threads, every episode's return) and
+``docs/worst_case_check.md`` (the table, and a figure under ``docs/figures/``) are rewritten.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import records
+import torch
+from scipy import stats
+
+sys.path.insert(0, str(records.ROOT))  # paper_figures is imported from the checkout, not installed
+
+from paper_figures.analysis import to_gym_return  # noqa: E402
+from paper_figures.exact_nature import ExactNature  # noqa: E402
+from paper_figures.pendulum import mean_ci  # noqa: E402
+from tcmdp import Ball  # noqa: E402
+from tcmdp.ball import DEFAULT_RADIUS, DEFAULT_UNITS, UNITS  # noqa: E402
+from tcmdp.deep.agents import TD3Config  # noqa: E402
+from tcmdp.deep.evaluation.natures import ZeroNature  # noqa: E402
+from tcmdp.deep.evaluation.policy import rowwise_policy  # noqa: E402
+from tcmdp.deep.evaluation.tc_worst import AdversaryConfig, evaluate_tc_worst  # noqa: E402
+from tcmdp.deep.train.checkpoint import agent_file, load_agent_file  # noqa: E402
+from tcmdp.io import atomic_write_text  # noqa: E402
+from tcmdp.plotting import save_figure  # noqa: E402
+from tcmdp.theory import PendulumConfig, make_pendulum  # noqa: E402
+
+DOC = records.ROOT / "docs" / "worst_case_check.md"
+FIGURE = records.ROOT / "docs" / "figures" / "worst_case_check"
+OURS = ("learned", "planning")
+NATURES = (*OURS, "exact", "zero")
+HORIZON = 200
+
+
+def check_run(run_dir: Path, out: Path, ball: Ball, args: argparse.Namespace, mdp) -> dict:
+    """Every nature's returns for one run's latest agent, and what each cost (resumes from ``out``)."""
+    path = agent_file(run_dir, None)
+    agent, env, sha256 = load_agent_file(run_dir, path)
+    env.close()
+    agent_id = f"{path.name}:{sha256[:16]}"
+    cfg = AdversaryConfig(
+        steps=args.adversary_steps,
+        radius=ball.radius,
+        units=ball.units,
+        eval_episodes=args.episodes,
+        seed=args.seed,
+        td3=TD3Config(learning_starts=args.adversary_learning_starts),
+        natures=OURS,
+    )
+    start = time.perf_counter()
+    exact = ExactNature.from_run(run_dir, mdp, ball)
+    result = evaluate_tc_worst(
+        "Pendulum-v1",
+        agent.method.variant,
+        rowwise_policy(agent.core.actor),
+        out / run_dir.name / "tc_worst.json",
+        cfg,
+        progress=args.progress,
+        agent=agent_id,
+        natures=(exact, ZeroNature(mdp.space.d)),
+    )
+    return {
+        "run": run_dir.name,
+        "method": agent.method.name,
+        "agent": agent_id,
+        "returns": {name: result["natures"][name]["returns"] for name in NATURES},
+        "cost": {name: result["natures"][name].get("cost", {}) for name in NATURES},
+        "stop_step": result["stop_step"],
+        "stop_reason": result["stop_reason"],
+        "held_out_scorings": len(result["held_out"]),
+        "exact_model_value_gym": to_gym_return(mdp, exact.start_value("mean"), exact.horizon),
+        "seconds": time.perf_counter() - start,
+    }
+
+
+def gaps(rows: list[dict], confidence: float = 0.95) -> list[dict]:
+    """Each of our natures' paired gap to the exact nature, with Bonferroni-corrected t intervals."""
+    m = len(rows) * len(OURS)
+    level = 1 - (1 - confidence) / m
+    out = []
+    for row in rows:
+        exact = np.asarray(row["returns"]["exact"])
+        for name in OURS:
+            d = np.asarray(row["returns"][name]) - exact
+            mean, low, high = mean_ci(d, level)
+            out.append(
+                {
+                    "run": row["run"],
+                    "nature": name,
+                    "gap": mean,
+                    "low": low,
+                    "high": high,
+                    "as_harmful": bool(low <= 0),
+                    # One-sided p of "ours is less harmful" (d > 0), for a reader who prefers a test to an interval.
+                    "p_less_harmful": float(stats.ttest_1samp(d, 0.0, alternative="greater").pvalue),
+                }
+            )
+    return out
+
+
+def markdown(rows: list[dict], gap_rows: list[dict], ball: Ball, args: argparse.Namespace, confidence: float) -> str:
+    """The page: per agent each nature's mean with its 95% t interval, the gaps, the costs."""
+    m = len(gap_rows)
+    lines = [
+        "| agent | learned | planning | exact | zero | learned - exact | planning - exact | adversary steps |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    by_run = {(g["run"], g["nature"]): g for g in gap_rows}
+    for row in rows:
+        cells = []
+        for name in NATURES:
+            mean, low, high = mean_ci(row["returns"][name], confidence)
+            cells.append(f"{mean:.0f} [{low:.0f}, {high:.0f}]")
+        for name in OURS:
+            g = by_run[(row["run"], name)]
+            mark = "" if g["as_harmful"] else " (less harmful)"
+            cells.append(f"{g['gap']:+.0f} [{g['low']:+.0f}, {g['high']:+.0f}]{mark}")
+        cells.append(f"{row['stop_step']} ({row['stop_reason']})")
+        lines.append(f"| {row['run']} | " + " | ".join(cells) + " |")
+    passed = sum(g["as_harmful"] for g in gap_rows)
+    command = " ".join(["python benchmarks/worst_case_check.py", *(str(records.portable(a)) for a in sys.argv[1:])])
+    sims = [r["cost"]["planning"].get("sim_steps_per_step", float("nan")) for r in rows]
+    trained = [r["stop_step"] for r in rows]
+    return "\n".join(
+        [
+            "# Is the TC worst case a worst case?",
+            "",
+            f"Pendulum-v1, L = {ball.radius:g} {ball.units} (L-inf), {args.episodes} evaluation episodes per nature, "
+            "the same episodes (seeds) for every nature. Returns are episodic (higher is better for the agent, so "
+            "the more harmful nature has the lower number). A nature's column is its mean return with a "
+            f"{confidence:.0%} Student t interval over episodes; a gap is the mean paired difference to the exact "
+            f"nature with a t interval at the Bonferroni level 1 - {1 - confidence:.2f}/{m} for the {m} gaps, "
+            "simultaneous over the table. *Less harmful* marks a gap whose interval lies above 0.",
+            "",
+            "\n".join(lines),
+            "",
+            f"Our natures were as harmful as the exact nature in {passed} of {m} comparisons. The learned "
+            f"adversary trained {min(trained)} to {max(trained)} steps (cap {args.adversary_steps}; it is scored "
+            "every 1000 steps on 5 held-out episodes and stops when 10 scorings in a row fall by under 1%). The "
+            f"planning nature spends {np.nanmean(sims):.0f} simulator steps per episode step and no training: "
+            f"{np.nanmean(sims) * HORIZON * args.episodes:.0f} simulator steps for the evaluation.",
+            "",
+            "![each nature's mean return per agent](figures/worst_case_check.png)",
+            "",
+            f"Generated by `{command}` at commit {str(records.commit()['commit'])[:12]} on {records.machine()['cpu']}.",
+            "",
+        ]
+    )
+
+
+def plot(rows: list[dict], confidence: float):
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    width = 0.8 / len(NATURES)
+    for k, name in enumerate(NATURES):
+        stats_ = [mean_ci(r["returns"][name], confidence) for r in rows]
+        x = np.arange(len(rows)) + (k - (len(NATURES) - 1) / 2) * width
+        means = np.array([s[0] for s in stats_])
+        err = np.array([[s[0] - s[1], s[2] - s[0]] for s in stats_]).T
+        ax.bar(x, means, width, yerr=err, capsize=2, label=name)
+    ax.set_xticks(np.arange(len(rows)), [r["run"] for r in rows], rotation=20, fontsize=8)
+    ax.set_ylabel(f"episodic return (mean, {confidence:.0%} t interval)")
+    ax.set_title("Pendulum-v1: each nature against each agent (lower is more harmful)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("runs", nargs="+", type=Path, help="Pendulum-v1 run directories (tcmdp train)")
+    parser.add_argument("--out", type=Path, required=True, help="where each run's protocol results go")
+    parser.add_argument("--radius", type=float, default=DEFAULT_RADIUS, help=f"L (default {DEFAULT_RADIUS})")
+    parser.add_argument("--units", choices=UNITS, default=DEFAULT_UNITS, help=f"units of L (default {DEFAULT_UNITS})")
+    parser.add_argument("--episodes", type=int, default=20, help="evaluation episodes per nature (default 20)")
+    parser.add_argument("--adversary-steps", type=int, default=30_000, help="the learned adversary's cap")
+    parser.add_argument("--adversary-learning-starts", type=int, default=1000, help="its random steps first")
+    parser.add_argument("--seed", type=int, default=0, help="the protocol's seed")
+    parser.add_argument("--n-psi", type=int, default=11, help="the exact model's psi grid points per dimension")
+    parser.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True)
+    parser.add_argument("--no-doc", action="store_true", help="do not rewrite docs/worst_case_check.md")
+    parser.add_argument("--record-dir", default=None, help="where the JSON record goes (default benchmarks/results)")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    confidence = 0.95
+    try:
+        ball = Ball(args.radius, units=args.units)
+        mdp = make_pendulum(PendulumConfig(n_theta=25, n_thdot=25, n_torque=9, n_psi=args.n_psi))
+        rows = [check_run(run, args.out, ball, args, mdp) for run in args.runs]
+    except ValueError as exc:
+        parser.exit(2, f"worst_case_check: error: {exc}\n")
+    gap_rows = gaps(rows, confidence)
+    text = markdown(rows, gap_rows, ball, args, confidence)
+    print(text)
+    if not args.no_doc:
+        atomic_write_text(DOC, text)
+        save_figure(plot(rows, confidence), FIGURE)
+    fraction = sum(g["as_harmful"] for g in gap_rows) / len(gap_rows)
+    records.write_record(
+        "worst_case_check",
+        args=vars(args),
+        threads={"torch": 1},
+        rounds={"runs": rows, "gaps": gap_rows},
+        targets=[
+            records.target(
+                "our natures as harmful as the exact TC nature (Bonferroni t intervals)",
+                measured=fraction,
+                per_round=[fraction],
+                op=">=",
+                goal=1.0,
+                fmt="percent",
+            )
+        ],
+        unit="episodic return",
+        out=args.record_dir,
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
