@@ -33,6 +33,7 @@ nav:
   - Reliability: reliability.md
   - Benchmarks: benchmarks.md
   - Learning tests over seeds: learning_seeds.md
+  - Is the TC worst case a worst case: worst_case_check.md
 plugins:
   - search
   - mkdocstrings:
