@@ -4,11 +4,13 @@ Units: a run's training; once it is trained, each evaluation protocol (the stati
 chunk of ``n_envs`` points, then a merge into ``eval/static.json``); the report when everything is done.
 The driver keeps at most as many tasks in flight as the cluster has slots (1 CPU, or ``gpus_per_run`` of a
 GPU, per task) and hands a free slot to an evaluation before a new training, so trained runs are evaluated
-as they come. A task whose worker dies is retried by Ray (``max_retries``) and resumes from its files; a
-training stopped by SIGTERM (``ray stop``, Slurm, a spot preemption) checkpoints and raises
-:class:`~tcmdp.deep.sweep.tasks.Preempted`, and the driver submits it again (at most ``max_retries`` times),
-resuming from that checkpoint. A task that raises anything else (a run directory of another config, a NaN
-loss) is not retried: it is reported in ``sweep.json`` and on the console, the others go on, and the sweep's
+as they come. Before the first task, a probe task on every node checks that the node shares ``--out`` with the
+driver (:func:`check_nodes_share_out`). A task whose worker dies (a lost node included) is retried by Ray
+(``max_retries``), on any node, and resumes from its files; a training stopped by SIGTERM (``ray stop``, Slurm,
+a spot preemption) checkpoints and raises :class:`~tcmdp.deep.sweep.tasks.Preempted`, and the driver submits it
+again (at most ``max_retries`` times), resuming from that checkpoint. A task that raises anything else (a run
+directory of another config, a NaN loss) is not retried: it is reported in ``sweep.json`` and on the console,
+the others go on, and the sweep's
 exit code says whether everything finished.
 """
 
@@ -48,15 +50,29 @@ class Task:
     attempts: int = 0
     preempted: int = 0  # times this invocation resubmitted it after a Preempted
     wall_s: float | None = None
+    # Where and when its latest attempt ran, from the task's own record (tasks.where): the Ray node id, host,
+    # process id, the GPU ids Ray gave it, and its start and end times (epoch seconds) in the worker.
+    node: str | None = None
     host: str | None = None
     pid: int | None = None
+    gpus: list[str] | None = None
+    started: float | None = None
+    ended: float | None = None
     error: str | None = None
     finished_before: bool = False  # done by an earlier invocation of the sweep
-    started: float | None = field(default=None, repr=False)
+    submitted: float | None = field(default=None, repr=False)
 
     def as_json(self) -> dict[str, Any]:
-        keys = ("kind", "state", "attempts", "preempted", "wall_s", "host", "pid", "error", "fingerprint")
-        return {"run": self.run.key, "chunk": self.chunk, **{k: getattr(self, k) for k in keys}}
+        return {"run": self.run.key, "chunk": self.chunk, **{k: getattr(self, k) for k in SAVED}}
+
+    def take_record(self, record: dict[str, Any]) -> None:
+        """Where and when the attempt of the task's record ran (:func:`~tcmdp.deep.sweep.tasks.begin`)."""
+        for key in WHERE:
+            setattr(self, key, record.get(key, getattr(self, key)))
+
+
+WHERE = ("node", "host", "pid", "gpus", "started", "ended")
+SAVED = ("kind", "state", "attempts", "preempted", "wall_s", *WHERE, "error", "fingerprint")
 
 
 @dataclass
@@ -147,9 +163,11 @@ class Sweep:
     """A sweep of ``spec`` into ``out``: its tasks, their state, and the loop that runs them on Ray."""
 
     def __init__(self, spec: SweepSpec, out: Path, options: Options) -> None:
-        self.spec, self.out, self.options = spec, Path(out), options
+        # Absolute: a worker's working directory is not the driver's.
+        self.spec, self.out, self.options = spec, Path(out).absolute(), options
         self.tasks = build_tasks(spec, self.out, options.device)
         self.by_id = {t.id: t for t in self.tasks}
+        self.nodes: dict[str, str] = {}  # node id -> host of the nodes that passed the probe
         self._restore()
         self._last_write = 0.0
 
@@ -166,7 +184,8 @@ class Sweep:
             if old and old["state"] == "done" and old["fingerprint"] == task.fingerprint:
                 if output_exists(task, self.out):
                     task.state, task.finished_before = "done", True
-                    task.attempts, task.wall_s, task.host = old["attempts"], old["wall_s"], old["host"]
+                    task.attempts, task.wall_s = old["attempts"], old["wall_s"]
+                    task.take_record(old)
 
     def counts(self) -> dict[str, int]:
         trains = [t for t in self.tasks if t.kind == "train"]
@@ -192,6 +211,7 @@ class Sweep:
             "out": str(self.out),
             "updated": now,
             "counts": self.counts(),
+            "nodes": self.nodes,
             "tasks": {t.id: t.as_json() for t in self.tasks},
         }
         atomic_write_json(self.out / STATE_FILE, state)
@@ -223,6 +243,8 @@ class Sweep:
         pending = [t for t in self.tasks if t.state != "done"]
         if not pending:
             return True
+        needs = {"GPU": self.options.gpus_per_run} if self.options.gpus_per_run else {"CPU": 1}
+        self.nodes = {n["node"]: n["host"] for n in check_nodes_share_out(self.out, needs)}
         train_fn = ray.remote(tasks.train)
         eval_fn = ray.remote(tasks.evaluate)
         resources = {"num_cpus": 1, "max_retries": self.options.max_retries, "retry_exceptions": False}
@@ -262,7 +284,7 @@ class Sweep:
                         ref = eval_fn.options(**resources).remote(
                             out, task.id, task.run.key, protocol, sizes, self.options.device, task.chunk
                         )
-                    task.state, task.started = "running", time.time()
+                    task.state, task.submitted = "running", time.time()
                     in_flight[ref] = task
                 if not in_flight:
                     break
@@ -270,8 +292,7 @@ class Sweep:
                 for ref in done:
                     self._finish(in_flight.pop(ref), ref)
                 for task in in_flight.values():
-                    record = tasks.read_record(self.out, task.id)
-                    task.host, task.pid = record.get("host", task.host), record.get("pid", task.pid)
+                    task.take_record(tasks.read_record(self.out, task.id))
                 bar.update(self.done_steps() - bar.n)
                 c = self.counts()
                 bar.set_postfix_str(
@@ -310,8 +331,8 @@ class Sweep:
 
         record = tasks.read_record(self.out, task.id)
         task.attempts = record.get("attempt", task.attempts + 1)
-        task.host, task.pid = record.get("host", task.host), record.get("pid", task.pid)
-        task.wall_s = round(time.time() - (task.started or time.time()), 3)
+        task.take_record(record)
+        task.wall_s = round(time.time() - (task.submitted or time.time()), 3)
         try:
             ray.get(ref)
         except ray.exceptions.RayError as exc:
@@ -355,6 +376,81 @@ def check_out_writable(out: Path) -> None:
         probe.unlink()
     except OSError as exc:
         raise ValueError(f"--out {str(out)!r} cannot be written: {exc.strerror or exc}") from exc
+
+
+PROBE_TIMEOUT_S = 120.0  # a node's first worker process starts in seconds, more on a loaded machine
+
+
+def check_nodes_share_out(out: Path, needs: dict[str, float], timeout: float = PROBE_TIMEOUT_S) -> list[dict]:
+    """Run :func:`~tcmdp.deep.sweep.tasks.probe` on every live node that can take a sweep task (``needs``: the
+    resources of one, ``{"CPU": 1}`` or ``{"GPU": 0.25}``) and check that each shares ``out`` with the driver.
+
+    The probe needs no CPU (it runs beside busy tasks) and is pinned to its node
+    (``NodeAffinitySchedulingStrategy``). A node that joins the cluster later is not probed; its tasks still
+    fail at once, naming its host, if it cannot write ``out``; one that leaves (dies) before its probe runs is
+    left out with a warning (the cluster may list a lost node as alive for some seconds).
+
+    Returns
+    -------
+    list of dict
+        Each node's answer (:func:`~tcmdp.deep.sweep.tasks.where`).
+
+    Raises
+    ------
+    ValueError
+        One line per node that cannot write ``out``, does not see what the driver wrote there, wrote a file the
+        driver does not see, or did not answer within ``timeout`` seconds: each names the node, its host and the
+        path.
+    """
+    import uuid
+
+    import ray
+    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+    nodes = [n for n in ray.nodes() if n["Alive"] and all(n["Resources"].get(k, 0) >= v for k, v in needs.items())]
+    token = uuid.uuid4().hex
+    folder = out / ".probe"
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / token).write_text(token)
+    probe = ray.remote(num_cpus=0, max_retries=0)(tasks.probe)
+    refs = {}
+    for node in nodes:
+        pin = NodeAffinitySchedulingStrategy(node["NodeID"], soft=False)
+        refs[probe.options(scheduling_strategy=pin).remote(str(out), token)] = node
+    problems, answers = [], []
+    try:
+        ready, late = ray.wait(list(refs), num_returns=len(refs), timeout=timeout)
+        for ref in late:
+            node = refs[ref]
+            problems.append(f"node {node['NodeID']} ({node['NodeManagerAddress']}): no answer within {timeout:g} s")
+        for ref in ready:
+            node = refs[ref]
+            try:
+                answer = ray.get(ref)
+            except ray.exceptions.TaskUnschedulableError:  # it left the cluster (died) since ray.nodes()
+                logging.getLogger("tcmdp.sweep").warning("node %s left before its probe", node["NodeID"])
+                continue
+            except ray.exceptions.RayError as exc:
+                first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+                problems.append(f"node {node['NodeID']} ({node['NodeManagerAddress']}): the probe failed: {first}")
+                continue
+            name = f"node {answer['node']} (host {answer['host']})"
+            written = folder / f"{token}.{answer['node']}"
+            if answer["error"]:
+                problems.append(f"{name} {answer['error']}")
+            elif not written.is_file():
+                problems.append(f"{name} wrote {written}, which the driver does not see")
+            else:
+                answers.append(answer)
+    finally:
+        for path in folder.glob(f"{token}*"):
+            path.unlink(missing_ok=True)
+    if problems:
+        raise ValueError(
+            f"--out {out} is not shared by every node of the cluster; it must be a directory on a filesystem every "
+            "node sees (NFS, Lustre, GPFS). Nothing has run.\n" + "\n".join(problems)
+        )
+    return answers
 
 
 # What a gRPC server (Ray's GCS, a Ray client server) answers at once to an HTTP/2 client's first bytes: its own

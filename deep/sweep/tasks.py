@@ -1,8 +1,9 @@
 """The work of one sweep task, run in a Ray worker: train one run, or run one evaluation protocol (or one shard
 of the static grid) on a trained run.
 
-Every task first writes its record ``DIR/tasks/<task>.json`` (host, process id, attempt, progress): that
-checks the worker can write ``--out`` and lets the driver show what runs where. A task retried after its
+Every task first writes its record ``DIR/tasks/<task>.json`` (Ray node, host, process id, GPUs, attempt, start
+time, progress; the end time when it finishes): that checks the worker can write ``--out`` and lets the driver
+show what runs where. A task retried after its
 worker died, or after a training stopped by SIGTERM (:class:`Preempted`), picks up where the run's checkpoint
 or the protocol's partial file left it.
 """
@@ -42,18 +43,34 @@ def read_record(out: Path, task_id: str) -> dict[str, Any]:
         return {}
 
 
+def where() -> dict[str, Any]:
+    """The Ray node id, host, process id and GPUs (the ids Ray assigned, and ``CUDA_VISIBLE_DEVICES`` as Ray set
+    it) of this worker; the node id and GPUs are ``None`` outside a Ray worker."""
+    import ray
+
+    in_ray = ray.is_initialized()
+    context = ray.get_runtime_context() if in_ray else None
+    return {
+        "node": context.get_node_id() if in_ray else None,
+        "host": socket.gethostname(),
+        "pid": os.getpid(),
+        "gpus": [str(g) for g in context.get_accelerator_ids().get("GPU", [])] if in_ray else None,
+        "cuda_visible_devices": os.environ.get("CUDA_VISIBLE_DEVICES"),
+    }
+
+
 def begin(out: Path, task_id: str) -> dict[str, Any]:
-    """Start an attempt: bump the task's record (host, pid, attempt number), proving this worker can write
-    ``out``. Raises :class:`OutNotWritable` (which says ``--out`` must be on a shared filesystem) otherwise."""
-    host = socket.gethostname()
+    """Start an attempt: bump the task's record (:func:`where` it runs, attempt number, start time), proving this
+    worker can write ``out``. Raises :class:`OutNotWritable` (which says ``--out`` must be on a shared filesystem)
+    otherwise."""
     record = {
         "task": task_id,
-        "host": host,
-        "pid": os.getpid(),
+        **where(),
         "attempt": read_record(out, task_id).get("attempt", 0) + 1,
         "started": time.time(),
         "step": 0,
     }
+    host = record["host"]
     try:
         atomic_write_json(record_path(out, task_id), record)
     except OSError as exc:
@@ -62,6 +79,12 @@ def begin(out: Path, task_id: str) -> dict[str, Any]:
             "--out must be a directory on a filesystem every worker sees"
         ) from exc
     return record
+
+
+def end(out: Path, task_id: str, record: dict[str, Any]) -> None:
+    """Close an attempt that finished: its record gets the end time."""
+    record["ended"] = time.time()
+    atomic_write_json(record_path(out, task_id), record)
 
 
 def _one_thread() -> None:
@@ -84,7 +107,9 @@ def train(out: str, task_id: str, run_key: str, config: dict[str, Any]) -> dict[
     run_dir = out_dir / "runs" / run_key
     # As 'tcmdp train' does: one writer per run directory (the kernel drops the lock of a killed worker).
     with RunLock(run_dir, "tcmdp sweep train", scratch=("agents",)):
-        return _train(out_dir, task_id, record, cfg, run_dir)
+        result = _train(out_dir, task_id, record, cfg, run_dir)
+    end(out_dir, task_id, record)
+    return result
 
 
 def _train(out_dir: Path, task_id: str, record: dict[str, Any], cfg: Any, run_dir: Path) -> dict[str, Any]:
@@ -128,9 +153,35 @@ def evaluate(
     from tcmdp.deep.evaluation.api import Evaluation, ProtocolSizes, evaluate_run
 
     out_dir = Path(out)
-    begin(out_dir, task_id)
+    record = begin(out_dir, task_id)
     _one_thread()
     evaluation = Evaluation(run_dir=out_dir / "runs" / run_key, protocol=protocol, device=device, static_chunk=chunk)
     result = evaluate_run(evaluation, ProtocolSizes(**sizes), progress=False)[protocol]
+    end(out_dir, task_id, record)
     keys = ("worst", "average", "mean", "std", "chunk")
     return {k: result[k] for k in keys if k in result}
+
+
+def probe(out: str, token: str) -> dict[str, Any]:
+    """Check, on one node before the sweep starts, that this node shares ``--out`` with the driver: it reads the
+    file ``DIR/.probe/TOKEN`` the driver wrote (a node that does not see it has another disk at that path), then
+    writes ``DIR/.probe/TOKEN.NODE``, which the driver reads back.
+
+    Returns
+    -------
+    dict
+        :func:`where` this ran, and ``error``: ``None``, or why the node cannot share ``--out``.
+    """
+    here = where()
+    folder = Path(out) / ".probe"
+    try:
+        seen = (folder / token).read_text() == token
+    except OSError:
+        seen = False
+    if not seen:
+        return {**here, "error": f"does not see the file {folder / token} the driver wrote there"}
+    try:
+        atomic_write_json(folder / f"{token}.{here['node']}", here)
+    except OSError as exc:
+        return {**here, "error": f"cannot write {folder}: {exc.strerror or exc}"}
+    return {**here, "error": None}
