@@ -3,7 +3,8 @@
 SPEC is a preset (``demo``, ``pendulum``, ``paper``) or a TOML file (format in :mod:`tcmdp.deep.sweep.spec`).
 Without ``--address`` a local Ray instance starts with ``--workers`` CPUs (the dashboard off); with it the
 sweep joins that cluster, whose every worker must see ``--out``. Restarting a sweep redoes nothing that
-finished; ``--report-only`` rebuilds the report from whatever has.
+finished; ``--report-only`` rebuilds the report from whatever has; ``--estimate`` prints what the sweep will
+cost (:mod:`tcmdp.deep.sweep.estimate`) and starts nothing.
 
 One sweep at a time writes a ``--out``: the driver holds an OS lock on ``DIR/.lock`` (:class:`~tcmdp.io.RunLock`,
 dropped by the kernel however the driver dies), and a second sweep on the same ``--out`` stops at once naming
@@ -13,6 +14,7 @@ the holder. ``--report-only`` reads what the running sweep has finished and take
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from dataclasses import dataclass
@@ -32,13 +34,19 @@ class SweepCommand:
     """Only rebuild the report from finished runs."""
     dashboard: bool = False
     """Start Ray's dashboard on the local instance."""
+    estimate: bool = False
+    """Print the sweep's worker-hours and wall time on --workers workers, per method and in total, from measured
+    per-method rates, and exit (nothing starts; --out is not needed)."""
+    rates: Path | None = None
+    """The rates record --estimate reads (default: the one shipped with tcmdp; write one with
+    benchmarks/bench_sweep.py --rates)."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the ``tcmdp sweep`` options: the spec and ``--out``, then one per field of ``Options`` and
     ``SweepCommand`` (:mod:`tcmdp.options`)."""
     parser.add_argument("spec", help=f"a preset ({', '.join(PRESETS)}) or a TOML spec file")
-    parser.add_argument("--out", type=Path, required=True, help="sweep directory (shared by every worker)")
+    parser.add_argument("--out", type=Path, help="sweep directory (shared by every worker); required unless --estimate")
     add_options(parser, Options)
     add_options(parser, SweepCommand)
 
@@ -49,6 +57,14 @@ def main(args: argparse.Namespace) -> int:
     spec = load_spec(args.spec)
     options = Options(**given_options(Options, args))
     command = SweepCommand(**given_options(SweepCommand, args))
+    if command.estimate:
+        from tcmdp.deep.sweep.estimate import estimate, format_estimate, load_rates
+
+        workers = options.workers or len(os.sched_getaffinity(0))
+        print(format_estimate(estimate(spec, load_rates(command.rates), workers)))
+        return 0
+    if args.out is None:
+        raise ValueError("--out DIR is required unless --estimate")
     check_out_writable(args.out)
     if command.report_only:
         return _report(Sweep(spec, args.out, options), write_reports)

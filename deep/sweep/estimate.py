@@ -1,0 +1,203 @@
+"""What a sweep will cost before it starts: worker-hours and wall time, per method and in total
+(``tcmdp sweep SPEC --estimate``), from per-method rates measured by ``benchmarks/bench_sweep.py --rates``.
+
+The rates record (``sweep_rates.json``, a benchmark record: commit, machine, threads, arguments) holds, for each
+env it measured, every method's training rates and the evaluation protocols' costs, each task on one CPU with
+torch on 1 thread as a sweep runs it. The model, for a run of ``steps`` with ``learning_starts``:
+
+.. math::
+
+    t_\\text{train} = \\frac{\\text{learning\\_starts}}{r_\\text{warm-up}}
+        + \\frac{\\text{steps} - \\text{learning\\_starts}}{r_\\text{learn}(\\text{method})}, \\qquad
+    t_\\text{static} = G^d\\, E\\, t_\\text{episode}, \\qquad
+    t_\\text{fixed} = \\frac{5\\, E_\\text{fixed}\\, H}{r_\\text{rollout}}, \\qquad
+    t_\\text{tc} = \\frac{\\text{adversary\\_steps}}{r_\\text{adversary}}
+
+plus ``task_overhead_s`` per task, with :math:`G^d` the static grid's points (``grid_size`` to the power of the
+env's psi dimensions), :math:`E` its episodes per point, :math:`E_\\text{fixed}` the episodes per fixed adversary
+and :math:`H` their horizon. The TC adversary's steps are its cap (it stops earlier once its score is flat), and
+episodes that end early cost less, so the evaluation terms are upper bounds. An env the record did not measure
+takes the rates of the record's first env, and the estimate says so. On ``N`` workers the wall time is the
+worker-time over ``N`` (tasks packed perfectly), but never less than the longest run's training and its longest
+evaluation task one after the other.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from tcmdp.deep.sweep.spec import SweepSpec
+from tcmdp.env_registry import param_space
+
+RATES_FILE = "sweep_rates.json"
+FIXED_SCHEDULES = 5  # the fixed adversaries of the paper's protocol
+
+
+def shipped_rates() -> Path:
+    """The rates record shipped with tcmdp (measured on its reference machine)."""
+    return Path(str(resources.files("tcmdp.deep.sweep") / RATES_FILE))
+
+
+def load_rates(path: str | Path | None = None) -> dict[str, Any]:
+    """The rates record at ``path`` (default :func:`shipped_rates`), checked for the fields the estimate reads.
+
+    Raises
+    ------
+    ValueError
+        Naming the file and the missing field, or a rate that is not positive.
+    """
+    path = Path(path) if path is not None else shipped_rates()
+    try:
+        record = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"rates record {str(path)!r} cannot be read: {exc}") from exc
+    rates = record.get("extra", {}).get("rates")
+    if not isinstance(rates, dict) or not rates:
+        raise ValueError(f"rates record {str(path)!r} has no extra.rates; write one with bench_sweep.py --rates")
+    for env, entry in rates.items():
+        numbers = [entry.get(k) for k in ("warmup_sps", "rollout_sps", "adversary_sps", "static_episode_s")]
+        numbers += [v for v in entry.get("learning_sps", {}).values()]
+        if not entry.get("learning_sps") or not all(isinstance(v, int | float) and v > 0 for v in numbers):
+            raise ValueError(f"rates record {str(path)!r}: the rates of {env} must all be positive numbers")
+    record["_path"] = str(path)
+    return record
+
+
+@dataclass
+class MethodCost:
+    """Worker-seconds of one method's runs: their trainings and their evaluations (overheads included)."""
+
+    runs: int = 0
+    train_s: float = 0.0
+    eval_s: float = 0.0
+
+    @property
+    def total_s(self) -> float:
+        return self.train_s + self.eval_s
+
+
+@dataclass
+class Estimate:
+    """A sweep's cost on ``workers`` workers: per method, in total, the wall time and where the rates came from."""
+
+    spec: str
+    workers: int
+    methods: dict[str, MethodCost]
+    longest_run_s: float  # the longest run's training and its longest evaluation task, one after the other
+    stand_ins: dict[str, str] = field(default_factory=dict)  # env not measured -> env whose rates it took
+    source: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def total_s(self) -> float:
+        return sum(m.total_s for m in self.methods.values())
+
+    @property
+    def wall_s(self) -> float:
+        return max(self.total_s / self.workers, self.longest_run_s)
+
+
+def estimate(spec: SweepSpec, record: dict[str, Any], workers: int) -> Estimate:
+    """The cost of every task of ``spec`` from the rates of ``record`` (:func:`load_rates`), on ``workers``.
+
+    Parameters
+    ----------
+    spec
+        The sweep.
+    record
+        A rates record.
+    workers
+        Tasks side by side.
+
+    Returns
+    -------
+    Estimate
+        Worker-seconds per method (training, evaluation), the wall time, and the envs whose rates stood in.
+    """
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    rates, overhead = record["extra"]["rates"], float(record["extra"].get("task_overhead_s", 0.0))
+    first = next(iter(rates))
+    ev = spec.evaluation()
+    methods: dict[str, MethodCost] = {}
+    stand_ins: dict[str, str] = {}
+    longest = 0.0
+    for run in spec.unique_runs():
+        env, method = run.config["env"], run.config["method"]
+        measured = env if env in rates else first
+        if measured != env:
+            stand_ins[env] = measured
+        r = rates[measured]
+        if method not in r["learning_sps"]:
+            raise ValueError(f"rates record {record['_path']!r} has no learning rate of {method} on {measured}")
+        starts = min(run.config.get("td3", {}).get("learning_starts", 25_000), run.steps)
+        train = starts / r["warmup_sps"] + (run.steps - starts) / r["learning_sps"][method] + overhead
+        evals = []
+        if "static" in spec.protocols:
+            points = ev["grid_size"] ** param_space(env).d
+            shards = -(-points // min(ev["n_envs"], points))
+            per_shard = points * ev["episodes"] * r["static_episode_s"] / shards
+            evals += [per_shard + overhead] * shards + ([overhead] if shards > 1 else [])  # and their merge
+        if "fixed" in spec.protocols:
+            evals.append(FIXED_SCHEDULES * ev["fixed_episodes"] * ev["horizon"] / r["rollout_sps"] + overhead)
+        if "tc-worst" in spec.protocols:
+            evals.append(ev["adversary_steps"] / r["adversary_sps"] + overhead)
+        cost = methods.setdefault(method, MethodCost())
+        cost.runs += 1
+        cost.train_s += train
+        cost.eval_s += sum(evals)
+        longest = max(longest, train + max(evals, default=0.0))
+    keys = ("commit", "date", "machine", "threads", "args")
+    source = {"path": record["_path"], **{k: record.get(k) for k in keys}, "smoke": record["extra"].get("smoke")}
+    return Estimate(spec.name, workers, methods, longest, stand_ins, source)
+
+
+def _hours(seconds: float) -> str:
+    hours = seconds / 3600
+    return f"{hours:,.1f} h" if hours < 48 else f"{hours:,.0f} h ({hours / 24:,.1f} days)"
+
+
+def format_estimate(est: Estimate) -> str:
+    """The estimate as ``tcmdp sweep --estimate`` prints it: where the rates come from, a table per method, the
+    total and the wall time."""
+    src, machine = est.source, est.source.get("machine") or {}
+    threads = ", ".join(f"{k} {v}" for k, v in (src.get("threads") or {}).items())
+    load = machine.get("load_average")
+    lines = [
+        f"Estimate of sweep {est.spec!r} on {est.workers} workers, from the rates in {src['path']}:",
+        f"  measured on {machine.get('cpu', 'an unknown CPU')} ({machine.get('cores')} cores"
+        + (f", load {load[0]:.1f}" if load else "")
+        + f"), threads: {threads}; commit {str(src.get('commit'))[:7]}, {str(src.get('date'))[:10]}",
+    ]
+    if src.get("smoke"):
+        lines.append(
+            "  these rates were measured at a smoke size (runs of a few hundred steps, mostly start-up): a rough "
+            "guide; 'python benchmarks/bench_sweep.py --rates' measures them at full size"
+        )
+    for env, other in sorted(est.stand_ins.items()):
+        lines.append(f"  {env} was not measured: the rates of {other} stand in")
+    lines += [
+        "",
+        f"{'method':<18} {'runs':>5} {'training':>14} {'evaluation':>14} {'worker-hours':>14} {'wall':>22}",
+    ]
+    for name, cost in est.methods.items():
+        lines.append(
+            f"{name:<18} {cost.runs:>5} {cost.train_s / 3600:>12,.1f} h {cost.eval_s / 3600:>12,.1f} h "
+            f"{cost.total_s / 3600:>12,.1f} h {_hours(cost.total_s / est.workers):>22}"
+        )
+    runs = sum(c.runs for c in est.methods.values())
+    train, evals = (sum(getattr(c, k) for c in est.methods.values()) for k in ("train_s", "eval_s"))
+    lines.append(
+        f"{'total':<18} {runs:>5} {train / 3600:>12,.1f} h {evals / 3600:>12,.1f} h {est.total_s / 3600:>12,.1f} h "
+        f"{_hours(est.total_s / est.workers):>22}"
+    )
+    lines += [
+        "",
+        f"wall time on {est.workers} workers: {_hours(est.wall_s)} (worker-hours / workers, tasks packed perfectly; "
+        f"never less than the longest run, {_hours(est.longest_run_s)}); a method's wall is its worker-hours / "
+        "workers, as if it ran alone",
+    ]
+    return "\n".join(lines)

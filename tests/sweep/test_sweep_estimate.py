@@ -1,0 +1,106 @@
+"""``tcmdp sweep SPEC --estimate``: the arithmetic of the cost model, what it prints (the rates' machine and
+threads, an env whose rates stand in for another's), the shipped rates record covering every method of the
+``paper`` preset, and that nothing starts (no Ray, no ``--out``)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from tcmdp.cli import main as cli_main
+from tcmdp.deep.methods import METHODS
+from tcmdp.deep.sweep.estimate import estimate, format_estimate, load_rates, shipped_rates
+from tcmdp.deep.sweep.presets import PRESETS
+from tcmdp.deep.sweep.spec import Grid, SweepSpec
+
+RATES = {
+    "Pendulum-v1": {
+        "warmup_sps": 1000.0,
+        "learning_sps": {"TD3": 100.0, "M2TD3": 50.0},
+        "static_episode_s": 0.5,
+        "rollout_sps": 2000.0,
+        "adversary_sps": 200.0,
+    }
+}
+EVAL = {"grid_size": 4, "episodes": 2, "n_envs": 8, "horizon": 200, "fixed_episodes": 3, "adversary_steps": 1000}
+
+
+@pytest.fixture
+def record(tmp_path):
+    path = tmp_path / "sweep_rates.json"
+    machine = {"cpu": "Test CPU 9000", "cores": 2, "load_average": [0.1, 0.1, 0.1]}
+    extra = {"rates": RATES, "task_overhead_s": 1.0, "smoke": False}
+    data = {"commit": "abcdef0123", "date": "2026-01-01T00:00:00", "machine": machine, "extra": extra}
+    path.write_text(json.dumps({**data, "threads": {"torch per sweep task": 1, "tasks side by side": 2}}))
+    return path
+
+
+def spec(env: str = "Pendulum-v1") -> SweepSpec:
+    grid = Grid("main", (env,), ("TD3", "M2TD3"), (0, 1), {"steps": 2100}, {"learning_starts": 100})
+    return SweepSpec("est", (grid,), EVAL)
+
+
+def test_the_estimate_adds_up_every_task_of_the_spec(record):
+    est = estimate(spec(), load_rates(record), workers=2)
+    # A TD3 run: warm-up 100 / 1000 + learning 2000 / 100 + 1 s overhead. Its evaluations: a 4x4 grid x 2
+    # episodes at 0.5 s in 2 shards of 8 points (8 s + 1 each) and their merge (1); 5 schedules x 3 episodes x
+    # 200 steps at 2000/s (1.5 + 1); 1000 adversary steps at 200/s (5 + 1).
+    evals = 2 * 9.0 + 1.0 + 2.5 + 6.0
+    assert est.methods["TD3"].runs == 2
+    assert est.methods["TD3"].train_s == pytest.approx(2 * 21.1)
+    assert est.methods["TD3"].eval_s == pytest.approx(2 * evals)
+    assert est.methods["M2TD3"].train_s == pytest.approx(2 * (0.1 + 40.0 + 1.0))  # learns at 50/s
+    assert est.total_s == pytest.approx(2 * (21.1 + evals) + 2 * (41.1 + evals))
+    assert est.wall_s == pytest.approx(est.total_s / 2)
+    # On many workers, the wall time is the longest run: M2TD3's training, then its longest task (a shard).
+    assert estimate(spec(), load_rates(record), workers=100).wall_s == pytest.approx(41.1 + 9.0)
+    assert est.stand_ins == {}
+
+
+def test_the_estimate_says_where_its_rates_come_from(record):
+    text = format_estimate(estimate(spec("Hopper-v5"), load_rates(record), workers=4))
+    assert f"on 4 workers, from the rates in {record}" in text
+    assert "Test CPU 9000 (2 cores" in text and "torch per sweep task 1, tasks side by side 2" in text
+    assert "Hopper-v5 was not measured: the rates of Pendulum-v1 stand in" in text
+    assert "smoke size" not in text
+    rows = {line.split()[0]: line.split() for line in text.splitlines() if line.split()[:1] in (["TD3"], ["total"])}
+    assert rows["TD3"][1] == "2" and rows["total"][1] == "4"
+
+
+def test_a_record_without_a_method_or_with_a_bad_rate_is_refused(record, tmp_path):
+    one = Grid("main", ("Pendulum-v1",), ("RARL",), (0,), {"steps": 2100}, {"learning_starts": 100})
+    with pytest.raises(ValueError, match="has no learning rate of RARL on Pendulum-v1"):
+        estimate(SweepSpec("x", (one,), EVAL), load_rates(record), workers=1)
+    bad = json.loads(record.read_text())
+    bad["extra"]["rates"]["Pendulum-v1"]["rollout_sps"] = 0
+    (tmp_path / "bad.json").write_text(json.dumps(bad))
+    with pytest.raises(ValueError, match="the rates of Pendulum-v1 must all be positive numbers"):
+        load_rates(tmp_path / "bad.json")
+    with pytest.raises(ValueError, match="cannot be read"):
+        load_rates(tmp_path / "missing.json")
+
+
+def test_the_shipped_rates_cover_every_method_of_the_paper_preset():
+    record = load_rates(shipped_rates())
+    assert all(set(METHODS) <= set(r["learning_sps"]) for r in record["extra"]["rates"].values())
+    est = estimate(PRESETS["paper"], record, workers=64)
+    assert sum(m.runs for m in est.methods.values()) == 5 * 12 * 10
+    assert est.wall_s >= est.total_s / 64
+
+
+def test_cli_estimate_needs_no_out_and_starts_nothing(record, tmp_path, capsys):
+    import ray
+
+    path = tmp_path / "est.toml"
+    path.write_text(
+        'envs = ["Pendulum-v1"]\nmethods = ["TD3"]\nseeds = [0, 1, 2]\nsteps = 2100\n[td3]\nlearning_starts = 100\n'
+    )
+    assert cli_main(["sweep", str(path), "--estimate", "--workers", "3", "--rates", str(record)]) == 0
+    printed = capsys.readouterr().out
+    assert "Estimate of sweep 'est' on 3 workers" in printed and "wall time on 3 workers" in printed
+    assert [line.split()[1] for line in printed.splitlines() if line.startswith("TD3 ")] == ["3"]
+    assert not ray.is_initialized() and not list(tmp_path.glob("*/sweep.json"))
+    with pytest.raises(SystemExit) as exit_:
+        cli_main(["sweep", str(path)])
+    assert exit_.value.code == 2 and "--out DIR is required unless --estimate" in capsys.readouterr().err
