@@ -203,49 +203,36 @@ def throughput(args: argparse.Namespace, tmp: Path) -> int:
     for key, value in summary.items():
         print(f"{key:>45}: {value:.2f}")
     what = f"{args.runs} {ENV} runs of {args.steps} steps"
-    targets = [
-        records.target(
-            f"sweep aggregate env-steps/s, 2 workers vs 1, {what}",
-            measured=statistics.median(ratios["2_vs_1_worker"]),
-            per_round=ratios["2_vs_1_worker"],
-            goal=1.7,
-            op=">=",
-        ),
-        records.target(
+    # (name, per round, goal, op, format); each target reports the median of its rounds.
+    wanted = [
+        (f"sweep aggregate env-steps/s, 2 workers vs 1, {what}", ratios["2_vs_1_worker"], 1.7, ">=", "ratio"),
+        (
             f"sweep 2 workers vs one process on {cores} threads, {what}",
-            measured=statistics.median(ratios["2_workers_vs_one_process"]),
-            per_round=ratios["2_workers_vs_one_process"],
-            goal=1.25,
-            op=">=",
+            ratios["2_workers_vs_one_process"],
+            1.25,
+            ">=",
+            "ratio",
         ),
-        records.target(
-            f"sharded static grid episodes/s, 2 workers vs 1, {ENV}",
-            measured=statistics.median(ratios["static_2_vs_1_worker"]),
-            per_round=ratios["static_2_vs_1_worker"],
-            goal=1.7,
-            op=">=",
-        ),
-        records.target(
+        (f"sharded static grid episodes/s, 2 workers vs 1, {ENV}", ratios["static_2_vs_1_worker"], 1.7, ">=", "ratio"),
+        (
             f"sweep on two nodes (1 + 1 workers) vs one node (2 workers), {what}",
-            measured=statistics.median(ratios["two_nodes_vs_one"]),
-            per_round=ratios["two_nodes_vs_one"],
-            goal=0.9,
-            op=">=",
+            ratios["two_nodes_vs_one"],
+            0.9,
+            ">=",
+            "ratio",
         ),
-        records.target(
-            "Ray start-up and per-task overhead, share of a 2-minute run",
-            measured=statistics.median(overhead),
-            per_round=overhead,
-            goal=0.05,
-            op="<",
-            fmt="percent",
-        ),
-        records.target(
+        ("Ray start-up and per-task overhead, share of a 2-minute run", overhead, 0.05, "<", "percent"),
+        (
             f"a node lost halfway through its training: extra wall time, share of the sweep's, {what}",
-            measured=statistics.median(retry),
-            per_round=retry,
-            fmt="percent",
+            retry,
+            None,
+            None,
+            "percent",
         ),
+    ]
+    targets = [
+        records.target(name, measured=statistics.median(values), per_round=values, goal=goal, op=op, fmt=fmt)
+        for name, values, goal, op, fmt in wanted
     ]
     verdict(targets)
     records.write_record(
