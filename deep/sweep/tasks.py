@@ -18,7 +18,11 @@ import time
 from pathlib import Path
 from typing import Any
 
-from tcmdp.io import RunLock, atomic_write_json
+from tcmdp.io import RunLock, RunLocked, atomic_write_json
+
+# How long a retried training waits for its run directory's lock: the attempt it replaces may still hold it, a
+# worker of a lost node dying, or (on NFS) a dead client's lock that the server keeps until its lease ends.
+RETRY_LOCK_WAIT_S = 180.0
 
 
 class OutNotWritable(RuntimeError):
@@ -106,10 +110,25 @@ def train(out: str, task_id: str, run_key: str, config: dict[str, Any]) -> dict[
     cfg = TrainConfig(**config)
     run_dir = out_dir / "runs" / run_key
     # As 'tcmdp train' does: one writer per run directory (the kernel drops the lock of a killed worker).
-    with RunLock(run_dir, "tcmdp sweep train", scratch=("agents",)):
+    wait = RETRY_LOCK_WAIT_S if record["attempt"] > 1 else 0.0
+    with lock_run(run_dir, wait):
         result = _train(out_dir, task_id, record, cfg, run_dir)
     end(out_dir, task_id, record)
     return result
+
+
+def lock_run(run_dir: Path, wait: float) -> RunLock:
+    """The training lock of ``run_dir``, taken; if another holder has it, tried again each second for ``wait``
+    seconds, then :class:`~tcmdp.io.RunLocked` naming the holder."""
+    lock = RunLock(run_dir, "tcmdp sweep train", scratch=("agents",))
+    deadline = time.monotonic() + wait
+    while True:
+        try:
+            return lock.acquire()
+        except RunLocked:
+            if time.monotonic() >= deadline:
+                raise
+            time.sleep(1.0)
 
 
 def _train(out_dir: Path, task_id: str, record: dict[str, Any], cfg: Any, run_dir: Path) -> dict[str, Any]:

@@ -11,11 +11,11 @@ import time
 import pytest
 
 from tcmdp.cli import main as cli_main
-from tcmdp.deep.sweep import Grid, SweepSpec, spec_from_toml
+from tcmdp.deep.sweep import Grid, SweepSpec, spec_from_toml, tasks
 from tcmdp.deep.sweep.engine import Options, Sweep, check_reachable
 from tcmdp.deep.sweep.spec import TD3_FIELDS, TRAIN_FIELDS, SpecError, SweepRun, path_part_problem
 from tcmdp.deep.sweep.tasks import Preempted
-from tcmdp.io import RunLock
+from tcmdp.io import RunLock, RunLocked
 
 ray = pytest.importorskip("ray")
 
@@ -233,3 +233,20 @@ def test_a_preempted_training_goes_back_to_pending_within_its_retries_and_other_
     died = sweep.by_id["static:Pendulum-v1/TD3/seed-0"]
     sweep.settle(died, ray.exceptions.WorkerCrashedError())
     assert died.state == "failed" and died.error.startswith("WorkerCrashedError after 0 attempts")
+
+
+def test_a_retried_training_waits_for_the_lock_of_the_attempt_it_replaces(tmp_path, monkeypatch):
+    """The first attempt fails at once on a held lock; a retry (attempt 2) waits until the holder lets go."""
+    monkeypatch.setattr(tasks, "RETRY_LOCK_WAIT_S", 30.0)
+    run = "Pendulum-v1/TD3/seed-0"
+    config = {"env": "Pendulum-v1", "method": "TD3", "seed": 0, "steps": 200, "td3": {"learning_starts": 100}}
+    held = RunLock(tmp_path / "runs" / run, "the attempt of a lost node").acquire()
+    with pytest.raises(RunLocked, match="the attempt of a lost node"):
+        tasks.train(str(tmp_path), "train:x", run, config)
+    assert tasks.read_record(tmp_path, "train:x")["attempt"] == 1
+    releaser = threading.Timer(1.5, held.release)
+    releaser.start()
+    t0 = time.monotonic()
+    assert tasks.train(str(tmp_path), "train:x", run, config) == {"steps": 200}
+    assert time.monotonic() - t0 >= 1.5 and tasks.read_record(tmp_path, "train:x")["attempt"] == 2
+    releaser.join()
