@@ -69,6 +69,8 @@ def test_wheel_has_one_top_level_package(tmp_path):
         for init in (REPO / folder).rglob("__init__.py"):
             rel = init.relative_to(REPO / folder).as_posix()
             assert f"{prefix}/{rel}" in names, f"{folder}/{rel} is missing from the wheel: add it to pyproject.toml"
+    # the package data: the sweep's Slurm launcher and the rates `tcmdp sweep --estimate` reads
+    assert {"tcmdp/deep/sweep/slurm.sbatch", "tcmdp/deep/sweep/sweep_rates.json"} <= set(names)
 
 
 def _project() -> dict:
