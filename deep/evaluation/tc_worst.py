@@ -53,6 +53,7 @@ from tcmdp.deep.train.checkpoint import read_sealed
 from tcmdp.io import CorruptFile, atomic_write_sealed
 
 SCORE_SEED_OFFSET = 20_000  # held-out episodes' seeds: seed + 20_000 + e (evaluation's are seed + 10_000 + e)
+PLAYS = "best-held-out"  # the learned adversary plays its actor of the lowest held-out score (TCWorstCase.train)
 EVAL_SEED_OFFSET = 10_000  # the evaluation episodes of every nature: seed + 10_000 + e
 NATURES = ("learned", "planning")  # the natures the protocol builds itself (callers may add their own)
 # AdversaryConfig fields that choose the other natures: they leave the adversary's checkpoint valid.
@@ -220,7 +221,7 @@ class TCWorstCase:
     ) -> None:
         self.cfg, self.policy, self.state_path = cfg, policy, state_path
         adversary = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in _OTHER_NATURES}
-        self.settings = {"env": env_name, "variant": variant, "agent": agent, **adversary}
+        self.settings = {"env": env_name, "variant": variant, "agent": agent, "plays": PLAYS, **adversary}
         self.ball = Ball(cfg.radius, units=cfg.units)
         self.env = make_env(env_name, nature="tc", variant=variant, psi0="uniform", ball=self.ball)
         # Held-out scoring has its own env: resetting the training env mid-episode would change its episode.
@@ -239,6 +240,9 @@ class TCWorstCase:
         self.step, self.curve = 0, []
         self.held_out: list[dict] = []  # {"step", "return"}: the mean held-out return at each scoring
         self.stop: dict | None = None  # {"step", "reason"} once training has stopped
+        # The actor at its lowest held-out score so far, and that scoring's step: the one played once training stops.
+        self.best_actor: dict[str, torch.Tensor] | None = None
+        self.best_step: int | None = None
         if state_path.is_file():
             self._load()  # resume a killed run
 
@@ -281,10 +285,17 @@ class TCWorstCase:
                 if self.step % cfg.score_every == 0 and self.step >= starts:
                     self.held_out.append({"step": self.step, "return": float(self.score().mean())})
                     scores = [h["return"] for h in self.held_out]
+                    if scores[-1] == min(scores):
+                        self.best_actor = {k: v.detach().clone() for k, v in adv.core.actor.state_dict().items()}
+                        self.best_step = self.step
                     if converged(scores, cfg.patience, cfg.tolerance):
                         self.stop = {"step": self.step, "reason": "converged"}
                 if self.stop is None and self.step == cfg.steps:
                     self.stop = {"step": self.step, "reason": "cap"}
+                if self.stop is not None and self.best_actor is not None:
+                    # Play the best scored actor, not the last: an adversary whose policy drifts to a worse one
+                    # (a saturated corner) after its best scoring would otherwise be evaluated at its worse one.
+                    adv.core.actor.load_state_dict(self.best_actor)
                 if self.step % cfg.checkpoint_every == 0 or self.stop is not None:
                     self._save()
         return self.curve
@@ -313,6 +324,8 @@ class TCWorstCase:
             "curve": self.curve,
             "held_out": self.held_out,
             "stop": self.stop,
+            "best_actor": self.best_actor,
+            "best_step": self.best_step,
             "rng": self.rng.bit_generator.state,
             "torch_rng": torch.get_rng_state(),
         }
@@ -330,6 +343,7 @@ class TCWorstCase:
         self.buffer.load_state_dict(state["buffer"])
         self.step, self.curve = int(state["step"]), list(state["curve"])
         self.held_out, self.stop = list(state["held_out"]), state["stop"]
+        self.best_actor, self.best_step = state.get("best_actor"), state.get("best_step")
         self.rng.bit_generator.state = state["rng"]
         torch.set_rng_state(state["torch_rng"])
 
@@ -393,6 +407,7 @@ def evaluate_tc_worst(
         "seed": cfg.seed,
         "agent": agent,
         "natures": names,
+        "plays": PLAYS if "learned" in names else None,
         "planning": dataclasses.asdict(cfg.planning) if "planning" in names else None,
     }
 
@@ -410,6 +425,7 @@ def evaluate_tc_worst(
                 "held_out": game.held_out,
                 "stop_step": game.stop["step"],
                 "stop_reason": game.stop["reason"],
+                "played_step": game.best_step,
             }
         if "planning" in cfg.natures:
             players.append(PlanningNature(policy, cfg.planning))

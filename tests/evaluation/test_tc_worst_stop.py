@@ -85,10 +85,25 @@ def test_end_to_end_records_the_held_out_curve_and_why_it_stopped(tmp_path):
     saved = json.loads((tmp_path / "tc_worst.json").read_text())
     assert saved["held_out"] == result["held_out"] and saved["stop_reason"] == "converged"
     assert saved["settings"]["patience"] == 2 and saved["settings"]["score_every"] == 100
-    # The held-out episodes have fixed seeds: rescoring the final adversary repeats the last score.
+    # The held-out episodes have fixed seeds: rescoring the adversary it plays repeats its lowest score.
     game = TCWorstCase("Pendulum-v1", "vanilla", pd_policy, cfg, tmp_path / "tc_worst_state.pt")
     assert game.stop == {"step": 400, "reason": "converged"}
-    assert float(game.score().mean()) == pytest.approx(result["held_out"][-1]["return"], rel=1e-6)
+    best = min(result["held_out"], key=lambda h: h["return"])
+    assert result["played_step"] == best["step"] == game.best_step
+    assert float(game.score().mean()) == pytest.approx(best["return"], rel=1e-6)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_played_adversary_is_the_best_scored_one_not_the_last(tmp_path, seed):
+    cfg = tiny(steps=700, patience=50, seed=seed)
+    game = TCWorstCase("Pendulum-v1", "vanilla", pd_policy, cfg, tmp_path / "tc_worst_state.pt")
+    game.train(progress=False)
+    scores = [h["return"] for h in game.held_out]
+    assert game.best_step == game.held_out[int(np.argmin(scores))]["step"]
+    # Whichever scoring was lowest, the actor played once training stopped scores exactly that again.
+    assert float(game.score().mean()) == pytest.approx(min(scores), rel=1e-6)
+    resumed = TCWorstCase("Pendulum-v1", "vanilla", pd_policy, cfg, tmp_path / "tc_worst_state.pt")
+    np.testing.assert_array_equal(resumed.evaluate(), game.evaluate())
 
 
 def test_end_to_end_hits_the_cap(tmp_path):
