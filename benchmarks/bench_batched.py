@@ -49,7 +49,7 @@ def main() -> int:
     parser.add_argument("--psi", type=int, default=9, help="psi grid points (default 9)")
     parser.add_argument("--tol", type=float, default=1e-8, help="guaranteed sup-norm error (default 1e-8)")
     parser.add_argument("--rounds", type=int, default=2, help="(batched, loop) rounds (default 2)")
-    parser.add_argument("--chunk", type=int, default=4, help="solve_batch's chunk (default 4)")
+    parser.add_argument("--chunk", type=int, default=1, help="solve_batch's chunk (default 1)")
     args = parser.parse_args()
     core = min(os.sched_getaffinity(0))
     os.sched_setaffinity(0, {core})

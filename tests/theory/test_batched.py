@@ -121,6 +121,31 @@ def test_batched_theorem2_is_the_theory_check(name):
         assert check.holds[b] == one.holds
 
 
+def test_the_loop_caps_iterations_as_the_theory_solvers_do():
+    import jax
+
+    from tcmdp.theory.batched.operators import _cap
+    from tcmdp.theory.solvers import iteration_cap
+    from tcmdp.theory.solvers.safeguard import SLACK
+
+    cases = [(g, tol, r) for g in (0.0, 0.5, 0.9, 0.999) for tol in (1e-12, 1e-8, 1e-2) for r in (0.0, 1e-9, 1.0, 1e6)]
+    with jax.enable_x64(True):
+        got = [int(_cap(jax.numpy.float64(g), tol, jax.numpy.float64(r))) for g, tol, r in cases]
+    assert got == [iteration_cap(g, tol, r, g + 2 * SLACK * (1 - g)) for g, tol, r in cases]
+
+
+def test_a_batch_keeps_its_kernels_where_jax_reads_them_in_place():
+    import jax
+
+    batch = ENSEMBLES["factor"]()
+    taken = batch.take(np.array([4, 1]))
+    for b in (batch, taken):
+        assert b.kernel.flags.c_contiguous and b.kernel.ctypes.data % 64 == 0
+        with jax.enable_x64(True):
+            assert jax.device_put(b.kernel).unsafe_buffer_pointer() == b.kernel.ctypes.data
+    np.testing.assert_array_equal(taken.kernel, batch.kernel[[4, 1]])
+
+
 N_SCALE = 10_000  # models of the tests at scale (within 30 s together, jit compilation included)
 
 

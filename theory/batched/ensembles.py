@@ -21,6 +21,33 @@ from tcmdp.theory.models.factor import factor_arrays, vertex_weights
 from tcmdp.theory.models.machine import machine_kernel, machine_reward
 from tcmdp.theory.models.river import river_kernel, river_reward, river_start
 
+ALIGN = 64  # bytes: jax on CPU reads a C-contiguous array with this alignment in place instead of copying it
+
+
+def aligned(x: np.ndarray) -> np.ndarray:
+    """``x`` as a C-contiguous array whose data starts on an ``ALIGN``-byte boundary (``x`` itself if it is one).
+
+    ``jax.device_put`` then aliases its memory instead of copying it (the kernels of a large batch are hundreds of
+    megabytes).
+
+    Parameters
+    ----------
+    x : ndarray
+        Any array.
+
+    Returns
+    -------
+    ndarray
+        Equal to ``x``, same dtype and shape.
+    """
+    if x.flags.c_contiguous and x.ctypes.data % ALIGN == 0:
+        return x
+    buffer = np.empty(x.nbytes + ALIGN, dtype=np.uint8)
+    start = -buffer.ctypes.data % ALIGN
+    out = buffer[start : start + x.nbytes].view(x.dtype).reshape(x.shape)
+    out[...] = x
+    return out
+
 
 @dataclass(frozen=True)
 class ModelBatch:
@@ -29,7 +56,8 @@ class ModelBatch:
     Parameters
     ----------
     kernel : ndarray, shape ``(B, G, S, A, S)``
-        ``P[b, g, s, a, s']``, rows summing to 1.
+        ``P[b, g, s, a, s']``, rows summing to 1 (kept C-contiguous and :func:`aligned`, so the solves read it in
+        place).
     reward : ndarray, shape ``(B, G, S, A)``
         ``r[b, g, s, a]``.
     gamma : ndarray, shape ``(B,)``
@@ -78,7 +106,7 @@ class ModelBatch:
         if np.any((gamma < 0) | (gamma >= 1)):
             b = int(np.flatnonzero((gamma < 0) | (gamma >= 1))[0])
             raise ValueError(f"gamma[{b}] must satisfy 0 <= gamma < 1, got {gamma[b]!r}")
-        object.__setattr__(self, "kernel", P)
+        object.__setattr__(self, "kernel", aligned(P))
         object.__setattr__(self, "grid_shape", tuple(int(n) for n in self.grid_shape))
 
     def __len__(self) -> int:

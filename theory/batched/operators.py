@@ -38,7 +38,7 @@ from tcmdp.theory.batched.ensembles import ModelBatch
 from tcmdp.theory.neighbourhood import PsiNeighbourhood
 from tcmdp.theory.solvers.mpi import MPIConfig
 from tcmdp.theory.solvers.safeguard import SLACK
-from tcmdp.theory.solvers.stopping import TOL_ULPS, iteration_cap
+from tcmdp.theory.solvers.stopping import TOL_ULPS
 
 FORMULATIONS = ("nominal", "psi-rect", "tc", "sa-rect l1", "static")
 
@@ -157,7 +157,16 @@ def _linearised(kind: str, m: dict, table: jnp.ndarray, v: jnp.ndarray) -> tuple
 _MPI = MPIConfig()
 
 
-def _mpi(linearised, gamma: jnp.ndarray, v: jnp.ndarray, tol: jnp.ndarray, cap: jnp.ndarray) -> tuple:
+def _cap(gamma: jnp.ndarray, tol: jnp.ndarray, residual: jnp.ndarray) -> jnp.ndarray:
+    """:func:`tcmdp.theory.solvers.stopping.iteration_cap` at the safeguard's rate ``gamma + 2 SLACK (1 - gamma)``,
+    in jax (inside the loop, from the first backup's residual)."""
+    rate = gamma + 2 * SLACK * (1.0 - gamma)
+    need = jnp.where(gamma == 0, jnp.inf, tol * (1.0 - gamma) / jnp.where(gamma == 0, 1.0, gamma))
+    start = (1.0 + gamma) * residual / (1.0 - gamma)
+    return jnp.where(start <= need, 10, 2 * jnp.ceil(jnp.log(need / start) / jnp.log(rate)).astype(int) + 10)
+
+
+def _mpi(linearised, gamma: jnp.ndarray, v: jnp.ndarray, tol: jnp.ndarray) -> tuple:
     """One model's safeguarded modified policy iteration (:func:`tcmdp.theory.solvers.safeguarded_mpi`), from ``v``.
 
     Each outer iteration freezes the decisions of ``T v`` (``linearised``, :func:`_linearised`), sweeps the frozen
@@ -170,9 +179,9 @@ def _mpi(linearised, gamma: jnp.ndarray, v: jnp.ndarray, tol: jnp.ndarray, cap: 
     candidate makes the next iteration the value-iteration step ``v <- T v``. ``m`` starts at ``start_inner``,
     doubles after an acceptance up to ``max_inner`` and is divided by ``shrink`` after a rejection, as in
     :class:`tcmdp.theory.solvers.MPIConfig`'s defaults. It stops by value iteration's rule,
-    ``gamma / (1 - gamma) ||T v - v||_inf <= tol``, or at ``cap`` outer iterations.
+    ``gamma / (1 - gamma) ||T v - v||_inf <= tol``, or at :func:`_cap` outer iterations from the first residual.
 
-    Returns ``(T v, ||T v - v||_inf, outer iterations, backups, sweeps, greedy actions at T v)``.
+    Returns ``(T v, ||T v - v||_inf, outer iterations, backups, sweeps, the greedy actions of the backup T v)``.
     """
     factor = gamma / (1.0 - gamma)
 
@@ -190,10 +199,10 @@ def _mpi(linearised, gamma: jnp.ndarray, v: jnp.ndarray, tol: jnp.ndarray, cap: 
         return j, u + factor * 0.5 * (jnp.max(d) + jnp.min(d))
 
     def cond(c):
-        return (factor * c[3] > tol) & (c[7] < cap)
+        return (factor * c[3] > tol) & (c[7] < c[10])
 
     def body(c):
-        v, tv, lin, res, monotone, m, pending, k, backups, swept = c
+        v, tv, lin, res, monotone, m, pending, k, backups, swept, cap = c
         j, u = sweeps(tv, lin, jnp.where(pending, 0, m), _MPI.inner_rtol * res)
         lin_u = linearised(u)
         tu = lin_u[0]
@@ -209,46 +218,44 @@ def _mpi(linearised, gamma: jnp.ndarray, v: jnp.ndarray, tol: jnp.ndarray, cap: 
         )
         monotone = monotone & (pending | passes | ~shrinks)
         k = k + jnp.where(pending, 0, 1)
-        return (*new, monotone, m, ~pending & ~accept, k, backups + 1, swept + j)
+        return (*new, monotone, m, ~pending & ~accept, k, backups + 1, swept + j, cap)
 
     lin = linearised(v)
     res = jnp.max(jnp.abs(lin[0] - v))
     start = (v, lin[0], lin, res, jnp.all(lin[0] >= v), jnp.asarray(max(1, _MPI.start_inner)), jnp.asarray(False))
-    out = lax.while_loop(cond, body, (*start, jnp.asarray(0), jnp.asarray(1), jnp.asarray(0)))
-    return out[1], out[3], out[7], out[8], out[9], linearised(out[1])[1]
+    out = lax.while_loop(cond, body, (*start, jnp.asarray(0), jnp.asarray(1), jnp.asarray(0), _cap(gamma, tol, res)))
+    return out[1], out[3], out[7], out[8], out[9], out[2][1]
 
 
 @cache
 def _compiled(kind: str, what: str, chunk: int = 1):
-    """The jitted, vmapped ``what`` (``"backup"``, ``"first"``, ``"loop"``) of formulation ``kind``.
+    """The jitted, vmapped ``what`` (``"backup"``, ``"loop"``) of formulation ``kind``.
 
-    ``"loop"`` takes ``B`` models, a multiple of ``chunk``, and runs one chunk's while loop to its end before the
-    next (``lax.map``): a chunk's kernels stay in cache for all its iterations, where a loop over the
-    whole batch would stream every kernel from memory at every iteration (several times slower).
+    ``"loop"`` takes ``B`` models, a multiple of ``chunk``, and runs one chunk's while loop, from
+    :func:`tcmdp.theory.solvers.stopping.lower_start` (``min r / (1 - gamma)`` everywhere) to its end, before the
+    next (``lax.map``): a chunk's kernels stay in cache for all its backups, where a loop over the whole batch
+    would stream every kernel from memory at every iteration (several times slower).
     """
 
     def backup(m, table, v):
         return _linearised(kind, m, table, v)[0]
 
-    def first(m, table, v):
-        tv = backup(m, table, v)
-        return tv, jnp.max(jnp.abs(tv - v))
-
-    def loop(m, table, v, tol, cap):
-        return _mpi(lambda u: _linearised(kind, m, table, u), m["gamma"], v, tol, cap)
+    def loop(m, table, shape, tol):
+        v = jnp.full(shape, m["r_min"] / (1.0 - m["gamma"]))
+        return _mpi(lambda u: _linearised(kind, m, table, u), m["gamma"], v, tol)
 
     if what == "loop":
-        per_chunk = jax.vmap(loop, in_axes=(0, None, 0, None, 0))
 
-        def chunked(m, t, v, tol, cap):
+        def chunked(m, t, tol, shape):
             # (B, ...) -> (B / chunk, chunk, ...) inside the jit, where the reshape costs no copy
-            split = jax.tree_util.tree_map(lambda x: x.reshape(-1, chunk, *x.shape[1:]), (m, v, cap))
-            out = lax.map(lambda x: per_chunk(x[0], t, x[1], tol, x[2]), split)
+            if chunk == 1:  # one model at a time: its while loops stop on its own tests, no vmapped selects
+                return lax.map(lambda x: loop(x, t, shape, tol), m)
+            split = jax.tree_util.tree_map(lambda x: x.reshape(-1, chunk, *x.shape[1:]), m)
+            out = lax.map(jax.vmap(lambda x: loop(x, t, shape, tol)), split)
             return jax.tree_util.tree_map(lambda x: x.reshape(-1, *x.shape[2:]), out)
 
-        return jax.jit(chunked)
-    fn = {"backup": backup, "first": first}[what]
-    return jax.jit(jax.vmap(fn, in_axes=(0, None, 0)))
+        return jax.jit(chunked, static_argnums=3)
+    return jax.jit(jax.vmap(backup, in_axes=(0, None, 0)))
 
 
 def _padded(x: jnp.ndarray, chunk: int) -> jnp.ndarray:
@@ -295,8 +302,9 @@ def _arrays(batch: ModelBatch, kind: str, budget: np.ndarray | float | None) -> 
         m = {"P0": batch.kernel[np.arange(B), nom], "r0": batch.reward[np.arange(B), nom], "budget": budget}
     else:
         m = {"P": batch.kernel, "r": batch.reward}
-    m["gamma"] = batch.gamma
-    return {k: jnp.asarray(x, dtype=jnp.float64) for k, x in m.items()}
+    m["gamma"], m["r_min"] = batch.gamma, batch.reward.min(axis=(1, 2, 3))
+    # device_put reads an aligned float64 array in place (ModelBatch keeps its kernels so); asarray would copy it
+    return {k: jax.device_put(np.asarray(x, dtype=np.float64)) for k, x in m.items()}
 
 
 def _table(batch: ModelBatch, kind: str, ball: Ball | None) -> np.ndarray:
@@ -373,7 +381,8 @@ class BatchSolution:
     v : ndarray
         ``T v_k``, within ``tol`` of ``v*`` in the sup norm wherever ``converged``; shape :func:`value_shape`.
     actions : ndarray of int
-        The greedy actions of a backup at the returned value, ``(B, G, S)`` or ``(B, S)``.
+        The greedy actions of the last backup, the one that gave ``v`` (``solve``'s ``decision``), ``(B, G, S)`` or
+        ``(B, S)``.
     iterations : ndarray of int, shape ``(B,)``
         Backups per model (candidates' and value-iteration steps').
     sweeps : ndarray of int, shape ``(B,)``
@@ -419,7 +428,7 @@ def solve_batch(
     tol: float = 1e-6,
     ball: Ball | None = None,
     budget: np.ndarray | float | None = None,
-    chunk: int = 4,
+    chunk: int = 1,
 ) -> BatchSolution:
     """Safeguarded modified policy iteration on every model at once, each to ``||v - v*||_inf <= tol``.
 
@@ -440,8 +449,9 @@ def solve_batch(
     budget : float or ndarray, shape ``(B, S, A)``, optional
         The L1 budgets (``"sa-rect l1"``; default :func:`covering_l1_budget_batch`, the covering one).
     chunk : int
-        Models iterated together (a vmapped while loop), one chunk after another: small chunks keep their kernels
-        in cache (``benchmarks/bench_batched.py`` measures the choice).
+        Models iterated together (a vmapped while loop, each model waiting for the chunk's slowest), one chunk
+        after another; 1, the default, runs each model's own loops (no vmap). Small chunks keep their kernels in
+        cache (``benchmarks/bench_batched.py`` measures the choice).
 
     Returns
     -------
@@ -458,19 +468,11 @@ def solve_batch(
     if np.any(tol < floor):
         b = int(np.argmax(floor))
         raise ValueError(f"tol={tol:g} is below what float64 can certify for model {b}: use tol >= {floor[b]:.1e}")
-    v0 = np.broadcast_to(
-        (batch.reward.min(axis=(1, 2, 3)) / (1.0 - batch.gamma)).reshape(
-            (-1,) + (1,) * (len(value_shape(batch, kind)) - 1)
-        ),
-        value_shape(batch, kind),
-    )
     with jax.enable_x64(True):
         m, t = _arrays(batch, kind, budget), jnp.asarray(table)
-        _, r0 = _compiled(kind, "first")(m, t, jnp.asarray(v0))
-        caps = [iteration_cap(g, tol, r, g + 2 * SLACK * (1.0 - g)) for g, r in zip(batch.gamma, np.asarray(r0))]
         c = min(int(chunk), len(batch))
-        parts = jax.tree_util.tree_map(lambda x: _padded(x, c), (m, jnp.asarray(v0), jnp.asarray(caps)))
-        out = _compiled(kind, "loop", c)(parts[0], t, parts[1], jnp.float64(tol), parts[2])
+        m = jax.tree_util.tree_map(lambda x: _padded(x, c), m)
+        out = _compiled(kind, "loop", c)(m, t, jnp.float64(tol), value_shape(batch, kind)[1:])
         v, residual, _, backups, sweeps, actions = (x[: len(batch)] for x in out)
         v, residual, backups, sweeps, actions = (np.asarray(x) for x in (v, residual, backups, sweeps, actions))
     bound = batch.gamma / (1.0 - batch.gamma) * residual
