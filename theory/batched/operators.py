@@ -166,14 +166,19 @@ def _cap(gamma: jnp.ndarray, tol: jnp.ndarray, residual: jnp.ndarray) -> jnp.nda
     return jnp.where(start <= need, 10, 2 * jnp.ceil(jnp.log(need / start) / jnp.log(rate)).astype(int) + 10)
 
 
+def _min_max(x: tuple, y: tuple) -> tuple:
+    return jnp.minimum(x[0], y[0]), jnp.maximum(x[1], y[1])
+
+
 def _mpi(linearised, gamma: jnp.ndarray, v: jnp.ndarray, tol: jnp.ndarray) -> tuple:
     """One model's safeguarded modified policy iteration (:func:`tcmdp.theory.solvers.safeguarded_mpi`), from ``v``.
 
     Each outer iteration freezes the decisions of ``T v`` (``linearised``, :func:`_linearised`), sweeps the frozen
-    chain ``u <- T^d u`` from ``u = T v`` up to ``m`` times (gathers and dot products, no max or min), shifts the
-    result by ``gamma / (1 - gamma)`` times the midpoint of the last sweep's change ``d`` (the centre of MacQueen's
-    bounds ``u + gamma / (1 - gamma) [min d, max d]`` on the chain's fixed point: the sweeps shrink ``d``'s spread
-    fast but its mean only by gamma per sweep, so they stop once ``max d - min d <= inner_rtol ||T v - v||``), backs
+    chain ``u <- T^d u`` from ``u = T v`` in pairs, up to ``m`` sweeps rounded up to even (gathers and dot
+    products, no max or min), shifts the result by ``gamma / (1 - gamma)`` times the midpoint of the last sweep's
+    change ``d`` (the centre of MacQueen's bounds ``u + gamma / (1 - gamma) [min d, max d]`` on the chain's fixed
+    point: the sweeps shrink ``d``'s spread fast but its mean only by gamma per sweep, so they stop once
+    ``max d - min d <= inner_rtol ||T v - v||`` after a pair; one test per pair halves the loop's tests), backs
     up ``u`` and keeps it only under the safeguard of :func:`tcmdp.theory.solvers.safeguard.safeguarded` (monotone
     test with its slack while every step passed it, else ``||T u - u|| <= gamma ||T v - v||``); a rejected
     candidate makes the next iteration the value-iteration step ``v <- T v``. ``m`` starts at ``start_inner``,
@@ -187,16 +192,24 @@ def _mpi(linearised, gamma: jnp.ndarray, v: jnp.ndarray, tol: jnp.ndarray) -> tu
 
     def sweeps(u, lin, count, rtol):
         _, _, r_d, P_d, src = lin
+        # successors on the second axis: the sum over them runs along rows, vectorised over the entries
+        P_t = jnp.swapaxes(P_d, -1, -2)
 
-        def body(c):
-            nxt = r_d + gamma * jnp.sum(P_d * c[1].reshape(-1, u.shape[-1])[src], axis=-1)
-            return c[0] + 1, nxt, nxt - c[1]
+        def sweep(x):
+            return r_d + gamma * jnp.sum(P_t * jnp.swapaxes(x.reshape(-1, x.shape[-1])[src], -1, -2), axis=-2)
+
+        def body(c):  # two sweeps, then the spread of the last one's change (one loop test per two sweeps)
+            half = sweep(c[1])
+            nxt = sweep(half)
+            lo, hi = lax.reduce((nxt - half,) * 2, (jnp.inf, -jnp.inf), _min_max, tuple(range(nxt.ndim)))
+            return c[0] + 2, nxt, lo, hi
 
         def going(c):
-            return (c[0] < count) & ((c[0] == 0) | (jnp.max(c[2]) - jnp.min(c[2]) > rtol))
+            return (c[0] < count) & ((c[0] == 0) | (c[3] - c[2] > rtol))
 
-        j, u, d = lax.while_loop(going, body, (jnp.asarray(0), u, jnp.zeros_like(u)))
-        return j, u + factor * 0.5 * (jnp.max(d) + jnp.min(d))
+        zero = jnp.zeros((), u.dtype)
+        j, u, lo, hi = lax.while_loop(going, body, (jnp.asarray(0), u, zero, zero))
+        return j, u + factor * 0.5 * (lo + hi)
 
     def cond(c):
         return (factor * c[3] > tol) & (c[7] < c[10])
