@@ -5,9 +5,10 @@ Models: ``random_factor_batch(default_rng(0), MODELS, STATES, ACTIONS, d=1, n_ps
 formulation at L = 0.25 (L-inf, normalised units: two grid steps of the 9-point grid). Each round times, back to
 back in alternating order, :func:`tcmdp.theory.batched.solve_batch` on the whole batch (compiled) and the loop of
 ``solve(TC(batch.model(b), ball), tol)`` over every model (the models built beforehand, outside the timing); the
-target is loop / batched >= 20x. The first batched call traces and compiles; its compile time (jax's own
-tracing, lowering and compilation durations, from ``jax.monitoring``) is reported apart, without a target. Both
-answers are within ``tol`` of ``v*``, so they must agree to ``2 tol`` (checked every round).
+target is loop / batched >= 20x in wall-clock time (the CPU times of both, which other processes on a shared
+machine disturb less, are recorded beside it). The first batched call traces and compiles; its compile time
+(jax's own tracing, lowering and compilation durations, from ``jax.monitoring``) is reported apart, without a
+target. Both answers are within ``tol`` of ``v*``, so they must agree to ``2 tol`` (checked every round).
 
 A JSON record goes to ``benchmarks/results/bench_batched.json`` (``$TCMDP_BENCH_RECORDS`` when set); the exit
 status is 0 when the target is met, 1 when not.
@@ -22,9 +23,7 @@ import os
 # One thread everywhere, set before numpy and jax load their thread pools.
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_var] = "1"
-os.environ["XLA_FLAGS"] = " ".join(
-    [os.environ.get("XLA_FLAGS", ""), "--xla_cpu_multi_thread_eigen=false", "intra_op_parallelism_threads=1"]
-).strip()
+os.environ["XLA_FLAGS"] = " ".join([os.environ.get("XLA_FLAGS", ""), "--xla_cpu_multi_thread_eigen=false"]).strip()
 
 import argparse  # noqa: E402
 import sys  # noqa: E402
@@ -71,29 +70,34 @@ def main() -> int:
     batched()
     first = time.perf_counter() - t
     compile_s = float(sum(compiling))
-    raw: dict[str, list[float]] = {"batched_s": [], "loop_s": [], "ratio": [], "gap": []}
+    raw: dict[str, list[float]] = {
+        k: [] for k in ("batched_s", "loop_s", "ratio", "batched_cpu_s", "loop_cpu_s", "gap")
+    }
     for r in range(args.rounds):
-        runs, seconds = {}, {}
+        runs, seconds, cpu = {}, {}, {}
         for name in ("batched", "loop") if r % 2 == 0 else ("loop", "batched"):
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             runs[name] = {"batched": batched, "loop": loop}[name]()
-            seconds[name] = time.perf_counter() - t
-        raw["batched_s"].append(seconds["batched"])
-        raw["loop_s"].append(seconds["loop"])
+            seconds[name], cpu[name] = time.perf_counter() - t, time.process_time() - c
+        for name in ("batched", "loop"):
+            raw[f"{name}_s"].append(seconds[name])
+            raw[f"{name}_cpu_s"].append(cpu[name])
         raw["ratio"].append(seconds["loop"] / seconds["batched"])
         raw["gap"].append(float(np.abs(runs["batched"] - runs["loop"]).max()))
         print(
             f"round {r}: batched {seconds['batched']:.2f} s, loop {seconds['loop']:.2f} s, "
-            f"loop / batched {raw['ratio'][-1]:.1f}x, max |gap| {raw['gap'][-1]:.1e}",
+            f"loop / batched {raw['ratio'][-1]:.1f}x (CPU time {cpu['loop'] / cpu['batched']:.1f}x), "
+            f"max |gap| {raw['gap'][-1]:.1e}",
             flush=True,
         )
     ratio = float(np.median(raw["loop_s"]) / np.median(raw["batched_s"]))
+    cpu_ratio = float(np.median(raw["loop_cpu_s"]) / np.median(raw["batched_cpu_s"]))
     agree = max(raw["gap"]) <= 2 * args.tol
     label = f"{args.models} models, S={args.states} A={args.actions} G={args.psi}"
     print(
         f"{label}, TC L=0.25, tol {args.tol:g}, one core: batched {np.median(raw['batched_s']):.2f} s "
         f"(first call {first:.2f} s: compile {compile_s:.2f} s), loop over solve {np.median(raw['loop_s']):.2f} s "
-        f"-> {ratio:.1f}x (target >= {TARGET:g}x); values agree to 2 tol: {agree}"
+        f"-> {ratio:.1f}x (target >= {TARGET:g}x; CPU time {cpu_ratio:.1f}x); values agree to 2 tol: {agree}"
     )
     targets = [
         records.target(
@@ -110,7 +114,13 @@ def main() -> int:
         rounds=raw,
         targets=targets,
         unit="seconds",
-        extra={"first_call_s": first, "values_agree": agree, "jax": jax.__version__, "core": core},
+        extra={
+            "first_call_s": first,
+            "cpu_ratio": cpu_ratio,
+            "values_agree": agree,
+            "jax": jax.__version__,
+            "core": core,
+        },
     )
     return 0 if ratio >= TARGET and agree else 1
 

@@ -189,3 +189,5 @@ def test_bench_batched_smoke(tmp_path):
         [lo / b for lo, b in zip(record["rounds"]["loop_s"], record["rounds"]["batched_s"])]
     )
     assert compile_s["op"] is None and compile_s["measured"] > 0
+    (loop_cpu,), (batched_cpu,) = record["rounds"]["loop_cpu_s"], record["rounds"]["batched_cpu_s"]
+    assert record["extra"]["cpu_ratio"] == pytest.approx(loop_cpu / batched_cpu)

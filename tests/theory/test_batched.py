@@ -121,6 +121,16 @@ def test_batched_theorem2_is_the_theory_check(name):
         assert check.holds[b] == one.holds
 
 
+@pytest.mark.parametrize("formulation", ["psi-rect", "tc"])
+def test_chunks_of_vmapped_models_give_the_values_of_one_model_at_a_time(formulation):
+    batch, ball, tol = ENSEMBLES["factor"](), Ball(0.5), 1e-9
+    one = solve_batch(batch, formulation, tol=tol, ball=ball)
+    for chunk in (4, 6):  # 6 models: padded to 8, and one chunk
+        sol = solve_batch(batch, formulation, tol=tol, ball=ball, chunk=chunk)
+        assert sol.converged.all() and np.abs(sol.v - one.v).max() <= 2 * tol
+        np.testing.assert_array_equal(sol.actions, one.actions)
+
+
 def test_the_loop_caps_iterations_as_the_theory_solvers_do():
     import jax
 
