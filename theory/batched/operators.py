@@ -167,6 +167,7 @@ def _cap(gamma: jnp.ndarray, tol: jnp.ndarray, residual: jnp.ndarray) -> jnp.nda
 
 
 def _min_max(x: tuple, y: tuple) -> tuple:
+    """The reducer of ``(min, max)`` pairs (one pass over an array for both)."""
     return jnp.minimum(x[0], y[0]), jnp.maximum(x[1], y[1])
 
 
@@ -212,10 +213,10 @@ def _mpi(linearised, gamma: jnp.ndarray, v: jnp.ndarray, tol: jnp.ndarray) -> tu
         return j, u + factor * 0.5 * (lo + hi)
 
     def cond(c):
-        return (factor * c[3] > tol) & (c[7] < c[10])
+        return (factor * c[3] > tol) & (c[7] < cap)
 
     def body(c):
-        v, tv, lin, res, monotone, m, pending, k, backups, swept, cap = c
+        v, tv, lin, res, monotone, m, pending, k, backups, swept = c
         j, u = sweeps(tv, lin, jnp.where(pending, 0, m), _MPI.inner_rtol * res)
         lin_u = linearised(u)
         tu = lin_u[0]
@@ -231,18 +232,19 @@ def _mpi(linearised, gamma: jnp.ndarray, v: jnp.ndarray, tol: jnp.ndarray) -> tu
         )
         monotone = monotone & (pending | passes | ~shrinks)
         k = k + jnp.where(pending, 0, 1)
-        return (*new, monotone, m, ~pending & ~accept, k, backups + 1, swept + j, cap)
+        return (*new, monotone, m, ~pending & ~accept, k, backups + 1, swept + j)
 
     lin = linearised(v)
     res = jnp.max(jnp.abs(lin[0] - v))
     start = (v, lin[0], lin, res, jnp.all(lin[0] >= v), jnp.asarray(max(1, _MPI.start_inner)), jnp.asarray(False))
-    out = lax.while_loop(cond, body, (*start, jnp.asarray(0), jnp.asarray(1), jnp.asarray(0), _cap(gamma, tol, res)))
+    cap = _cap(gamma, tol, res)
+    out = lax.while_loop(cond, body, (*start, jnp.asarray(0), jnp.asarray(1), jnp.asarray(0)))
     return out[1], out[3], out[7], out[8], out[9], out[2][1]
 
 
 @cache
 def _compiled(kind: str, what: str, chunk: int = 1):
-    """The jitted, vmapped ``what`` (``"backup"``, ``"loop"``) of formulation ``kind``.
+    """The jitted ``what`` (``"backup"``, ``"loop"``) of formulation ``kind``, over a batch of models.
 
     ``"loop"`` takes ``B`` models, a multiple of ``chunk``, and runs one chunk's while loop, from
     :func:`tcmdp.theory.solvers.stopping.lower_start` (``min r / (1 - gamma)`` everywhere) to its end, before the
