@@ -38,7 +38,7 @@ from tcmdp.theory.batched.ensembles import ModelBatch
 from tcmdp.theory.neighbourhood import PsiNeighbourhood
 from tcmdp.theory.solvers.mpi import MPIConfig
 from tcmdp.theory.solvers.safeguard import SLACK
-from tcmdp.theory.solvers.stopping import TOL_ULPS, iteration_cap
+from tcmdp.theory.solvers.stopping import TOL_ULPS
 
 FORMULATIONS = ("nominal", "psi-rect", "tc", "sa-rect l1", "static")
 
@@ -157,37 +157,60 @@ def _linearised(kind: str, m: dict, table: jnp.ndarray, v: jnp.ndarray) -> tuple
 _MPI = MPIConfig()
 
 
-def _mpi(linearised, gamma: jnp.ndarray, v: jnp.ndarray, tol: jnp.ndarray, cap: jnp.ndarray) -> tuple:
+def _cap(gamma: jnp.ndarray, tol: jnp.ndarray, residual: jnp.ndarray) -> jnp.ndarray:
+    """:func:`tcmdp.theory.solvers.stopping.iteration_cap` at the safeguard's rate ``gamma + 2 SLACK (1 - gamma)``,
+    in jax (inside the loop, from the first backup's residual)."""
+    rate = gamma + 2 * SLACK * (1.0 - gamma)
+    need = jnp.where(gamma == 0, jnp.inf, tol * (1.0 - gamma) / jnp.where(gamma == 0, 1.0, gamma))
+    start = (1.0 + gamma) * residual / (1.0 - gamma)
+    return jnp.where(start <= need, 10, 2 * jnp.ceil(jnp.log(need / start) / jnp.log(rate)).astype(int) + 10)
+
+
+def _min_max(x: tuple, y: tuple) -> tuple:
+    """The reducer of ``(min, max)`` pairs (one pass over an array for both)."""
+    return jnp.minimum(x[0], y[0]), jnp.maximum(x[1], y[1])
+
+
+def _mpi(linearised, gamma: jnp.ndarray, v: jnp.ndarray, tol: jnp.ndarray) -> tuple:
     """One model's safeguarded modified policy iteration (:func:`tcmdp.theory.solvers.safeguarded_mpi`), from ``v``.
 
     Each outer iteration freezes the decisions of ``T v`` (``linearised``, :func:`_linearised`), sweeps the frozen
-    chain ``u <- T^d u`` from ``u = T v`` up to ``m`` times (gathers and dot products, no max or min), shifts the
-    result by ``gamma / (1 - gamma)`` times the midpoint of the last sweep's change ``d`` (the centre of MacQueen's
-    bounds ``u + gamma / (1 - gamma) [min d, max d]`` on the chain's fixed point: the sweeps shrink ``d``'s spread
-    fast but its mean only by gamma per sweep, so they stop once ``max d - min d <= inner_rtol ||T v - v||``), backs
+    chain ``u <- T^d u`` from ``u = T v`` in pairs, up to ``m`` sweeps rounded up to even (gathers and dot
+    products, no max or min), shifts the result by ``gamma / (1 - gamma)`` times the midpoint of the last sweep's
+    change ``d`` (the centre of MacQueen's bounds ``u + gamma / (1 - gamma) [min d, max d]`` on the chain's fixed
+    point: the sweeps shrink ``d``'s spread fast but its mean only by gamma per sweep, so they stop once
+    ``max d - min d <= inner_rtol ||T v - v||`` after a pair; one test per pair halves the loop's tests), backs
     up ``u`` and keeps it only under the safeguard of :func:`tcmdp.theory.solvers.safeguard.safeguarded` (monotone
     test with its slack while every step passed it, else ``||T u - u|| <= gamma ||T v - v||``); a rejected
     candidate makes the next iteration the value-iteration step ``v <- T v``. ``m`` starts at ``start_inner``,
     doubles after an acceptance up to ``max_inner`` and is divided by ``shrink`` after a rejection, as in
     :class:`tcmdp.theory.solvers.MPIConfig`'s defaults. It stops by value iteration's rule,
-    ``gamma / (1 - gamma) ||T v - v||_inf <= tol``, or at ``cap`` outer iterations.
+    ``gamma / (1 - gamma) ||T v - v||_inf <= tol``, or at :func:`_cap` outer iterations from the first residual.
 
-    Returns ``(T v, ||T v - v||_inf, outer iterations, backups, sweeps, greedy actions at T v)``.
+    Returns ``(T v, ||T v - v||_inf, outer iterations, backups, sweeps, the greedy actions of the backup T v)``.
     """
     factor = gamma / (1.0 - gamma)
 
     def sweeps(u, lin, count, rtol):
         _, _, r_d, P_d, src = lin
+        # successors on the second axis: the sum over them runs along rows, vectorised over the entries
+        P_t = jnp.swapaxes(P_d, -1, -2)
 
-        def body(c):
-            nxt = r_d + gamma * jnp.sum(P_d * c[1].reshape(-1, u.shape[-1])[src], axis=-1)
-            return c[0] + 1, nxt, nxt - c[1]
+        def sweep(x):
+            return r_d + gamma * jnp.sum(P_t * jnp.swapaxes(x.reshape(-1, x.shape[-1])[src], -1, -2), axis=-2)
+
+        def body(c):  # two sweeps, then the spread of the last one's change (one loop test per two sweeps)
+            half = sweep(c[1])
+            nxt = sweep(half)
+            lo, hi = lax.reduce((nxt - half,) * 2, (jnp.inf, -jnp.inf), _min_max, tuple(range(nxt.ndim)))
+            return c[0] + 2, nxt, lo, hi
 
         def going(c):
-            return (c[0] < count) & ((c[0] == 0) | (jnp.max(c[2]) - jnp.min(c[2]) > rtol))
+            return (c[0] < count) & ((c[0] == 0) | (c[3] - c[2] > rtol))
 
-        j, u, d = lax.while_loop(going, body, (jnp.asarray(0), u, jnp.zeros_like(u)))
-        return j, u + factor * 0.5 * (jnp.max(d) + jnp.min(d))
+        zero = jnp.zeros((), u.dtype)
+        j, u, lo, hi = lax.while_loop(going, body, (jnp.asarray(0), u, zero, zero))
+        return j, u + factor * 0.5 * (lo + hi)
 
     def cond(c):
         return (factor * c[3] > tol) & (c[7] < cap)
@@ -214,41 +237,40 @@ def _mpi(linearised, gamma: jnp.ndarray, v: jnp.ndarray, tol: jnp.ndarray, cap: 
     lin = linearised(v)
     res = jnp.max(jnp.abs(lin[0] - v))
     start = (v, lin[0], lin, res, jnp.all(lin[0] >= v), jnp.asarray(max(1, _MPI.start_inner)), jnp.asarray(False))
+    cap = _cap(gamma, tol, res)
     out = lax.while_loop(cond, body, (*start, jnp.asarray(0), jnp.asarray(1), jnp.asarray(0)))
-    return out[1], out[3], out[7], out[8], out[9], linearised(out[1])[1]
+    return out[1], out[3], out[7], out[8], out[9], out[2][1]
 
 
 @cache
 def _compiled(kind: str, what: str, chunk: int = 1):
-    """The jitted, vmapped ``what`` (``"backup"``, ``"first"``, ``"loop"``) of formulation ``kind``.
+    """The jitted ``what`` (``"backup"``, ``"loop"``) of formulation ``kind``, over a batch of models.
 
-    ``"loop"`` takes ``B`` models, a multiple of ``chunk``, and runs one chunk's while loop to its end before the
-    next (``lax.map``): a chunk's kernels stay in cache for all its iterations, where a loop over the
-    whole batch would stream every kernel from memory at every iteration (several times slower).
+    ``"loop"`` takes ``B`` models, a multiple of ``chunk``, and runs one chunk's while loop, from
+    :func:`tcmdp.theory.solvers.stopping.lower_start` (``min r / (1 - gamma)`` everywhere) to its end, before the
+    next (``lax.map``): a chunk's kernels stay in cache for all its backups, where a loop over the whole batch
+    would stream every kernel from memory at every iteration (several times slower).
     """
 
     def backup(m, table, v):
         return _linearised(kind, m, table, v)[0]
 
-    def first(m, table, v):
-        tv = backup(m, table, v)
-        return tv, jnp.max(jnp.abs(tv - v))
-
-    def loop(m, table, v, tol, cap):
-        return _mpi(lambda u: _linearised(kind, m, table, u), m["gamma"], v, tol, cap)
+    def loop(m, table, shape, tol):
+        v = jnp.full(shape, m["r_min"] / (1.0 - m["gamma"]))
+        return _mpi(lambda u: _linearised(kind, m, table, u), m["gamma"], v, tol)
 
     if what == "loop":
-        per_chunk = jax.vmap(loop, in_axes=(0, None, 0, None, 0))
 
-        def chunked(m, t, v, tol, cap):
+        def chunked(m, t, tol, shape):
             # (B, ...) -> (B / chunk, chunk, ...) inside the jit, where the reshape costs no copy
-            split = jax.tree_util.tree_map(lambda x: x.reshape(-1, chunk, *x.shape[1:]), (m, v, cap))
-            out = lax.map(lambda x: per_chunk(x[0], t, x[1], tol, x[2]), split)
+            if chunk == 1:  # one model at a time: its while loops stop on its own tests, no vmapped selects
+                return lax.map(lambda x: loop(x, t, shape, tol), m)
+            split = jax.tree_util.tree_map(lambda x: x.reshape(-1, chunk, *x.shape[1:]), m)
+            out = lax.map(jax.vmap(lambda x: loop(x, t, shape, tol)), split)
             return jax.tree_util.tree_map(lambda x: x.reshape(-1, *x.shape[2:]), out)
 
-        return jax.jit(chunked)
-    fn = {"backup": backup, "first": first}[what]
-    return jax.jit(jax.vmap(fn, in_axes=(0, None, 0)))
+        return jax.jit(chunked, static_argnums=3)
+    return jax.jit(jax.vmap(backup, in_axes=(0, None, 0)))
 
 
 def _padded(x: jnp.ndarray, chunk: int) -> jnp.ndarray:
@@ -295,8 +317,9 @@ def _arrays(batch: ModelBatch, kind: str, budget: np.ndarray | float | None) -> 
         m = {"P0": batch.kernel[np.arange(B), nom], "r0": batch.reward[np.arange(B), nom], "budget": budget}
     else:
         m = {"P": batch.kernel, "r": batch.reward}
-    m["gamma"] = batch.gamma
-    return {k: jnp.asarray(x, dtype=jnp.float64) for k, x in m.items()}
+    m["gamma"], m["r_min"] = batch.gamma, batch.reward.min(axis=(1, 2, 3))
+    # device_put reads an aligned float64 array in place (ModelBatch keeps its kernels so); asarray would copy it
+    return {k: jax.device_put(np.asarray(x, dtype=np.float64)) for k, x in m.items()}
 
 
 def _table(batch: ModelBatch, kind: str, ball: Ball | None) -> np.ndarray:
@@ -373,7 +396,8 @@ class BatchSolution:
     v : ndarray
         ``T v_k``, within ``tol`` of ``v*`` in the sup norm wherever ``converged``; shape :func:`value_shape`.
     actions : ndarray of int
-        The greedy actions of a backup at the returned value, ``(B, G, S)`` or ``(B, S)``.
+        The greedy actions of the last backup, the one that gave ``v`` (``solve``'s ``decision``), ``(B, G, S)`` or
+        ``(B, S)``.
     iterations : ndarray of int, shape ``(B,)``
         Backups per model (candidates' and value-iteration steps').
     sweeps : ndarray of int, shape ``(B,)``
@@ -419,7 +443,7 @@ def solve_batch(
     tol: float = 1e-6,
     ball: Ball | None = None,
     budget: np.ndarray | float | None = None,
-    chunk: int = 4,
+    chunk: int = 1,
 ) -> BatchSolution:
     """Safeguarded modified policy iteration on every model at once, each to ``||v - v*||_inf <= tol``.
 
@@ -440,8 +464,9 @@ def solve_batch(
     budget : float or ndarray, shape ``(B, S, A)``, optional
         The L1 budgets (``"sa-rect l1"``; default :func:`covering_l1_budget_batch`, the covering one).
     chunk : int
-        Models iterated together (a vmapped while loop), one chunk after another: small chunks keep their kernels
-        in cache (``benchmarks/bench_batched.py`` measures the choice).
+        Models iterated together (a vmapped while loop, each model waiting for the chunk's slowest), one chunk
+        after another; 1, the default, runs each model's own loops (no vmap). Small chunks keep their kernels in
+        cache (``benchmarks/bench_batched.py`` measures the choice).
 
     Returns
     -------
@@ -458,19 +483,11 @@ def solve_batch(
     if np.any(tol < floor):
         b = int(np.argmax(floor))
         raise ValueError(f"tol={tol:g} is below what float64 can certify for model {b}: use tol >= {floor[b]:.1e}")
-    v0 = np.broadcast_to(
-        (batch.reward.min(axis=(1, 2, 3)) / (1.0 - batch.gamma)).reshape(
-            (-1,) + (1,) * (len(value_shape(batch, kind)) - 1)
-        ),
-        value_shape(batch, kind),
-    )
     with jax.enable_x64(True):
         m, t = _arrays(batch, kind, budget), jnp.asarray(table)
-        _, r0 = _compiled(kind, "first")(m, t, jnp.asarray(v0))
-        caps = [iteration_cap(g, tol, r, g + 2 * SLACK * (1.0 - g)) for g, r in zip(batch.gamma, np.asarray(r0))]
         c = min(int(chunk), len(batch))
-        parts = jax.tree_util.tree_map(lambda x: _padded(x, c), (m, jnp.asarray(v0), jnp.asarray(caps)))
-        out = _compiled(kind, "loop", c)(parts[0], t, parts[1], jnp.float64(tol), parts[2])
+        m = jax.tree_util.tree_map(lambda x: _padded(x, c), m)
+        out = _compiled(kind, "loop", c)(m, t, jnp.float64(tol), value_shape(batch, kind)[1:])
         v, residual, _, backups, sweeps, actions = (x[: len(batch)] for x in out)
         v, residual, backups, sweeps, actions = (np.asarray(x) for x in (v, residual, backups, sweeps, actions))
     bound = batch.gamma / (1.0 - batch.gamma) * residual
