@@ -1,7 +1,7 @@
 """Analysis code behind ``notebooks/05_ensembles.ipynb``: distributions over thousands of random models.
 
-Every value is exact to ``tol`` (:func:`tcmdp.theory.batched.solve_batch`, value iteration with the theory's
-stopping rule) and is a start value ``J = min_g mu . v[g]`` (nature also picks psi_0, as
+Every value is exact to ``tol`` (:func:`tcmdp.theory.batched.solve_batch`, safeguarded modified policy iteration
+with the theory's stopping rule) and is a start value ``J = min_g mu . v[g]`` (nature also picks psi_0, as
 :func:`tcmdp.theory.start_value` with ``"worst"``). An ordering "fails" on a model only where it is violated by more
 than ``2 tol``, the most two answers within ``tol`` of theirs can differ by rounding of the solve alone.
 """
