@@ -31,6 +31,7 @@ from tcmdp.deep.report.runs import (
     worst_nature_note,
 )
 from tcmdp.deep.report.tables import (
+    BOOTSTRAP,
     METRICS,
     NORMALIZED_METRICS,
     iqm_latex,
@@ -51,8 +52,8 @@ class ReportOptions:
     """How a report is built. Each field's docstring is also its ``tcmdp report`` option's help
     (:mod:`tcmdp.options`)."""
 
-    bootstrap: int = 2000
-    """Bootstrap resamples for the IQM intervals."""
+    bootstrap: int = BOOTSTRAP
+    """Bootstrap resamples for the IQM intervals (stated in the IQM tables' captions)."""
     figures: bool = True
     """Draw the figures (--no-figures: tables and summary only)."""
 
@@ -129,7 +130,10 @@ def build_report(
             md.append(f"> warning: {warning}\n")
             continue
         summary["iqm"][metric] = {m: dict(zip(("iqm", "low", "high"), v)) for m, v in rows.items()}
-        iqm_caption = f"IQM of the normalized {METRICS[metric][2]} with 95% stratified bootstrap CIs"
+        iqm_caption = (
+            f"IQM of the normalized {METRICS[metric][2]} with 95% stratified bootstrap CIs "
+            f"({options.bootstrap:,} resamples)"
+        )
         md.append(iqm_markdown(rows, iqm_caption))
         tex.append(iqm_latex(rows, iqm_caption, f"tab:iqm_{metric}"))
     captions: dict[str, str] = {}

@@ -34,6 +34,7 @@ OTHER_ROWS = tuple(name for name in TABLE_ORDER if name not in ORACLE_ROWS)
 ENV_ORDER = ENV_NAMES
 REFERENCES = ("TD3", "M2TD3")
 FLAG = "†"
+BOOTSTRAP = 50_000  # resamples of the IQM intervals, as stratified_bootstrap_ci's default; the captions state it
 
 
 @dataclass(frozen=True)
@@ -48,8 +49,9 @@ Table = dict[str, dict[str, Cell]]
 
 
 def _cell(values: Sequence[float]) -> Cell:
+    """Mean and sample standard deviation (ddof = 1) over seeds; the deviation of one seed is NaN (unknown)."""
     arr = np.asarray(values, dtype=float)
-    return Cell(float(arr.mean()), float(arr.std(ddof=0)), int(arr.size))
+    return Cell(float(arr.mean()), float(arr.std(ddof=1)) if arr.size > 1 else float("nan"), int(arr.size))
 
 
 def _by_method_env(runs: Iterable[EvaluatedRun], metric: str) -> dict[str, dict[str, list[float]]]:
@@ -61,7 +63,7 @@ def _by_method_env(runs: Iterable[EvaluatedRun], metric: str) -> dict[str, dict[
 
 
 def raw_table(runs: Iterable[EvaluatedRun], metric: str) -> Table:
-    """Mean and std over seeds of ``metric``, per row (method) and env."""
+    """Mean and sample standard deviation over seeds of ``metric``, per row (method) and env."""
     grouped = _by_method_env(runs, metric)
     return {m: {e: _cell(v) for e, v in envs.items()} for m, envs in grouped.items()}
 
@@ -129,9 +131,10 @@ def normalized_table(runs: Iterable[EvaluatedRun], metric: str) -> Table:
         row = {env: Cell(c.mean, c.std, c.n, flagged=flags.get(env) is not None) for env, c in row.items()}
         sound = [c for c in row.values() if not c.flagged]
         if sound:
+            spreads = [c.std for c in sound if c.n > 1]
             row["Agg."] = Cell(
                 float(np.mean([c.mean for c in sound])),
-                float(np.mean([c.std for c in sound])),
+                float(np.mean(spreads)) if spreads else float("nan"),
                 sum(c.n for c in sound),
             )
         table[method] = row
@@ -139,17 +142,21 @@ def normalized_table(runs: Iterable[EvaluatedRun], metric: str) -> Table:
 
 
 def iqm_rows(
-    runs: Iterable[EvaluatedRun], metric: str, n_boot: int = 2000, seed: int = 0
+    runs: Iterable[EvaluatedRun], metric: str, n_boot: int = BOOTSTRAP, seed: int = 0
 ) -> dict[str, tuple[float, float, float]]:
     """Per row, the IQM of the normalised scores over all (seed, env) pairs of the envs not flagged by
     :func:`reference_flags`, with a 95% stratified bootstrap interval (seeds resampled within each env):
-    ``(iqm, low, high)``. Empty when every env is flagged or lacks its references."""
+    ``(iqm, low, high)``, the bounds NaN for a row of one seed per env (every resample would be the same).
+    Empty when every env is flagged or lacks its references."""
     runs = list(runs)
     flags = reference_flags(runs, metric)
     out = {}
     for method, per_env in normalized_values(runs, metric).items():
         sound = [v for env, v in per_env.items() if flags.get(env) is None]
-        if sound:
+        if sound and all(np.size(v) == 1 for v in sound):
+            # Seeds are resampled within each env: with one seed per env every resample is the same.
+            out[method] = (float(iqm(np.concatenate([np.ravel(v) for v in sound]))), float("nan"), float("nan"))
+        elif sound:
             out[method] = stratified_bootstrap_ci(sound, iqm, n_boot=n_boot, seed=seed)
     return out
 
@@ -207,12 +214,16 @@ def highlights(table: Table | dict[str, tuple], columns: list[str]) -> dict[tupl
     return marks
 
 
-def _fmt(cell: Cell, digits: int) -> str:
-    return f"{cell.mean:.{digits}f} ± {cell.std:.{digits}f}" + (f" {FLAG}" if cell.flagged else "")
+def _fmt(cell: Cell, digits: int, pm: str = "±") -> str:
+    spread = "(1 seed)" if np.isnan(cell.std) else f"{pm} {cell.std:.{digits}f}"
+    return f"{cell.mean:.{digits}f} {spread}"
 
 
 _MD_MARK = {"best": "**{}**", "oracle": "*{}*"}
-_MD_LEGEND = "Bold: the best method without access to psi; italic: an oracle method above it."
+_MD_LEGEND = (
+    "Mean ± sample standard deviation over seeds (ddof = 1; none for one seed). "
+    "Bold: the best method without access to psi; italic: an oracle method above it."
+)
 _TEX_MARK = {"best": "\\textcolor[rgb]{{0,0.5,0}}{{\\mathbf{{{}}}}}", "oracle": "\\mathbf{{{}}}"}
 
 
@@ -227,7 +238,7 @@ def to_markdown(table: Table, title: str, digits: int = 2, notes: Sequence[str] 
         cells = [method]
         for col in columns:
             cell = table[method].get(col)
-            text = "–" if cell is None else _fmt(cell, digits)
+            text = "–" if cell is None else _fmt(cell, digits) + (f" {FLAG}" if cell.flagged else "")
             mark = marks.get((method, col))
             cells.append(_MD_MARK[mark].format(text) if mark else text)
         rows.append(cells)
@@ -258,10 +269,11 @@ def to_latex(table: Table, caption: str, label: str, digits: int = 2, notes: Seq
                 if cell is None:
                     cells.append("--")
                     continue
-                body = f"{cell.mean:.{digits}f} \\pm {cell.std:.{digits}f}"
+                one = np.isnan(cell.std)
+                body = f"{cell.mean:.{digits}f}" + ("" if one else f" \\pm {cell.std:.{digits}f}")
                 mark = marks.get((method, col))
                 body = _TEX_MARK[mark].format(body) if mark else body
-                cells.append(f"${body}$" + ("$^\\dagger$" if cell.flagged else ""))
+                cells.append(f"${body}$" + (" (1 seed)" if one else "") + ("$^\\dagger$" if cell.flagged else ""))
             lines.append(" & ".join([method, *cells]) + " \\\\")
         if group is oracle and oracle and other:
             lines.append("\\midrule")
@@ -281,7 +293,8 @@ def iqm_markdown(rows: dict[str, tuple[float, float, float]], title: str) -> str
     for m in oracle + other:
         text = f"{rows[m][0]:.2f}"
         mark = marks.get((m, "IQM"))
-        cells.append([m, _MD_MARK[mark].format(text) if mark else text, f"[{rows[m][1]:.2f}, {rows[m][2]:.2f}]"])
+        interval = "– (one seed per env)" if np.isnan(rows[m][1]) else f"[{rows[m][1]:.2f}, {rows[m][2]:.2f}]"
+        cells.append([m, _MD_MARK[mark].format(text) if mark else text, interval])
     return "\n".join([f"### {title}", "", markdown_table(["method", "IQM", "95% CI"], cells), _MD_LEGEND]) + "\n"
 
 
@@ -300,7 +313,8 @@ def iqm_latex(rows: dict[str, tuple[float, float, float]], caption: str, label: 
         body = f"{rows[m][0]:.2f}"
         mark = marks.get((m, "IQM"))
         body = _TEX_MARK[mark].format(body) if mark else body
-        lines.append(f"{m} & ${body}$ & $[{rows[m][1]:.2f}, {rows[m][2]:.2f}]$ \\\\")
+        interval = "-- (one seed per env)" if np.isnan(rows[m][1]) else f"$[{rows[m][1]:.2f}, {rows[m][2]:.2f}]$"
+        lines.append(f"{m} & ${body}$ & {interval} \\\\")
         if m == (oracle[-1] if oracle else None) and other:
             lines.append("\\midrule")
     lines += ["\\bottomrule", "\\end{tabular}", f"\\caption{{{caption}}}", f"\\label{{{label}}}", "\\end{table}"]

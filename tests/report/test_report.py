@@ -23,12 +23,13 @@ def test_raw_and_normalized_tables_by_hand(fixture_runs):
     runs, warnings = collect_runs(fixture_runs)
     assert warnings == []
     raw = raw_table(runs, "tc_worst")
-    assert raw["TC-M2TD3"]["Hopper-v5"].mean == 600 and raw["TC-M2TD3"]["Hopper-v5"].std == 100
+    # Sample standard deviations (ddof = 1): seeds 500 and 700.
+    assert raw["TC-M2TD3"]["Hopper-v5"].mean == 600 and raw["TC-M2TD3"]["Hopper-v5"].std == pytest.approx(100 * 2**0.5)
     assert raw["M2TD3"]["Pendulum-v1"].n == 2
     table = normalized_table(runs, "tc_worst")
     # Hopper: TD3 mean 150, M2TD3 mean 350 -> (v - 150) / 200. TC-M2TD3 seeds 500, 700 -> 1.75, 2.75.
     assert table["TC-M2TD3"]["Hopper-v5"].mean == pytest.approx(2.25)
-    assert table["TC-M2TD3"]["Hopper-v5"].std == pytest.approx(0.5)
+    assert table["TC-M2TD3"]["Hopper-v5"].std == pytest.approx(0.5 * 2**0.5)
     # Pendulum: TD3 -800, M2TD3 -400 -> (v + 800) / 400. -400, -200 -> 1.0, 1.5.
     assert table["TC-M2TD3"]["Pendulum-v1"].mean == pytest.approx(1.25)
     assert table["TC-M2TD3"]["Agg."].mean == pytest.approx((2.25 + 1.25) / 2)
@@ -45,9 +46,12 @@ def test_report_renders_tables_and_figures(fixture_runs, tmp_path):
     assert "normalized time-constrained worst-case" in md and "IQM" in md and "fixed cosine adversary" in md
     assert md.index("Oracle-TC-RARL") < md.index("TC-M2TD3 |")
     # Hopper: the oracle (2.50) beats the best non-oracle (TC-M2TD3, 2.25): the latter is bold, the oracle italic.
-    assert "| TC-M2TD3 | **2.25 ± 0.50** |" in md and "*2.50 ± 0.00*" in md and "**2.50" not in md
-    assert "\\midrule" in tex and "\\textcolor[rgb]{0,0.5,0}{\\mathbf{2.25 \\pm 0.50}}" in tex
-    assert "$\\mathbf{2.50 \\pm 0.00}$" in tex and "tab:normalized_static_worst" in tex
+    assert "| TC-M2TD3 | **2.25 ± 0.71** |" in md and "*2.50 (1 seed)*" in md and "**2.50" not in md
+    assert "\\midrule" in tex and "\\textcolor[rgb]{0,0.5,0}{\\mathbf{2.25 \\pm 0.71}}" in tex
+    assert "$\\mathbf{2.50}$ (1 seed)" in tex and "tab:normalized_static_worst" in tex
+    # One seed per env has no spread and no bootstrap interval; the resamples are stated.
+    assert "sample standard deviation over seeds (ddof = 1" in md and "(200 resamples)" in md
+    assert "| *Oracle-TC-RARL* |" not in md and "– (one seed per env)" in md
     assert summary["warnings"] == []
     iqm_tc = summary["iqm"]["tc_worst"]["TC-M2TD3"]
     assert iqm_tc["low"] <= iqm_tc["iqm"] <= iqm_tc["high"]
@@ -129,7 +133,7 @@ def test_small_denominator_is_flagged_not_printed_as_meaningful(tmp_path):
     assert cell["flagged"] and cell["mean"] == pytest.approx(-170 / 3)
     assert summary["normalized"]["tc_worst"]["TC-RARL"]["Agg."]["mean"] == pytest.approx(2.25)  # Hopper only
     md = (out / "tables.md").read_text()
-    assert "-56.67 ± 0.00 †" in md and "**-56.67" not in md
+    assert "-56.67 (1 seed) †" in md and "**-56.67" not in md
     assert "† Pendulum-v1: |v_M2TD3 - v_TD3| = 3 from 1 TD3 and 1 M2TD3 seed(s)" in md
     # The IQM of TC-RARL is that of its Hopper scores alone (1.75, 2.75).
     assert summary["iqm"]["tc_worst"]["TC-RARL"]["iqm"] == pytest.approx(2.25)
@@ -292,7 +296,7 @@ def test_each_nature_of_the_tc_worst_case_has_its_own_table(tmp_path):
     summary = build_report(runs, out, ReportOptions(bootstrap=50, figures=False))
     assert summary["raw"]["tc_worst"]["TD3"]["Hopper-v5"]["mean"] == 140  # the lowest nature of each run: 100, 180
     assert summary["raw"]["tc_worst.learned"]["TD3"] == {
-        "Hopper-v5": {"mean": 150, "std": 30, "n": 2, "flagged": False}
+        "Hopper-v5": {"mean": 150, "std": pytest.approx(30 * 2**0.5), "n": 2, "flagged": False}
     }
     assert summary["raw"]["tc_worst.planning"]["TD3"]["Hopper-v5"]["mean"] == 150
     assert "Pendulum-v1" not in summary["raw"]["tc_worst.planning"]["TD3"]
