@@ -12,11 +12,16 @@ torch on 1 thread as a sweep runs it. The model, for a run of ``steps`` with ``l
     t_\\text{static} = G^d\\, E\\, t_\\text{episode}, \\qquad
     t_\\text{fixed} = \\frac{5\\, E_\\text{fixed}\\, H}{r_\\text{rollout}}, \\qquad
     t_\\text{tc} = \\frac{\\text{adversary\\_steps}}{r_\\text{adversary}}
+        + \\frac{E_\\text{tc}\\, H\\, C\\, H_\\text{plan}}{r_\\text{rollout}}
 
 plus ``task_overhead_s`` per task, with :math:`G^d` the static grid's points (``grid_size`` to the power of the
 env's psi dimensions), :math:`E` its episodes per point, :math:`E_\\text{fixed}` the episodes per fixed adversary
-and :math:`H` their horizon. The TC adversary's steps are its cap (it stops earlier once its score is flat), and
-episodes that end early cost less, so the evaluation terms are upper bounds. An env the record did not measure
+and :math:`H` their horizon. The TC worst case's first term is the learned nature's training, the second the
+planning nature's lookaheads (:math:`E_\\text{tc}` evaluation episodes of :math:`H` steps, each step a lookahead of
+:math:`H_\\text{plan}` steps for each of its :math:`C = 1 + 2^d + 2d + \\text{samples}` candidates, costed at the
+rollout rate although they share batched policy calls); each term counts only when its nature runs. The TC
+adversary's steps are its cap (it stops earlier once its score is flat), and episodes that end early cost less,
+so the evaluation terms are upper bounds. An env the record did not measure
 takes the rates of the record's first env, and the estimate says so. On ``N`` workers the wall time is the
 worker-time over ``N`` (tasks packed perfectly), but never less than the longest run's training and its longest
 evaluation task one after the other.
@@ -30,6 +35,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from tcmdp.deep.evaluation.planning import fixed_candidates
 from tcmdp.deep.sweep.spec import SweepSpec
 from tcmdp.env_registry import param_space
 
@@ -144,7 +150,13 @@ def estimate(spec: SweepSpec, record: dict[str, Any], workers: int) -> Estimate:
         if "fixed" in spec.protocols:
             evals.append(FIXED_SCHEDULES * ev["fixed_episodes"] * ev["horizon"] / r["rollout_sps"] + overhead)
         if "tc-worst" in spec.protocols:
-            evals.append(ev["adversary_steps"] / r["adversary_sps"] + overhead)
+            natures = ev["natures"].split(",")
+            tc = ev["adversary_steps"] / r["adversary_sps"] if "learned" in natures else 0.0
+            if "planning" in natures:
+                candidates = len(fixed_candidates(param_space(env).d)) + ev["planning_samples"]
+                lookahead = ev["adversary_episodes"] * ev["horizon"] * candidates * ev["planning_horizon"]
+                tc += lookahead / r["rollout_sps"]
+            evals.append(tc + overhead)
         cost = methods.setdefault(method, MethodCost())
         cost.runs += 1
         cost.train_s += train

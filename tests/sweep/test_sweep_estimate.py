@@ -23,7 +23,15 @@ RATES = {
         "adversary_sps": 200.0,
     }
 }
-EVAL = {"grid_size": 4, "episodes": 2, "n_envs": 8, "horizon": 200, "fixed_episodes": 3, "adversary_steps": 1000}
+EVAL = {
+    "grid_size": 4,
+    "episodes": 2,
+    "n_envs": 8,
+    "horizon": 200,
+    "fixed_episodes": 3,
+    "adversary_steps": 1000,
+    "natures": "learned",
+}
 
 
 @pytest.fixture
@@ -36,9 +44,19 @@ def record(tmp_path):
     return path
 
 
-def spec(env: str = "Pendulum-v1") -> SweepSpec:
+def spec(env: str = "Pendulum-v1", **evaluation) -> SweepSpec:
     grid = Grid("main", (env,), ("TD3", "M2TD3"), (0, 1), {"steps": 2100}, {"learning_starts": 100})
-    return SweepSpec("est", (grid,), EVAL)
+    return SweepSpec("est", (grid,), {**EVAL, **evaluation})
+
+
+def test_the_planning_nature_costs_its_lookaheads_at_the_rollout_rate(record):
+    learned = estimate(spec(), load_rates(record), workers=2).methods["TD3"].eval_s
+    both = estimate(spec(natures="learned,planning"), load_rates(record), workers=2).methods["TD3"].eval_s
+    planning = estimate(spec(natures="planning"), load_rates(record), workers=2).methods["TD3"].eval_s
+    # Pendulum (d = 2): 1 + 4 corners + 4 faces + 4 samples = 13 candidates, each a 10-step lookahead, at every
+    # step of 10 episodes of 200 steps: 260,000 steps at 2000/s = 130 s per run.
+    assert both - learned == pytest.approx(2 * 130.0)
+    assert planning - learned == pytest.approx(2 * (130.0 - 5.0))  # no adversary training (1000 steps at 200/s)
 
 
 def test_the_estimate_adds_up_every_task_of_the_spec(record):
