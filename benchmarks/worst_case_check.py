@@ -172,7 +172,7 @@ def markdown(rows: list[dict], gap_rows: list[dict], ball: Ball, args: argparse.
 def plot(rows: list[dict], confidence: float):
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 3.6))
+    fig, ax = plt.subplots(figsize=(7, 4.0))
     width = 0.8 / len(NATURES)
     for k, name in enumerate(NATURES):
         stats_ = [mean_ci(r["returns"][name], confidence) for r in rows]
@@ -183,7 +183,7 @@ def plot(rows: list[dict], confidence: float):
     ax.set_xticks(np.arange(len(rows)), [r["run"] for r in rows], rotation=20, fontsize=8)
     ax.set_ylabel(f"episodic return (mean, {confidence:.0%} t interval)")
     ax.set_title("Pendulum-v1: each nature against each agent (lower is more harmful)")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, ncol=len(NATURES), loc="upper center", bbox_to_anchor=(0.5, -0.2), frameon=False)
     fig.tight_layout()
     return fig
 
