@@ -1,14 +1,15 @@
-"""The Pendulum-v1 answer: do the TC methods beat M2TD3, RARL and DR, with intervals, from a finished sweep.
+"""The Pendulum-v1 answer: do the TC methods beat M2TD3, RARL, DR and TD3, with intervals, from a finished sweep.
 
 ``python -m paper_figures.pendulum SWEEP_DIR --out DIR`` reads the runs of ``tcmdp sweep pendulum`` (its first
 grid: 12 methods x seeds at the paper's training radius) and writes, under ``DIR``:
 
 - ``answer.md`` / ``answer.json``: per protocol (TC worst case, static worst case, static average: the paper's
   Tables 1-3), each method's mean return over seeds with a 95% Student t interval of the mean, its IQM, and
-  every TC method against each of M2TD3, RARL and DR: the difference of mean returns with a 95% Welch interval,
-  read as ``better`` or ``worse`` when the interval excludes 0, ``not resolved`` when it holds 0 and ``too few
-  seeds`` when a side has one seed (t intervals, not a bootstrap: at 3-5 seeds a percentile bootstrap is too
-  narrow);
+  every TC method against each of M2TD3, RARL, DR and TD3: the difference of mean returns with its unadjusted 95%
+  Welch interval, Welch's two-sided p-value adjusted by Holm's method over the protocol's pairs (read as
+  ``better`` or ``worse`` when the adjusted p is below 0.05, ``not resolved`` otherwise, ``too few seeds`` when a
+  side has one seed), and the probability of improvement over pairs of seeds (t statistics, not a bootstrap: at
+  3-5 seeds a percentile bootstrap is too narrow);
 - ``answer.png`` / ``answer.pdf``: the means and intervals, one panel per protocol;
 - ``report/`` and ``report-<grid>/``: copies of the sweep's reports (Markdown and LaTeX tables with the paper's
   normalised scores and their IQM, figures);
@@ -43,7 +44,8 @@ PROTOCOLS = {
     "static_worst": "static worst case (Table 2)",
     "static_average": "static average (Table 3)",
 }
-BASELINES = ("M2TD3", "RARL", "DR")
+BASELINES = ("M2TD3", "RARL", "DR", "TD3")
+ALPHA = 0.05  # the family-wise error rate of each protocol's comparisons (Holm)
 VERDICTS = ("better", "worse", "not resolved", "too few seeds")
 
 
@@ -107,12 +109,64 @@ def difference_ci(a: Sequence[float], b: Sequence[float], confidence: float = 0.
     return diff, diff - half, diff + half
 
 
-def verdict(low: float, high: float) -> str:
-    """``better`` / ``worse`` when the interval of a difference excludes 0, ``not resolved`` when it holds 0,
-    ``too few seeds`` when there is none."""
-    if np.isnan(low) or np.isnan(high):
+def welch_p(a: Sequence[float], b: Sequence[float]) -> float:
+    """The two-sided p-value of Welch's t-test of ``mean(a) = mean(b)``; NaN when a side has fewer than 2 seeds,
+    0 or 1 when neither side has any spread (the means then differ or not for certain)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a.size < 2 or b.size < 2:
+        return float("nan")
+    if a.var() == 0 and b.var() == 0:
+        return 0.0 if a.mean() != b.mean() else 1.0
+    return float(stats.ttest_ind(a, b, equal_var=False).pvalue)
+
+
+def holm(pvalues: Sequence[float]) -> np.ndarray:
+    """Holm's step-down adjustment of ``m`` p-values, which holds the family-wise error rate at any level.
+
+    With the finite p-values sorted, ``p_(1) <= ... <= p_(m)``, the adjusted ``p~_(i) = max_{j <= i} min(1,
+    (m - j + 1) p_(j))``; a hypothesis is rejected at level alpha when ``p~ < alpha``. NaN p-values (too few
+    seeds) stay NaN and do not count in ``m``.
+
+    Parameters
+    ----------
+    pvalues : sequence of float
+        One p-value per comparison of the family.
+
+    Returns
+    -------
+    numpy.ndarray
+        The adjusted p-values, in the order given.
+
+    Examples
+    --------
+    >>> holm([0.01, 0.04, 0.03]).round(3).tolist()
+    [0.03, 0.06, 0.06]
+    """
+    p = np.asarray(pvalues, dtype=float)
+    out = np.full(p.shape, np.nan)
+    finite = np.flatnonzero(np.isfinite(p))
+    order = finite[np.argsort(p[finite], kind="stable")]
+    m = order.size
+    running = 0.0
+    for i, k in enumerate(order):
+        running = max(running, min(1.0, (m - i) * p[k]))
+        out[k] = running
+    return out
+
+
+def probability_of_improvement(a: Sequence[float], b: Sequence[float]) -> float:
+    """``P(X > Y) + P(X = Y) / 2`` for a seed ``X`` of ``a`` and one ``Y`` of ``b`` (the Mann-Whitney statistic
+    ``U / (n_a n_b)``), the per-task probability of improvement of Agarwal et al. (2021)."""
+    a, b = np.asarray(a, dtype=float)[:, None], np.asarray(b, dtype=float)[None, :]
+    return float(np.mean((a > b) + 0.5 * (a == b)))
+
+
+def verdict(diff: float, p_holm: float, alpha: float = ALPHA) -> str:
+    """``better`` / ``worse`` when the Holm-adjusted p-value is below ``alpha`` (by the sign of the difference),
+    ``not resolved`` otherwise, ``too few seeds`` when there is no test."""
+    if np.isnan(p_holm):
         return "too few seeds"
-    return "better" if low > 0 else "worse" if high < 0 else "not resolved"
+    return ("better" if diff > 0 else "worse") if p_holm < alpha else "not resolved"
 
 
 def scores_by_method(run_dirs: Sequence[Path]) -> tuple[dict[str, dict[str, list[float]]], list[str]]:
@@ -137,10 +191,23 @@ def answer(scores: dict[str, dict[str, list[float]]]) -> dict[str, Any]:
         comparisons = []
         for tc in (m for m in by_method if "TC-" in m):
             for base in (b for b in BASELINES if b in by_method):
-                diff, low, high = difference_ci(by_method[tc], by_method[base])
+                a, b = by_method[tc], by_method[base]
+                diff, low, high = difference_ci(a, b)
                 comparisons.append(
-                    {"tc": tc, "baseline": base, "diff": diff, "low": low, "high": high, "verdict": verdict(low, high)}
+                    {
+                        "tc": tc,
+                        "baseline": base,
+                        "diff": diff,
+                        "low": low,
+                        "high": high,
+                        "p": welch_p(a, b),
+                        "p_improvement": probability_of_improvement(a, b),
+                    }
                 )
+        # Holm within the protocol: every TC-versus-baseline pair of it is one family.
+        for c, adjusted in zip(comparisons, holm([c["p"] for c in comparisons])):
+            c["p_holm"] = float(adjusted)
+            c["verdict"] = verdict(c["diff"], c["p_holm"])
         counts = {v: sum(c["verdict"] == v for c in comparisons) for v in VERDICTS}
         out[protocol] = {"methods": methods, "comparisons": comparisons, "counts": counts}
     return out
@@ -148,7 +215,7 @@ def answer(scores: dict[str, dict[str, list[float]]]) -> dict[str, Any]:
 
 def answer_markdown(result: dict[str, Any]) -> str:
     """The answer as Markdown: one table of methods and one of comparisons per protocol."""
-    parts = ["# Pendulum-v1: the TC methods against M2TD3, RARL and DR\n"]
+    parts = ["# Pendulum-v1: the TC methods against M2TD3, RARL, DR and TD3\n"]
     for protocol, title in PROTOCOLS.items():
         if protocol not in result:
             continue
@@ -162,14 +229,25 @@ def answer_markdown(result: dict[str, Any]) -> str:
         c = res["counts"]
         counted = ", ".join(f"{c[v]} {v}" for v in VERDICTS if c[v] or v != "too few seeds")
         parts.append(
-            f"\nTC method vs baseline (difference of mean returns, 95% Welch CI): {counted} of {sum(c.values())} "
-            "pairs.\n"
+            f"\nTC method vs baseline: {counted} of {sum(c.values())} pairs, by Welch's t-test with Holm's "
+            f"adjustment over this protocol's {sum(c.values())} pairs (family-wise error {ALPHA:.0%}). The interval "
+            "is the unadjusted 95% Welch interval of the difference of mean returns; P(TC > baseline) is the "
+            "probability of improvement over pairs of seeds (Mann-Whitney U / (n m)).\n"
         )
         rows = [
-            [x["tc"], x["baseline"], f"{x['diff']:+.1f}", f"[{x['low']:+.1f}, {x['high']:+.1f}]", x["verdict"]]
+            [
+                x["tc"],
+                x["baseline"],
+                f"{x['diff']:+.1f}",
+                f"[{x['low']:+.1f}, {x['high']:+.1f}]",
+                f"{x['p_holm']:.3g}",
+                f"{x['p_improvement']:.2f}",
+                x["verdict"],
+            ]
             for x in res["comparisons"]
         ]
-        parts.append(markdown_table(["TC method", "baseline", "difference", "95% CI", "verdict"], rows) + "\n")
+        header = ["TC method", "baseline", "difference", "95% Welch CI", "Holm p", "P(TC > baseline)", "verdict"]
+        parts.append(markdown_table(header, rows) + "\n")
     return "\n".join(parts)
 
 
@@ -202,12 +280,24 @@ def plot_answer(result: dict[str, Any]):
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m paper_figures.pendulum", description=__doc__.splitlines()[0])
-    parser.add_argument("sweep", type=Path, help="the directory of 'tcmdp sweep pendulum --out DIR'")
+    parser.add_argument("sweep", type=Path, nargs="?", help="the directory of 'tcmdp sweep pendulum --out DIR'")
     parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument(
+        "--scores",
+        type=Path,
+        default=None,
+        help="rebuild answer.md, answer.json and the figure from the per-seed scores of an earlier answer.json "
+        "instead of a sweep (run.json and the reports are left as they are)",
+    )
     parser.add_argument("--command", default=None, help="the sweep's command line, recorded in run.json")
     parser.add_argument("--commit", default=None, help="the commit the sweep ran on (default: this checkout's)")
     parser.add_argument("--wall-seconds", type=float, default=None, help="the sweep's measured wall time")
     args = parser.parse_args(argv)
+    if (args.sweep is None) == (args.scores is None):
+        parser.exit(2, "pendulum: error: give a sweep directory or --scores ANSWER_JSON, not both\n")
+    if args.scores is not None:
+        saved = read_json(args.scores, "give the answer.json of an earlier run")
+        return _write_answer(saved["scores"], saved.get("warnings", []), args.out)
     state = args.sweep / "sweep.json"
     if not state.is_file():
         parser.exit(2, f"pendulum: error: {str(args.sweep)!r} has no sweep.json (is it a 'tcmdp sweep' output?)\n")
@@ -221,11 +311,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.exit(2, f"pendulum: error: {exc}\n")
     if len(main_runs) < len(keys):
         warnings.append(f"not trained, left out: {', '.join(r for r in keys if r not in main_runs)}")
-    result = answer(scores)
-    args.out.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(args.out / "answer.json", {"scores": scores, "answer": result, "warnings": warnings})
-    atomic_write_text(args.out / "answer.md", answer_markdown(result))
-    made = save_figure(plot_answer(result), args.out / "answer")
+    made = _answer_files(scores, warnings, args.out)
     for report in sorted(args.sweep.glob("report*")):
         shutil.copytree(report, args.out / report.name, dirs_exist_ok=True)
     worker_s = sum(t.get("wall_s") or 0.0 for t in sweep["tasks"].values())
@@ -239,7 +325,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         "warnings": warnings,
     }
     atomic_write_json(args.out / "run.json", record)
-    for path in [args.out / "answer.md", args.out / "answer.json", *made, args.out / "run.json"]:
+    for path in [*made, args.out / "run.json"]:
+        print(path)
+    return 0
+
+
+def _answer_files(scores: dict[str, dict[str, list[float]]], warnings: list[str], out: Path) -> list[Path]:
+    """Write ``answer.json``, ``answer.md`` and the figure under ``out``; returns their paths."""
+    result = answer(scores)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(out / "answer.json", {"scores": scores, "answer": result, "warnings": warnings})
+    atomic_write_text(out / "answer.md", answer_markdown(result))
+    return [out / "answer.md", out / "answer.json", *save_figure(plot_answer(result), out / "answer")]
+
+
+def _write_answer(scores: dict[str, dict[str, list[float]]], warnings: list[str], out: Path) -> int:
+    for path in _answer_files(scores, warnings, out):
         print(path)
     return 0
 

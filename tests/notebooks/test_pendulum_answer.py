@@ -23,8 +23,32 @@ def test_intervals_by_hand():
     assert mean == 2.0 and (low, high) == pytest.approx((2 - 4.302653 / np.sqrt(3), 2 + 4.302653 / np.sqrt(3)))
     with pytest.raises(ValueError, match="scores on both sides, got 0 and 2"):
         pendulum.difference_ci([], [1.0, 2.0])
-    verdicts = [pendulum.verdict(*x) for x in ((1, 2), (-2, -1), (-1, 1), (np.nan, np.nan))]
+    verdicts = [pendulum.verdict(*x) for x in ((5.0, 0.01), (-5.0, 0.01), (5.0, 0.2), (5.0, np.nan))]
     assert verdicts == ["better", "worse", "not resolved", "too few seeds"]
+
+
+def test_holm_by_hand_and_against_bonferroni():
+    # Sorted 0.01, 0.03, 0.04 times 3, 2, 1: 0.03, 0.06, 0.04 -> running max 0.03, 0.06, 0.06.
+    np.testing.assert_allclose(pendulum.holm([0.01, 0.04, 0.03]), [0.03, 0.06, 0.06])
+    adjusted = pendulum.holm([0.2, np.nan, 0.01])
+    assert np.isnan(adjusted[1]) and adjusted.tolist()[::2] == pytest.approx([0.2, 0.02])  # m = 2
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        p = rng.uniform(0, 0.2, size=6)
+        h = pendulum.holm(p)
+        assert np.all(h >= p) and np.all(h <= np.minimum(1, 6 * p) + 1e-12)  # between raw and Bonferroni
+        assert np.all(np.diff(h[np.argsort(p)]) >= 0)  # monotone in p
+
+
+def test_welch_p_and_probability_of_improvement():
+    a, b = [1.0, 2.0, 3.0, 4.0], [2.0, 3.0, 4.0, 5.0, 6.0]
+    from scipy import stats
+
+    assert pendulum.welch_p(a, b) == pytest.approx(stats.ttest_ind(a, b, equal_var=False).pvalue)
+    assert np.isnan(pendulum.welch_p([1.0], b)) and pendulum.welch_p([1.0, 1.0], [0.0, 0.0]) == 0.0
+    # Pairs (x, y): x > y in 3 of 20 ((3, 2), (4, 2), (4, 3)), ties in 3 ((2, 2), (3, 3), (4, 4)): (3 + 1.5) / 20.
+    assert pendulum.probability_of_improvement(a, b) == pytest.approx(4.5 / 20)
+    assert pendulum.probability_of_improvement(b, a) == pytest.approx(1 - 4.5 / 20)
 
 
 # A sweep where TC-M2TD3 beats M2TD3 by far under the TC worst case, loses to it in the static worst case, and
@@ -66,12 +90,18 @@ def test_answer_from_a_sweep(sweep, tmp_path):
     assert pairs["tc_worst"][("TC-M2TD3", "M2TD3")]["diff"] == pytest.approx(300.0)
     assert pairs["tc_worst"][("TC-M2TD3", "DR")]["verdict"] == "not resolved"
     assert pairs["static_worst"][("TC-M2TD3", "M2TD3")]["verdict"] == "worse"
-    assert set(pairs["tc_worst"]) == {("TC-M2TD3", "M2TD3"), ("TC-M2TD3", "DR")}  # no RARL runs
-    assert result["tc_worst"]["counts"] == {"better": 1, "worse": 0, "not resolved": 1, "too few seeds": 0}
+    assert pairs["tc_worst"][("TC-M2TD3", "TD3")]["verdict"] == "better"
+    assert set(pairs["tc_worst"]) == {("TC-M2TD3", "M2TD3"), ("TC-M2TD3", "DR"), ("TC-M2TD3", "TD3")}  # no RARL
+    assert result["tc_worst"]["counts"] == {"better": 2, "worse": 0, "not resolved": 1, "too few seeds": 0}
+    # Holm over the protocol's 3 pairs: the smallest p is multiplied by 3.
+    ps = sorted(c["p"] for c in result["tc_worst"]["comparisons"])
+    assert min(c["p_holm"] for c in result["tc_worst"]["comparisons"]) == pytest.approx(3 * ps[0])
+    assert pairs["tc_worst"][("TC-M2TD3", "M2TD3")]["p_improvement"] == 1.0
     m2td3 = result["tc_worst"]["methods"]["M2TD3"]
     assert m2td3["n"] == 3 and m2td3["mean"] == pytest.approx(-500.0) and m2td3["low"] < -500 < m2td3["high"]
     md = (out / "answer.md").read_text()
-    assert "| TC-M2TD3 | M2TD3 | +300.0 |" in md and "1 better, 0 worse, 1 not resolved of 2 pairs" in md
+    assert "| TC-M2TD3 | M2TD3 | +300.0 |" in md and "2 better, 0 worse, 1 not resolved of 3 pairs" in md
+    assert "Holm's adjustment over this protocol's 3 pairs" in md
     record = json.loads((out / "run.json").read_text())
     assert record["wall_seconds"] == 12.5 and record["worker_seconds"] == 120.0
     assert all("=" not in r for r in record["runs"]) and len(record["runs"]) == 12  # the ablation run is not main
@@ -83,3 +113,14 @@ def test_not_a_sweep_is_a_clear_error(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         pendulum.main([str(tmp_path), "--out", str(tmp_path / "out")])
     assert exc.value.code == 2 and "has no sweep.json" in capsys.readouterr().err
+
+
+def test_the_answer_rebuilds_from_its_own_scores(sweep, tmp_path):
+    first, again = tmp_path / "first", tmp_path / "again"
+    assert pendulum.main([str(sweep), "--out", str(first)]) == 0
+    assert pendulum.main(["--scores", str(first / "answer.json"), "--out", str(again)]) == 0
+    assert (again / "answer.md").read_text() == (first / "answer.md").read_text()
+    assert json.loads((again / "answer.json").read_text()) == json.loads((first / "answer.json").read_text())
+    with pytest.raises(SystemExit) as exc:
+        pendulum.main([str(sweep), "--scores", str(first / "answer.json"), "--out", str(again)])
+    assert exc.value.code == 2
