@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -234,3 +235,34 @@ def test_address_joins_a_cluster_started_with_ray_start(tmp_path):
     finally:
         os.killpg(head.pid, signal.SIGTERM)
         head.wait(timeout=60)
+
+
+def test_an_archived_study_is_extended_not_restarted(tmp_path, local_ray, capsys):
+    # A finished sweep kept as an archive: its runs' small files only (no checkpoints, no adversary state, no
+    # TensorBoard logs, no sweep.json). Sweeping a spec with one more seed into it trains and evaluates only the
+    # new seed; every archived file is left as it is.
+    first = tiny_spec(tmp_path, "first", seeds="[0]", methods='["TD3"]')
+    out = tmp_path / "study"
+    assert cli_main(["sweep", str(first), "--out", str(out), "--no-progress"]) == 0
+    for path in [*out.rglob("*.pt"), out / "sweep.json"]:
+        if path.is_file() and path.parent.name != "agents":
+            path.unlink()
+    for tb in out.rglob("tb"):
+        shutil.rmtree(tb)
+    archived = out / "runs" / "Pendulum-v1" / "TD3" / "seed-0"
+
+    def stamps_now():  # of every file but the locks, which record their latest holder
+        return {p: p.stat().st_mtime_ns for p in archived.rglob("*") if p.is_file() and p.name != ".lock"}
+
+    stamps = stamps_now()
+    assert (archived / "agents").is_dir() and not list(archived.glob("checkpoint*.pt"))
+    numbers = _numbers(archived)
+
+    more = tiny_spec(tmp_path, "more", seeds="[0, 1]", methods='["TD3"]')
+    capsys.readouterr()
+    assert cli_main(["sweep", str(more), "--out", str(out), "--no-progress"]) == 0
+    assert stamps_now() == stamps
+    assert _numbers(archived) == numbers
+    state = json.loads((out / "sweep.json").read_text())["tasks"]
+    assert {t["state"] for t in state.values()} == {"done"}
+    assert (out / "runs" / "Pendulum-v1" / "TD3" / "seed-1" / "eval" / "tc_worst.json").is_file()
