@@ -41,7 +41,7 @@ from tcmdp.deep.agents import TD3Config  # noqa: E402
 from tcmdp.deep.evaluation.natures import ZeroNature  # noqa: E402
 from tcmdp.deep.evaluation.policy import rowwise_policy  # noqa: E402
 from tcmdp.deep.evaluation.tc_worst import AdversaryConfig, evaluate_tc_worst  # noqa: E402
-from tcmdp.deep.train.checkpoint import agent_file, load_agent_file  # noqa: E402
+from tcmdp.deep.train.checkpoint import load_run_agent  # noqa: E402
 from tcmdp.io import atomic_write_text  # noqa: E402
 from tcmdp.plotting import save_figure  # noqa: E402
 from tcmdp.theory import PendulumConfig, make_pendulum  # noqa: E402
@@ -55,10 +55,7 @@ HORIZON = 200
 
 def check_run(run_dir: Path, out: Path, ball: Ball, args: argparse.Namespace, mdp) -> dict:
     """Every nature's returns for one run's latest agent, and what each cost (resumes from ``out``)."""
-    path = agent_file(run_dir, None)
-    agent, env, sha256 = load_agent_file(run_dir, path)
-    env.close()
-    agent_id = f"{path.name}:{sha256[:16]}"
+    agent, agent_id = load_run_agent(run_dir)
     cfg = AdversaryConfig(
         steps=args.adversary_steps,
         radius=ball.radius,

@@ -309,14 +309,12 @@ def run_result(
     """:func:`exact_episodes` of a run's latest agent (read once: ``agent`` is the id ``FILE:SHA256[:16]`` of the
     bytes its weights came from, as ``tcmdp evaluate`` records it)."""
     from tcmdp.deep.evaluation.policy import rowwise_policy
-    from tcmdp.deep.train.checkpoint import agent_file, load_agent_file
+    from tcmdp.deep.train.checkpoint import load_run_agent
 
-    path = agent_file(run_dir, None)
-    agent, env, sha256 = load_agent_file(run_dir, path)
-    env.close()
+    agent, agent_id = load_run_agent(run_dir)
     nature = ExactNature(mdp, ball, agent_tabular_policy(agent, mdp, str(run_dir)), horizon, tol)
     played = exact_episodes(rowwise_policy(agent.core.actor), agent.method.variant, nature, episodes, seed)
-    return {"agent": f"{path.name}:{sha256[:16]}", **played}
+    return {"agent": agent_id, **played}
 
 
 def evaluate_runs(

@@ -227,6 +227,21 @@ def load_agent(run_dir: str | os.PathLike, step: int | None = None, device: str 
     return agent, env
 
 
+def load_run_agent(run_dir: str | os.PathLike, step: int | None = None, device: str = "cpu") -> tuple[Agent, str]:
+    """A run's agent at ``step`` (its latest by default), read once, with the id ``FILE:SHA256[:16]`` of the bytes
+    its weights came from: the id ``tcmdp evaluate`` records in its results.
+
+    Returns
+    -------
+    agent : Agent
+    agent_id : str
+    """
+    path = agent_file(run_dir, step)
+    agent, env, sha256 = load_agent_file(run_dir, path, device)
+    env.close()
+    return agent, f"{path.name}:{sha256[:16]}"
+
+
 def load_agent_file(run_dir: str | os.PathLike, path: Path, device: str = "cpu") -> tuple[Agent, Any, str]:
     """Like :func:`load_agent` for the agent file ``path``, which is read once: the returned SHA-256 of the whole
     file is that of the bytes the weights came from (a run still training may write a newer file meanwhile).
