@@ -13,8 +13,9 @@ grid: 12 methods x seeds at the paper's training radius) and writes, under ``DIR
 - ``answer.png`` / ``answer.pdf``: the means and intervals, one panel per protocol;
 - ``report/`` and ``report-<grid>/``: copies of the sweep's reports (Markdown and LaTeX tables with the paper's
   normalised scores and their IQM, figures);
-- ``run.json``: the command, the commit, the sweep's wall time (``--wall-seconds``, as measured outside) and its
-  worker-seconds (summed from ``sweep.json``).
+- ``run.json``: the command, the commit and the wall time of the sweep (from the invocations ``sweep.json``
+  records, or ``--command``, ``--commit``, ``--wall-seconds``), every invocation, and its worker-seconds (summed
+  from ``sweep.json``).
 
 Raw returns are compared, not the paper's normalised score: on Pendulum-v1 the normalisation's denominator
 ``|v_M2TD3 - v_TD3|`` can be small against the seeds' spread (the report flags it), and a difference of raw
@@ -315,10 +316,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     for report in sorted(args.sweep.glob("report*")):
         shutil.copytree(report, args.out / report.name, dirs_exist_ok=True)
     worker_s = sum(t.get("wall_s") or 0.0 for t in sweep["tasks"].values())
+    # The sweep records each invocation that ran tasks (command, commit, wall time); options override them.
+    invocations = sweep.get("invocations", [])
+    walls = [i["wall_s"] for i in invocations if i.get("wall_s") is not None]
     record = {
-        "command": args.command,
-        "commit": args.commit or git_commit(Path(__file__).resolve().parents[1])["commit"],
-        "wall_seconds": args.wall_seconds,
+        "command": args.command or (invocations[-1]["command"] if invocations else None),
+        "commit": args.commit
+        or (invocations[-1].get("commit") if invocations else None)
+        or git_commit(Path(__file__).resolve().parents[1])["commit"],
+        "wall_seconds": args.wall_seconds if args.wall_seconds is not None else (sum(walls) if walls else None),
+        "invocations": invocations,
         "worker_seconds": worker_s,
         "tasks": sweep["counts"],
         "runs": main_runs,

@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import shlex
 import sys
 from collections.abc import Sequence
 
@@ -71,6 +72,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog=f"tcmdp {name}", description=SUBCOMMANDS[name][1])
     module.add_arguments(parser)
     args = parser.parse_args(argv[1:])
+    args.command_line = shlex.join(["tcmdp", *argv])  # what a run's records say produced them
     try:
         return int(module.main(args) or 0)
     except ValueError as exc:

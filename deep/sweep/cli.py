@@ -69,7 +69,7 @@ def main(args: argparse.Namespace) -> int:
     if command.report_only:
         return _report(Sweep(spec, args.out, options), write_reports)
     with _sweep_lock(args.out, spec.name):
-        return _run(spec, args.out, options, command, write_reports)
+        return _run(spec, args.out, options, command, write_reports, getattr(args, "command_line", None))
 
 
 def _sweep_lock(out: Path, name: str) -> RunLock:
@@ -82,8 +82,9 @@ def _sweep_lock(out: Path, name: str) -> RunLock:
         raise RunLocked(exc.errno, f"{exc.strerror} (one sweep per --out)", str(out / RunLock.FILE)) from None
 
 
-def _run(spec, out: Path, options: Options, command: SweepCommand, write_reports) -> int:
-    """Run every task not yet done, then the reports; the exit code."""
+def _run(spec, out: Path, options: Options, command: SweepCommand, write_reports, command_line=None) -> int:
+    """Run every task not yet done, then the reports; the exit code. ``command_line`` is recorded in
+    ``sweep.json`` with the commit and the wall time of this invocation."""
     sweep = Sweep(spec, out, options)
     todo = [t for t in sweep.tasks if t.state != "done"]
     reports_done = (out / "report" / "summary.json").is_file()
@@ -93,10 +94,13 @@ def _run(spec, out: Path, options: Options, command: SweepCommand, write_reports
     before = len(sweep.tasks) - len(todo)
     print(f"tcmdp sweep {spec.name!r}: {len(todo)} tasks to run ({before} finished before) -> {out}")
     t0 = time.perf_counter()
+    invocation = sweep.begin(command_line)
     started = start_ray(options, command.dashboard)
     try:
         sweep.run()
     finally:
+        invocation["wall_s"] = time.perf_counter() - t0
+        sweep.write_state(force=True)
         if started:
             import ray
 

@@ -168,6 +168,8 @@ class Sweep:
         self.tasks = build_tasks(spec, self.out, options.device)
         self.by_id = {t.id: t for t in self.tasks}
         self.nodes: dict[str, str] = {}  # node id -> host of the nodes that passed the probe
+        # Every invocation that ran tasks into this folder: its command, commit, start and wall time.
+        self.invocations: list[dict[str, Any]] = []
         self._restore()
         self._last_write = 0.0
 
@@ -178,6 +180,7 @@ class Sweep:
         if not path.is_file():
             return
         saved = read_json(path, "remove it: the sweep then reruns its tasks, reusing finished runs and results")
+        self.invocations = list(saved.get("invocations", []))
         saved = saved.get("tasks", {})
         for task in self.tasks:
             old = saved.get(task.id)
@@ -186,6 +189,18 @@ class Sweep:
                     task.state, task.finished_before = "done", True
                     task.attempts, task.wall_s = old["attempts"], old["wall_s"]
                     task.take_record(old)
+
+    def begin(self, command: str | None) -> dict[str, Any]:
+        """Record an invocation that is about to run tasks: ``command`` (its command line), the commit of this
+        tcmdp, its start; the caller sets its ``wall_s`` when it ends."""
+        import datetime
+
+        from tcmdp.io import git_commit
+
+        started = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+        invocation = {"command": command, **git_commit(Path(__file__).resolve().parents[2]), "started": started}
+        self.invocations.append({**invocation, "wall_s": None})
+        return self.invocations[-1]
 
     def counts(self) -> dict[str, int]:
         trains = [t for t in self.tasks if t.kind == "train"]
@@ -212,6 +227,7 @@ class Sweep:
             "updated": now,
             "counts": self.counts(),
             "nodes": self.nodes,
+            "invocations": self.invocations,
             "tasks": {t.id: t.as_json() for t in self.tasks},
         }
         atomic_write_json(self.out / STATE_FILE, state)

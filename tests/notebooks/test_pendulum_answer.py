@@ -75,7 +75,12 @@ def sweep(tmp_path):
             tasks[f"train:{key}"] = {"run": key, "kind": "train", "state": "done", "wall_s": 10.0}
     tasks["train:Pendulum-v1/RARL/seed-0"] = {"run": "Pendulum-v1/RARL/seed-0", "state": "pending"}  # not started
     tasks["train:Pendulum-v1/TC-M2TD3/radius=0.1/seed-0"] = {"run": "Pendulum-v1/TC-M2TD3/radius=0.1/seed-0"}
-    atomic_write_json(tmp_path / "sweep" / "sweep.json", {"tasks": tasks, "counts": {"runs": 13}})
+    invocations = [
+        {"command": "tcmdp sweep pendulum --out sweep", "commit": "abc1234", "started": "t0", "wall_s": 100.0},
+        {"command": "tcmdp sweep pendulum --out sweep --workers 2", "commit": "def5678", "started": "t1", "wall_s": 5.5},
+    ]
+    state = {"tasks": tasks, "counts": {"runs": 13}, "invocations": invocations}
+    atomic_write_json(tmp_path / "sweep" / "sweep.json", state)
     (tmp_path / "sweep" / "report").mkdir()
     (tmp_path / "sweep" / "report" / "tables.md").write_text("# tcmdp report\n")
     return tmp_path / "sweep"
@@ -103,7 +108,11 @@ def test_answer_from_a_sweep(sweep, tmp_path):
     assert "| TC-M2TD3 | M2TD3 | +300.0 |" in md and "2 better, 0 worse, 1 not resolved of 3 pairs" in md
     assert "Holm's adjustment over this protocol's 3 pairs" in md
     record = json.loads((out / "run.json").read_text())
-    assert record["wall_seconds"] == 12.5 and record["worker_seconds"] == 120.0
+    assert record["wall_seconds"] == 12.5 and record["worker_seconds"] == 120.0  # --wall-seconds wins
+    assert record["command"] == "tcmdp sweep pendulum --out sweep --workers 2" and record["commit"] == "def5678"
+    again = tmp_path / "again"
+    assert pendulum.main([str(sweep), "--out", str(again)]) == 0
+    assert json.loads((again / "run.json").read_text())["wall_seconds"] == 105.5  # the invocations' sum
     assert all("=" not in r for r in record["runs"]) and len(record["runs"]) == 12  # the ablation run is not main
     assert record["warnings"] == ["not trained, left out: Pendulum-v1/RARL/seed-0"]
     assert (out / "report" / "tables.md").is_file() and (out / "answer.png").stat().st_size > 1000

@@ -105,6 +105,10 @@ def test_sweep_matches_runs_done_one_by_one_then_restarts_idle_and_reports_a_bad
     assert len(state["tasks"]) == 4 * 6  # per run: train, 2 static shards, their merge, fixed, tc-worst
     assert {t["state"] for t in state["tasks"].values()} == {"done"}
     assert all(t["attempts"] == 1 and t["host"] == socket.gethostname() for t in state["tasks"].values())
+    # The invocation that ran them: its exact command line, the commit, its wall time.
+    (invocation,) = state["invocations"]
+    assert invocation["command"] == f"tcmdp sweep {spec} --out {out} --no-progress"
+    assert "commit" in invocation and invocation["wall_s"] > 0
     assert (out / "report" / "tables.md").is_file()
     assert not list(out.glob("runs/*/*/*/eval/static.chunk-*.json"))  # merged into static.json
 
@@ -266,3 +270,5 @@ def test_an_archived_study_is_extended_not_restarted(tmp_path, local_ray, capsys
     state = json.loads((out / "sweep.json").read_text())["tasks"]
     assert {t["state"] for t in state.values()} == {"done"}
     assert (out / "runs" / "Pendulum-v1" / "TD3" / "seed-1" / "eval" / "tc_worst.json").is_file()
+    invocations = json.loads((out / "sweep.json").read_text())["invocations"]
+    assert [i["command"].split()[2] for i in invocations] == [str(more)]  # the archive kept no sweep.json
