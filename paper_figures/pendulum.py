@@ -10,7 +10,8 @@ grid: 12 methods x seeds at the paper's training radius) and writes, under ``DIR
   ``better`` or ``worse`` when the adjusted p is below 0.05, ``not resolved`` otherwise, ``too few seeds`` when a
   side has one seed), and the probability of improvement over pairs of seeds (t statistics, not a bootstrap: at
   3-5 seeds a percentile bootstrap is too narrow);
-- ``answer.png`` / ``answer.pdf``: the means and intervals, one panel per protocol;
+- ``answer.png`` / ``answer.pdf``: the means and intervals, one panel per protocol; ``profiles.png`` /
+  ``profiles.pdf``: the performance profiles (the fraction of each method's seeds above each return);
 - ``report/`` and ``report-<grid>/``: copies of the sweep's reports (Markdown and LaTeX tables with the paper's
   normalised scores and their IQM, figures);
 - ``run.json``: the command, the commit and the wall time of the sweep (from the invocations ``sweep.json``
@@ -34,7 +35,7 @@ import numpy as np
 from scipy import stats
 
 from tcmdp.deep.report.runs import collect_runs
-from tcmdp.deep.report.scores import iqm
+from tcmdp.deep.report.scores import iqm, stratified_bootstrap_ci
 from tcmdp.deep.train.rundir import DONE
 from tcmdp.io import atomic_write_json, atomic_write_text, git_commit, read_json
 from tcmdp.markdown import markdown_table
@@ -47,6 +48,7 @@ PROTOCOLS = {
 }
 BASELINES = ("M2TD3", "RARL", "DR", "TD3")
 ALPHA = 0.05  # the family-wise error rate of each protocol's comparisons (Holm)
+BOOTSTRAP = 50_000  # resamples of the IQM intervals (rliable's default, which stratified_bootstrap_ci follows)
 VERDICTS = ("better", "worse", "not resolved", "too few seeds")
 
 
@@ -188,7 +190,19 @@ def answer(scores: dict[str, dict[str, list[float]]]) -> dict[str, Any]:
         methods = {}
         for method, values in by_method.items():
             mean, low, high = mean_ci(values)
-            methods[method] = {"n": len(values), "mean": mean, "low": low, "high": high, "iqm": float(iqm(values))}
+            if len(values) > 1:
+                _, iqm_low, iqm_high = stratified_bootstrap_ci([values], iqm, n_boot=BOOTSTRAP)
+            else:
+                iqm_low = iqm_high = float("nan")
+            methods[method] = {
+                "n": len(values),
+                "mean": mean,
+                "low": low,
+                "high": high,
+                "iqm": float(iqm(values)),
+                "iqm_low": float(iqm_low),
+                "iqm_high": float(iqm_high),
+            }
         comparisons = []
         for tc in (m for m in by_method if "TC-" in m):
             for base in (b for b in BASELINES if b in by_method):
@@ -223,10 +237,22 @@ def answer_markdown(result: dict[str, Any]) -> str:
         res = result[protocol]
         parts.append(f"## {title}\n")
         rows = [
-            [m, str(r["n"]), f"{r['mean']:.1f}", f"[{r['low']:.1f}, {r['high']:.1f}]", f"{r['iqm']:.1f}"]
+            [
+                m,
+                str(r["n"]),
+                f"{r['mean']:.1f}",
+                f"[{r['low']:.1f}, {r['high']:.1f}]",
+                f"{r['iqm']:.1f}",
+                "–" if np.isnan(r.get("iqm_low", np.nan)) else f"[{r['iqm_low']:.1f}, {r['iqm_high']:.1f}]",
+            ]
             for m, r in sorted(res["methods"].items(), key=lambda kv: -kv[1]["mean"])
         ]
-        parts.append(markdown_table(["method", "seeds", "mean return", "95% t CI of the mean", "IQM"], rows))
+        header = ["method", "seeds", "mean return", "95% t CI of the mean", "IQM", "95% bootstrap CI of the IQM"]
+        parts.append(markdown_table(header, rows))
+        parts.append(
+            f"\nIQM intervals: percentile intervals of the stratified bootstrap over seeds, {BOOTSTRAP:,} resamples "
+            "(as rliable computes them); none for one seed.\n"
+        )
         c = res["counts"]
         counted = ", ".join(f"{c[v]} {v}" for v in VERDICTS if c[v] or v != "too few seeds")
         parts.append(
@@ -275,6 +301,35 @@ def plot_answer(result: dict[str, Any]):
         ax.set_title(PROTOCOLS[protocol], fontsize=10)
         ax.set_xlabel("mean return over seeds")
     fig.suptitle("Pendulum-v1 (red: TC methods, grey: M2TD3, RARL, DR; 95% t intervals)")
+    fig.tight_layout()
+    return fig
+
+
+def plot_profiles(scores: dict[str, dict[str, list[float]]]):
+    """Performance profiles (Agarwal et al. 2021), one panel per protocol: for each return tau, the fraction of a
+    method's seeds whose return exceeds tau; TC methods in red, TD3 in blue, the others in grey."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    shown = [p for p in PROTOCOLS if scores.get(p)]
+    fig, axes = plt.subplots(1, len(shown), figsize=(5 * len(shown), 4.2), sharey=True, squeeze=False)
+    for ax, protocol in zip(axes[0], shown):
+        by_method = scores[protocol]
+        every = np.concatenate([np.asarray(v, dtype=float) for v in by_method.values()])
+        taus = np.linspace(every.min(), every.max(), 200)
+        for method, values in sorted(by_method.items()):
+            v = np.asarray(values, dtype=float)
+            colour = "tab:red" if "TC-" in method else "tab:blue" if method == "TD3" else "tab:grey"
+            style = ":" if method.startswith(("Oracle-", "Stacked-")) else "-"
+            fraction = (v[None, :] > taus[:, None]).mean(axis=1)
+            ax.step(taus, fraction, where="post", color=colour, linestyle=style, alpha=0.7, label=method)
+        ax.set_title(PROTOCOLS[protocol], fontsize=10)
+        ax.set_xlabel("return tau")
+    axes[0][0].set_ylabel("fraction of seeds with return > tau")
+    axes[0][-1].legend(fontsize=6, ncol=2, loc="upper right")
+    fig.suptitle("Pendulum-v1 performance profiles (red: TC, blue: TD3, grey: the others; dotted: oracle, stacked)")
     fig.tight_layout()
     return fig
 
@@ -343,7 +398,8 @@ def _answer_files(scores: dict[str, dict[str, list[float]]], warnings: list[str]
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(out / "answer.json", {"scores": scores, "answer": result, "warnings": warnings})
     atomic_write_text(out / "answer.md", answer_markdown(result))
-    return [out / "answer.md", out / "answer.json", *save_figure(plot_answer(result), out / "answer")]
+    figures = [*save_figure(plot_answer(result), out / "answer"), *save_figure(plot_profiles(scores), out / "profiles")]
+    return [out / "answer.md", out / "answer.json", *figures]
 
 
 def _write_answer(scores: dict[str, dict[str, list[float]]], warnings: list[str], out: Path) -> int:

@@ -116,6 +116,8 @@ def test_answer_from_a_sweep(sweep, tmp_path):
     assert all("=" not in r for r in record["runs"]) and len(record["runs"]) == 12  # the ablation run is not main
     assert record["warnings"] == ["not trained, left out: Pendulum-v1/RARL/seed-0"]
     assert (out / "report" / "tables.md").is_file() and (out / "answer.png").stat().st_size > 1000
+    assert (out / "profiles.png").stat().st_size > 1000
+    assert m2td3["iqm_low"] <= m2td3["iqm"] <= m2td3["iqm_high"] and "50,000 resamples" in md
 
 
 def test_not_a_sweep_is_a_clear_error(tmp_path, capsys):
