@@ -14,12 +14,22 @@ options are the fields of :class:`~tcmdp.deep.evaluation.api.Evaluation` and
 from __future__ import annotations
 
 import argparse
+from dataclasses import dataclass
 from pathlib import Path
 
 from tcmdp.ball import UNITS
 from tcmdp.deep.evaluation.api import Evaluation, ProtocolSizes, evaluate_run
 from tcmdp.deep.evaluation.protocol import PROTOCOLS
 from tcmdp.options import add_options, field_docs, given_options, plain
+
+
+@dataclass(frozen=True)
+class EvaluateCommand:
+    """The options of ``tcmdp evaluate`` beside :class:`Evaluation` and :class:`ProtocolSizes`."""
+
+    progress: bool = True
+    """Progress bars (--no-progress for logs)."""
+
 
 # The help's groups of ProtocolSizes fields; a field in none of them is listed with the general options.
 _GROUPS = {
@@ -47,6 +57,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_options(
         parser, Evaluation, exclude=("run_dir", "static_chunk"), extra={"protocol": {"choices": (*PROTOCOLS, "all")}}
     )
+    add_options(parser, EvaluateCommand)
     grouped = [name for names in _GROUPS.values() for name in names]
     add_options(parser, ProtocolSizes, exclude=grouped)
     for title, names in _GROUPS.items():
@@ -64,5 +75,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     # Every size is checked, whichever protocols run, so a bad one is an error before any work starts.
     sizes = ProtocolSizes(**given_options(ProtocolSizes, args))
-    evaluate_run(Evaluation(**given_options(Evaluation, args)), sizes, log=print)
+    command = EvaluateCommand(**given_options(EvaluateCommand, args))
+    evaluate_run(Evaluation(**given_options(Evaluation, args)), sizes, progress=command.progress, log=print)
     return 0

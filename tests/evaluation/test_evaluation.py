@@ -202,3 +202,14 @@ def test_evaluate_bad_input(tmp_path):
     run = tiny_run(tmp_path / "run")
     with pytest.raises(ValueError, match="fixed_episodes must be a positive integer, got 0"):
         evaluate_run(*eval_args(run, fixed_episodes=0))
+
+
+def test_evaluate_cli_without_progress_bars_prints_only_its_news(tmp_path, capsys):
+    from tcmdp.cli import main as cli_main
+
+    run = tiny_run(tmp_path / "run")
+    argv = ["evaluate", str(run), "--protocol", "fixed", "--horizon", "20", "--fixed-episodes", "1", "--no-progress"]
+    assert cli_main(argv) == 0
+    out, err = capsys.readouterr()
+    assert "fixed adversaries:" in out and "results in" in out
+    assert "it/s" not in err and "%|" not in err  # no tqdm bar
