@@ -23,7 +23,9 @@ STUBS = {
     "srun": 'while [ "${1#-}" != "$1" ]; do [ "$1" = -w ] && { node=$2; shift; }; shift; done; NODE=$node "$@"',
     "hostname": 'echo "10.0.0.${NODE#n} fe80::1"',
     "ray": 'echo "${NODE:-batch} ray $*" >>"$LOG"; case "$*" in *--block*) sleep 0.2;; esac',
-    "python": "echo 3",
+    # The launcher's wait for every node: the nodes alive are the "ray start" lines logged so far (the workers'
+    # start in the background, so the sweep must not begin before they have).
+    "python": 'grep -c " ray start " "$LOG" 2>/dev/null || echo 0',
     "tcmdp": 'echo "${NODE:-batch} tcmdp $*" >>"$LOG"; exit "${SWEEP_STATUS:-0}"',
 }
 
