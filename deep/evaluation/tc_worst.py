@@ -177,6 +177,12 @@ class AdversaryConfig:
         self.td3 = dataclasses.replace(self.td3, learning_starts=min(self.td3.learning_starts, self.steps // 4))
 
 
+def adversary_observation(obs: np.ndarray, a: np.ndarray, u: np.ndarray, state_dim: int) -> np.ndarray:
+    """The adversary's observation ``z_t = [s_t, a_t, u_t]``: the raw state (the first ``state_dim`` entries of the
+    agent's observation), the frozen agent's action and the normalised psi, in float32."""
+    return np.concatenate([obs[:state_dim], a, u]).astype(np.float32)
+
+
 class LearnedNature:
     """The trained adversary as a nature: ``x_t = mu(z_t)``, its deterministic policy on ``z_t = [s_t, a_t, u_t]``.
 
@@ -199,7 +205,7 @@ class LearnedNature:
         pass
 
     def act(self, env, obs: np.ndarray, a: np.ndarray, info: dict) -> np.ndarray:
-        return self.adversary.policy(np.concatenate([obs[: self.sd], a, info["u"]]).astype(np.float32))
+        return self.adversary.policy(adversary_observation(obs, a, info["u"], self.sd))
 
     def cost(self) -> dict[str, float]:
         """No simulator steps while it plays; its training steps beside."""
@@ -248,7 +254,7 @@ class TCWorstCase:
 
     def _z(self, obs: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         a = self.policy(obs[None])[0]
-        return a, np.concatenate([obs[: self.sd], a, u]).astype(np.float32)
+        return a, adversary_observation(obs, a, u, self.sd)
 
     def train(self, progress: bool = True) -> list[dict]:
         """Train until :func:`converged` on the held-out scores or until ``steps``; returns the training curve."""
