@@ -32,8 +32,8 @@ from scipy import stats
 
 sys.path.insert(0, str(records.ROOT))  # paper_figures is imported from the checkout, not installed
 
-from paper_figures.analysis import to_gym_return  # noqa: E402
-from paper_figures.exact_nature import ExactNature  # noqa: E402
+from paper_figures.analysis import agent_tabular_policy, to_gym_return  # noqa: E402
+from paper_figures.exact_nature import HORIZON, ExactNature  # noqa: E402
 from paper_figures.pendulum import mean_ci  # noqa: E402
 from tcmdp import Ball  # noqa: E402
 from tcmdp.ball import DEFAULT_RADIUS, DEFAULT_UNITS, UNITS  # noqa: E402
@@ -50,7 +50,6 @@ DOC = records.ROOT / "docs" / "worst_case_check.md"
 FIGURE = records.ROOT / "docs" / "figures" / "worst_case_check"
 OURS = ("learned", "planning")
 NATURES = (*OURS, "exact", "zero")
-HORIZON = 200
 
 
 def check_run(run_dir: Path, out: Path, ball: Ball, args: argparse.Namespace, mdp) -> dict:
@@ -66,7 +65,7 @@ def check_run(run_dir: Path, out: Path, ball: Ball, args: argparse.Namespace, md
         natures=OURS,
     )
     start = time.perf_counter()
-    exact = ExactNature.from_run(run_dir, mdp, ball)
+    exact = ExactNature(mdp, ball, agent_tabular_policy(agent, mdp, str(run_dir)))  # the agent as loaded above
     result = evaluate_tc_worst(
         "Pendulum-v1",
         agent.method.variant,
