@@ -97,30 +97,40 @@ def difference_ci(a: Sequence[float], b: Sequence[float], confidence: float = 0.
     tuple of float
         ``(estimate, low, high)``; the bounds are NaN when a side has fewer than 2 seeds.
     """
-    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    if a.size == 0 or b.size == 0:
-        raise ValueError(f"difference_ci needs scores on both sides, got {a.size} and {b.size}")
-    diff = float(a.mean() - b.mean())
-    if a.size < 2 or b.size < 2:
+    if np.size(a) == 0 or np.size(b) == 0:
+        raise ValueError(f"difference_ci needs scores on both sides, got {np.size(a)} and {np.size(b)}")
+    diff, se, nu = _welch(a, b)
+    if np.isnan(se):
         return diff, float("nan"), float("nan")
-    va, vb = a.var(ddof=1) / a.size, b.var(ddof=1) / b.size
-    se = np.sqrt(va + vb)
     if se == 0:
         return diff, diff, diff
-    nu = se**4 / (va**2 / (a.size - 1) + vb**2 / (b.size - 1))
     half = float(stats.t.ppf(0.5 + confidence / 2, nu) * se)
     return diff, diff - half, diff + half
 
 
-def welch_p(a: Sequence[float], b: Sequence[float]) -> float:
-    """The two-sided p-value of Welch's t-test of ``mean(a) = mean(b)``; NaN when a side has fewer than 2 seeds,
-    0 or 1 when neither side has any spread (the means then differ or not for certain)."""
+def _welch(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float]:
+    """``(mean(a) - mean(b), se, nu)`` of :func:`difference_ci`'s formulas; ``se`` is NaN when a side has fewer than
+    2 seeds, and ``nu`` NaN when ``se`` is 0 or NaN."""
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    diff = float(a.mean() - b.mean()) if a.size and b.size else float("nan")
     if a.size < 2 or b.size < 2:
+        return diff, float("nan"), float("nan")
+    va, vb = a.var(ddof=1) / a.size, b.var(ddof=1) / b.size
+    se = float(np.sqrt(va + vb))
+    nu = se**4 / (va**2 / (a.size - 1) + vb**2 / (b.size - 1)) if se > 0 else float("nan")
+    return diff, se, nu
+
+
+def welch_p(a: Sequence[float], b: Sequence[float]) -> float:
+    """The two-sided p-value of Welch's t-test of ``mean(a) = mean(b)``, ``2 P(T_nu > |d| / se)`` with the ``d``,
+    ``se`` and ``nu`` of :func:`difference_ci`; NaN when a side has fewer than 2 seeds, 0 or 1 when neither side
+    has any spread (the means then differ or not for certain)."""
+    diff, se, nu = _welch(a, b)
+    if np.isnan(se):
         return float("nan")
-    if a.var() == 0 and b.var() == 0:
-        return 0.0 if a.mean() != b.mean() else 1.0
-    return float(stats.ttest_ind(a, b, equal_var=False).pvalue)
+    if se == 0:
+        return 0.0 if diff != 0 else 1.0
+    return float(2 * stats.t.sf(abs(diff) / se, nu))
 
 
 def holm(pvalues: Sequence[float]) -> np.ndarray:
