@@ -94,17 +94,15 @@ def _run(spec, out: Path, options: Options, command: SweepCommand, write_reports
     before = len(sweep.tasks) - len(todo)
     print(f"tcmdp sweep {spec.name!r}: {len(todo)} tasks to run ({before} finished before) -> {out}")
     t0 = time.perf_counter()
-    invocation = sweep.begin(command_line)
-    started = start_ray(options, command.dashboard)
-    try:
-        sweep.run()
-    finally:
-        invocation["wall_s"] = time.perf_counter() - t0
-        sweep.write_state(force=True)
-        if started:
-            import ray
+    with sweep.invocation(command_line):
+        started = start_ray(options, command.dashboard)
+        try:
+            sweep.run()
+        finally:
+            if started:
+                import ray
 
-            ray.shutdown()
+                ray.shutdown()
     print(f"tasks done in {time.perf_counter() - t0:.0f} s; state in {out / STATE_FILE}")
     status = _report(sweep, write_reports)
     failed = [t for t in sweep.tasks if t.state in ("failed", "blocked")]

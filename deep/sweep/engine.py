@@ -16,6 +16,7 @@ exit code says whether everything finished.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
@@ -23,6 +24,7 @@ import logging
 import os
 import socket
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -190,17 +192,23 @@ class Sweep:
                     task.attempts, task.wall_s = old["attempts"], old["wall_s"]
                     task.take_record(old)
 
-    def begin(self, command: str | None) -> dict[str, Any]:
-        """Record an invocation that is about to run tasks: ``command`` (its command line), the commit of this
-        tcmdp, its start; the caller sets its ``wall_s`` when it ends."""
+    @contextlib.contextmanager
+    def invocation(self, command: str | None) -> Iterator[None]:
+        """Record, around the work it encloses, an invocation that runs tasks: ``command`` (its command line), the
+        commit of this tcmdp, its start and, once it ends however it ends, its wall time (written at once)."""
         import datetime
 
         from tcmdp.io import git_commit
 
         started = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
-        invocation = {"command": command, **git_commit(Path(__file__).resolve().parents[2]), "started": started}
-        self.invocations.append({**invocation, "wall_s": None})
-        return self.invocations[-1]
+        record = {"command": command, **git_commit(Path(__file__).resolve().parents[2]), "started": started}
+        self.invocations.append({**record, "wall_s": None})
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.invocations[-1]["wall_s"] = time.perf_counter() - t0
+            self.write_state(force=True)
 
     def counts(self) -> dict[str, int]:
         trains = [t for t in self.tasks if t.kind == "train"]
