@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from tcmdp.deep.evaluation.planning import fixed_candidates
+from tcmdp.deep.evaluation.tc_worst import nature_names
 from tcmdp.deep.sweep.spec import SweepSpec
 from tcmdp.env_registry import param_space
 
@@ -150,7 +151,7 @@ def estimate(spec: SweepSpec, record: dict[str, Any], workers: int) -> Estimate:
         if "fixed" in spec.protocols:
             evals.append(FIXED_SCHEDULES * ev["fixed_episodes"] * ev["horizon"] / r["rollout_sps"] + overhead)
         if "tc-worst" in spec.protocols:
-            natures = ev["natures"].split(",")
+            natures = nature_names(ev["natures"])
             tc = ev["adversary_steps"] / r["adversary_sps"] if "learned" in natures else 0.0
             if "planning" in natures:
                 candidates = len(fixed_candidates(param_space(env).d)) + ev["planning_samples"]
