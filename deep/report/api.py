@@ -1,6 +1,6 @@
 """The report of evaluated run directories: :func:`build_report`, the work of ``tcmdp report``.
 
-Writes ``tables.md`` and ``tables.tex`` (raw mean ± std over seeds for every protocol, and for each nature the
+Writes ``tables.md`` and ``tables.tex`` (raw mean ± sample SD over seeds for every protocol, and for each nature the
 TC worst case played, right after its table; the three normalised tables with their Agg. column; IQM with 95%
 stratified-bootstrap intervals), ``summary.json`` (every number, and every warning), and ``figures/`` (training
 curves, the static grid as heatmaps, fixed-adversary bars, evaluation-adversary curves and held-out scores,
