@@ -2,10 +2,10 @@
 of the static grid) on a trained run.
 
 Every task first writes its record ``DIR/tasks/<task>.json`` (Ray node, host, process id, GPUs, attempt, start
-time, progress; the end time when it finishes): that checks the worker can write ``--out`` and lets the driver
-show what runs where. A task retried after its
-worker died, or after a training stopped by SIGTERM (:class:`Preempted`), picks up where the run's checkpoint
-or the protocol's partial file left it.
+time, progress, and for a training the step it resumed from; the end time when it finishes): that checks the
+worker can write ``--out`` and lets the driver show what runs where. A task retried after its worker died, or
+after a training stopped by SIGTERM (:class:`Preempted`), picks up where the run's checkpoint or the protocol's
+partial file left it.
 """
 
 from __future__ import annotations
@@ -137,6 +137,7 @@ def _train(out_dir: Path, task_id: str, record: dict[str, Any], cfg: Any, run_di
     from tcmdp.deep.train.rundir import DONE, is_done, mark_done, restart_unfinished
 
     if is_done(run_dir, cfg):  # also when its checkpoints were removed to save disk
+        record["resumed_from"] = cfg.steps
         return {"steps": 0}
     saved = TrainConfig.from_json(run_dir / "config.json") if (run_dir / "config.json").is_file() else None
     resume = (run_dir / "checkpoint.pt").is_file()
@@ -150,7 +151,7 @@ def _train(out_dir: Path, task_id: str, record: dict[str, Any], cfg: Any, run_di
         restart_unfinished(run_dir, cfg)
     (run_dir / DONE).unlink(missing_ok=True)
     trainer = Trainer(cfg, run_dir, resume=resume, progress=False)
-    first = trainer.step
+    first = record["resumed_from"] = trainer.step
 
     def heartbeat(trainer: Trainer, row: dict[str, Any]) -> None:
         record["step"] = trainer.step

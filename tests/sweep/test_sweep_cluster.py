@@ -1,8 +1,8 @@
 """``tcmdp sweep --address`` on a Ray cluster of several nodes on this machine (``ray.cluster_utils.Cluster``,
 each node with its own processes and 1 CPU): tasks run on both nodes; a node lost mid-training has its task
 retried on the other, resumed from its checkpoint into the same numbers as an uninterrupted sweep; a driver
-killed and started again redoes nothing that finished; two tasks share a logical GPU; a node that does not
-share ``--out`` stops the sweep before anything runs."""
+killed and started again redoes nothing that finished and resumes the training it interrupted; two tasks share
+a logical GPU; a node that does not share ``--out`` stops the sweep before anything runs."""
 
 from __future__ import annotations
 
@@ -123,44 +123,67 @@ def test_a_sweep_with_address_runs_tasks_on_both_nodes(uninterrupted):
     assert [r["step"] for r in rows(out / "runs" / "Pendulum-v1/TD3/seed-0")] == list(range(100, 1001, 100))
 
 
-def test_a_lost_node_and_a_killed_driver_cost_nothing_finished_and_change_no_number(cluster, uninterrupted, tmp_path):
+def driver_log(path: Path) -> str:
+    """The end of a driver's console output, for a failure message."""
+    return path.read_text()[-4000:] if path.is_file() else "(no driver log)"
+
+
+def test_a_lost_node_costs_no_number(cluster, uninterrupted, tmp_path):
     ref, head, _ = uninterrupted
-    spec, out = write_spec(tmp_path), tmp_path / "sweep"
+    spec, out, log_path = write_spec(tmp_path), tmp_path / "sweep", tmp_path / "driver.log"
     second = cluster.add_node(num_cpus=1)
-    log = (tmp_path / "driver.log").open("w")
-    driver = subprocess.Popen(sweep_cmd(spec, out, cluster.address), stdout=log, stderr=subprocess.STDOUT)
-    try:
-        # The second node dies after its training's first checkpoint.
-        def on_second():
-            records = [read_record(out, t) for t in TRAIN]
-            return next((r for r in records if r.get("node") == second.node_id and r["step"] >= 300), None)
+    with log_path.open("w") as log:
+        driver = subprocess.Popen(sweep_cmd(spec, out, cluster.address), stdout=log, stderr=subprocess.STDOUT)
+        try:
+            # The second node dies after its training's first checkpoint (step 200; the record says 300).
+            def on_second():
+                records = [read_record(out, t) for t in TRAIN]
+                return next((r for r in records if r.get("node") == second.node_id and r["step"] >= 300), None)
 
-        lost = wait_for(on_second, "a training on the second node past its first checkpoint")
-        cluster.remove_node(second, allow_graceful=False)
+            lost = wait_for(on_second, "a training on the second node past its first checkpoint")
+            cluster.remove_node(second, allow_graceful=False)
+            assert driver.wait(timeout=300) == 0, driver_log(log_path)
+        finally:
+            if driver.poll() is None:
+                driver.kill()
+    tasks, record = tasks_of(out), read_record(out, lost["task"])
+    assert {t["state"] for t in tasks.values()} == {"done"}, driver_log(log_path)
+    # Retried once, on the head, from a checkpoint the lost attempt wrote (every 200 steps, between episodes).
+    assert tasks[lost["task"]]["attempts"] == record["attempt"] == 2 and record["node"] == head
+    assert record["resumed_from"] >= 200 and record["resumed_from"] % 200 == 0, record
+    # Every metrics row once, and every number as in the sweep that lost nothing.
+    assert results(out) == results(ref)
 
-        (trained,) = [t for t in TRAIN if t != lost["task"]]
 
-        # Its task is retried on the head once the head's own training is done (and recorded so), and resumes
-        # from its checkpoint; past the retry's first checkpoint the driver is killed too.
-        def retried():
-            record = read_record(out, lost["task"])
-            running = record.get("attempt") == 2 and "ended" not in record
-            if running and record["step"] >= 300 and tasks_of(out)[trained]["state"] == "done":
-                return record
-            return None
+def test_a_killed_driver_started_again_redoes_nothing_finished(cluster, tmp_path):
+    """Only the head (1 CPU): the two trainings run one after the other, and the driver is killed while the
+    second trains. Ray then stops the driver's workers; the training catches that as SIGTERM and checkpoints
+    where it stands (between episodes or not), so its numbers are a resumed run's, not compared here."""
+    steps = 3000  # the second training runs for seconds after the first is recorded done, even on a busy machine
+    spec, out, log_path = write_spec(tmp_path, steps=steps), tmp_path / "sweep", tmp_path / "driver.log"
+    with log_path.open("w") as log:
+        driver = subprocess.Popen(sweep_cmd(spec, out, cluster.address), stdout=log, stderr=subprocess.STDOUT)
+        try:
 
-        assert wait_for(retried, "the lost training retried on the head past a checkpoint")["node"] == head
-        driver.kill()
-        driver.wait(timeout=60)
-    finally:
-        if driver.poll() is None:
+            def one_done_one_training():
+                records = {t: read_record(out, t) for t in TRAIN}
+                ended = [t for t, r in records.items() if "ended" in r]
+                running = [t for t, r in records.items() if r.get("step", 0) >= 300 and "ended" not in r]
+                if len(ended) == len(running) == 1 and tasks_of(out)[ended[0]]["state"] == "done":
+                    return ended[0], running[0]
+                return None
+
+            trained, killed = wait_for(one_done_one_training, "one training done and the other past a checkpoint")
             driver.kill()
-        log.close()
+            driver.wait(timeout=60)
+        finally:
+            if driver.poll() is None:
+                driver.kill()
     finished = [t for t, v in tasks_of(out).items() if v["state"] == "done"]
+    assert trained in finished and killed not in finished
     run_dir = out / "runs" / tasks_of(out)[trained]["run"]
     stamps = {p: p.stat().st_mtime_ns for p in run_dir.glob("*") if p.is_file() and p.name != ".lock"}
 
-    # Started again, the driver redoes nothing that finished.
     again = subprocess.run(sweep_cmd(spec, out, cluster.address), capture_output=True, text=True)
     assert again.returncode == 0, again.stdout + again.stderr
     assert f"({len(finished)} finished before)" in again.stdout
@@ -168,9 +191,10 @@ def test_a_lost_node_and_a_killed_driver_cost_nothing_finished_and_change_no_num
     assert {t["state"] for t in tasks.values()} == {"done"}
     assert all(tasks[t]["attempts"] == read_record(out, t)["attempt"] == 1 for t in finished)
     assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
-    assert tasks[lost["task"]]["attempts"] == 3 and tasks[lost["task"]]["node"] == head
-    # Every metrics row once, and every number as in the sweep that lost nothing.
-    assert results(out) == results(ref)
+    record = read_record(out, killed)
+    assert tasks[killed]["attempts"] == record["attempt"] == 2 and record["resumed_from"] >= 200
+    # The killed training's metrics rows each once, up to the end.
+    assert [r["step"] for r in rows(out / "runs" / tasks[killed]["run"])] == list(range(100, steps + 1, 100))
 
 
 def test_two_tasks_share_a_logical_gpu(cluster, tmp_path):
