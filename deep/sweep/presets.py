@@ -161,9 +161,29 @@ def _at_papers_radius(spec: SweepSpec, name: str) -> SweepSpec:
 # The pendulum preset at the paper's radius in raw units, as the committed pilot answer was run.
 PENDULUM_PAPER_RADIUS = _at_papers_radius(PENDULUM, "pendulum-paper-radius")
 
+# What chose the pendulum preset's training budget (paper_figures/pendulum_budget.py): every method, three
+# seeds, trained well past where the curves flatten at the matched radius, an agent kept every 1000 steps. No
+# protocol runs: the budget script scores each kept agent on held-out episodes.
+PENDULUM_BUDGET = SweepSpec(
+    name="pendulum-budget",
+    grids=(
+        Grid(
+            "main",
+            envs=("Pendulum-v1",),
+            methods=tuple(METHODS),
+            seeds=tuple(range(3)),
+            train={"steps": 20_000, "checkpoint_every": 1000, "log_every": 500, **PENDULUM_RADIUS},
+            td3={"learning_starts": 1000},
+        ),
+    ),
+    eval={},
+    protocols=(),
+)
+
 PRESETS: dict[str, SweepSpec] = {
     "demo": DEMO,
     "pendulum": PENDULUM,
+    "pendulum-budget": PENDULUM_BUDGET,
     "pendulum-paper-radius": PENDULUM_PAPER_RADIUS,
     "paper": PAPER,
 }
