@@ -23,7 +23,8 @@ def pyplot() -> Any:
 
 
 def atomic_savefig(fig: Any, path: str | os.PathLike, **kwargs: Any) -> Path:
-    """``fig.savefig`` to ``path`` atomically (format from the suffix).
+    """``fig.savefig`` to ``path`` atomically (format from the suffix), without a creation date in a PDF, so
+    that the same figure gives the same PNG and PDF bytes (a rebuilt result is byte for byte the committed one).
 
     Parameters
     ----------
@@ -40,6 +41,8 @@ def atomic_savefig(fig: Any, path: str | os.PathLike, **kwargs: Any) -> Path:
         ``path``.
     """
     fmt = Path(path).suffix.lstrip(".") or "png"
+    if fmt == "pdf":
+        kwargs.setdefault("metadata", {"CreationDate": None})
     return atomic_write(path, lambda f: fig.savefig(f, format=fmt, **kwargs))
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import time
 
 from tcmdp.plotting import pyplot, save_figure
 
@@ -23,3 +24,16 @@ def test_the_core_file_helpers_do_not_import_matplotlib():
     code = "import sys, tcmdp.io, tcmdp.plotting; assert 'matplotlib' not in sys.modules"
     subprocess.run([sys.executable, "-c", code], check=True)
     assert "matplotlib" not in open(sys.modules["tcmdp.io"].__file__).read()
+
+
+def test_the_same_figure_saved_twice_gives_the_same_bytes(tmp_path):
+    plt = pyplot()
+    files = []
+    for k in range(2):
+        fig, ax = plt.subplots()
+        ax.plot([0, 1], [1, 0])
+        files.append(save_figure(fig, tmp_path / f"line{k}", formats=("png", "pdf")))
+        time.sleep(1.1)  # a creation date would differ by a second
+    for a, b in zip(*files, strict=True):
+        assert a.read_bytes() == b.read_bytes(), a.suffix
+    assert b"CreationDate" not in files[0][1].read_bytes()
