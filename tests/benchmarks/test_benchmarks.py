@@ -20,10 +20,15 @@ BENCH = ROOT / "benchmarks"
 
 
 def load(name: str):
-    """A module of benchmarks/ (a folder of scripts, not a package) by file name."""
+    """A module of benchmarks/ (a folder of scripts, not a package) by file name; its own imports of the folder's
+    modules (``import records``) find them as when the script runs."""
     spec = importlib.util.spec_from_file_location(f"bench_{name}", BENCH / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    sys.path.insert(0, str(BENCH))
+    try:
+        spec.loader.exec_module(module)
+    finally:
+        sys.path.remove(str(BENCH))
     return module
 
 
