@@ -10,6 +10,10 @@ truncated, emptied or overwritten file is refused naming the file, never loaded 
 checkpoint first keeps the one it replaces as ``checkpoint.prev.pt`` (a hard link, no copy), so when
 ``checkpoint.pt`` turns out corrupt a resume falls back to the previous one with a warning.
 
+A results archive keeps an actor file in place of an agent file (:func:`write_actor_file`): the same name and
+the actor's weights alone, about a tenth of the size, with the SHA-256 of the agent file it was cut from, which
+loading it reports as the file's, so results that name the agent (``agent-STEP.pt:HASH``) still name it.
+
 Loading never runs code from a file: every file is read with ``torch.load(weights_only=True)``, which unpickles
 tensors and plain values (dicts, lists, numbers, strings) only. What tcmdp writes is made of nothing else (RNG
 states as tensors and plain ints); a file that needs more is refused (:class:`UnsafeFile`), whatever its checksum,
@@ -38,6 +42,7 @@ CHECKPOINT = "checkpoint.pt"
 PREVIOUS = "checkpoint.prev.pt"
 AGENTS = "agents"
 _AGENT_FILE = re.compile(r"agent-(\d{9})\.pt")
+ACTOR_ONLY = "tcmdp actor-only agent file"
 
 
 class UnsafeFile(ValueError):
@@ -105,6 +110,35 @@ def write_checkpoint(run_dir: Path, state: dict[str, Any], keep_previous: bool =
         os.replace(link, run_dir / PREVIOUS)  # the previous good checkpoint stays until the new one is verified
     atomic_write_sealed(latest, lambda f: torch.save(state, f))
     return latest
+
+
+def write_actor_file(source: str | os.PathLike, dest: str | os.PathLike) -> str:
+    """Write ``dest``: the agent file ``source`` cut to its actor's weights, what a results archive keeps (the
+    actor is all that evaluation and the exact bridge read; the critics, the targets, the optimisers' states and
+    a learned nature are the rest, about nine tenths of the file).
+
+    Parameters
+    ----------
+    source
+        An agent file (``agents/agent-STEP.pt``).
+    dest
+        The actor file to write (atomically, checksummed); keep the name ``agent-STEP.pt`` so that the run's
+        results still name it.
+
+    Returns
+    -------
+    str
+        The SHA-256 of ``source``, which :func:`load_agent_file` returns for ``dest``.
+    """
+    source = Path(source)
+    data = source.read_bytes()
+    state = read_sealed(source, "cpu", data)
+    if state.get("format") == ACTOR_ONLY:
+        raise ValueError(f"{source} is an actor file already (cut from {state['source_sha256'][:16]})")
+    digest = file_sha256(data)
+    actor = {"format": ACTOR_ONLY, "actor": state["core"]["actor"], "source_sha256": digest}
+    atomic_write_sealed(dest, lambda f: torch.save(actor, f))
+    return digest
 
 
 def read_sealed(
@@ -246,12 +280,15 @@ def load_agent_file(run_dir: str | os.PathLike, path: Path, device: str = "cpu")
     """Like :func:`load_agent` for the agent file ``path``, which is read once: the returned SHA-256 of the whole
     file is that of the bytes the weights came from (a run still training may write a newer file meanwhile).
 
+    An actor file (:func:`write_actor_file`) gives an agent whose actor has the saved weights and whose other
+    networks are freshly initialised: it acts as the trained agent, and is not one to train on.
+
     Returns
     -------
     agent : Agent
     env : gymnasium.Env
     sha256 : str
-        Hex digest of the file's bytes as read.
+        Hex digest of the file's bytes as read; for an actor file, that of the agent file it was cut from.
     """
     run_dir = Path(run_dir)
     if not (run_dir / "config.json").is_file():
@@ -264,5 +301,8 @@ def load_agent_file(run_dir: str | os.PathLike, path: Path, device: str = "cpu")
     agent = make_agent(
         spec, EnvInfo.from_env(env, ball), cfg.td3, torch.device(device), np.random.default_rng(cfg.seed)
     )
+    if state.get("format") == ACTOR_ONLY:
+        agent.core.load_state_dict({"actor": state["actor"]})
+        return agent, env, state["source_sha256"]
     agent.load_state_dict(state)
     return agent, env, file_sha256(data)

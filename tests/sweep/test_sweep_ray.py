@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import signal
 import socket
 import subprocess
@@ -21,6 +20,7 @@ import torch
 
 from tcmdp.cli import main as cli_main
 from tcmdp.deep.evaluation.api import Evaluation, ProtocolSizes, evaluate_run
+from tcmdp.deep.sweep.archive import archive_runs
 from tcmdp.deep.sweep.spec import spec_from_toml
 from tcmdp.deep.sweep.tasks import read_record
 from tcmdp.deep.train import TrainConfig, Trainer, prepare_run_dir
@@ -242,24 +242,32 @@ def test_address_joins_a_cluster_started_with_ray_start(tmp_path):
 
 
 def test_an_archived_study_is_extended_not_restarted(tmp_path, local_ray, capsys):
-    # A finished sweep kept as an archive: its runs' small files only (no checkpoints, no adversary state, no
-    # TensorBoard logs, no sweep.json). Sweeping a spec with one more seed into it trains and evaluates only the
-    # new seed; every archived file is left as it is.
+    # A finished sweep kept as an archive (archive_runs: its runs' small files, the agents cut to their actors; no
+    # checkpoints, adversary state, TensorBoard logs or sweep.json). Sweeping a spec with one more seed into it
+    # trains and evaluates only the new seed; every archived file is left as it is.
     first = tiny_spec(tmp_path, "first", seeds="[0]", methods='["TD3"]')
-    out = tmp_path / "study"
-    assert cli_main(["sweep", str(first), "--out", str(out), "--no-progress"]) == 0
-    for path in [*out.rglob("*.pt"), out / "sweep.json"]:
-        if path.is_file() and path.parent.name != "agents":
-            path.unlink()
-    for tb in out.rglob("tb"):
-        shutil.rmtree(tb)
-    archived = out / "runs" / "Pendulum-v1" / "TD3" / "seed-0"
+    sweep_dir, out = tmp_path / "sweep", tmp_path / "study"
+    assert cli_main(["sweep", str(first), "--out", str(sweep_dir), "--no-progress"]) == 0
+    key = "Pendulum-v1/TD3/seed-0"
+    written = archive_runs([key], sweep_dir, out)
+    archived = out / "runs" / key
+    assert sorted(p.relative_to(archived).as_posix() for p in written) == [
+        "agents/agent-000000200.pt",
+        "config.json",
+        "done.json",
+        "eval/fixed.json",
+        "eval/static.json",
+        "eval/tc_worst.json",
+        "metrics.jsonl",
+    ]
+    full, actor = sweep_dir / "runs" / key / "agents" / "agent-000000200.pt", archived / "agents" / "agent-000000200.pt"
+    assert actor.stat().st_size < full.stat().st_size / 5
+    assert archive_runs([key], sweep_dir, out) == []  # archiving again writes nothing
 
     def stamps_now():  # of every file but the locks, which record their latest holder
         return {p: p.stat().st_mtime_ns for p in archived.rglob("*") if p.is_file() and p.name != ".lock"}
 
     stamps = stamps_now()
-    assert (archived / "agents").is_dir() and not list(archived.glob("checkpoint*.pt"))
     numbers = _numbers(archived)
 
     more = tiny_spec(tmp_path, "more", seeds="[0, 1]", methods='["TD3"]')

@@ -1,0 +1,109 @@
+"""A finished sweep kept as an archive: each run's small files, what the results are rebuilt from.
+
+A run's archive holds its ``config.json``, ``done.json``, metrics file, the agent its results were evaluated on
+cut to the actor's weights (:func:`~tcmdp.deep.train.checkpoint.write_actor_file`, under the agent file's own
+name) and the protocols' result files (``eval/static.json``, ``fixed.json``, ``tc_worst.json``); not the
+checkpoints, replay buffers, the TC worst-case adversary's state, TensorBoard logs or the sweep's own
+``sweep.json`` and ``tasks/``. A Pendulum-v1 run's archive is about 0.3 MB against 10 MB or more for the run.
+
+Sweeping a spec into an archive (``tcmdp sweep SPEC --out ARCHIVE``) treats its runs as finished: their trainings
+are recorded done (``done.json``), their results name the archived agent (the actor file reports the hash of the
+agent file it was cut from), so only runs the archive lacks train and evaluate, and no archived file is
+rewritten.
+"""
+
+from __future__ import annotations
+
+import filecmp
+import json
+from collections.abc import Iterable
+from pathlib import Path
+
+from tcmdp.deep.sweep.engine import RESULT_FILE
+from tcmdp.deep.train.checkpoint import ACTOR_ONLY, AGENTS, agent_file, read_sealed, write_actor_file
+from tcmdp.deep.train.rundir import DONE
+from tcmdp.io import atomic_write, file_sha256
+
+SMALL_FILES = ("config.json", DONE, "metrics.csv", "metrics.jsonl")
+
+
+def evaluated_agent(run_dir: Path) -> str | None:
+    """The agent file name every result file of ``run_dir`` names (``settings.agent``, ``NAME:HASH``), or
+    ``None`` when the run has no result; ``ValueError`` when its results name different agents."""
+    names = set()
+    for name in RESULT_FILE.values():
+        path = run_dir / "eval" / name
+        if path.is_file():
+            agent = json.loads(path.read_text()).get("settings", {}).get("agent", "")
+            names.add(agent)
+    if len(names) > 1:
+        raise ValueError(f"{run_dir}: its results were evaluated on different agents {sorted(names)}; evaluate again")
+    return next(iter(names)).partition(":")[0] if names else None
+
+
+def archive_run(run_dir: str | Path, dest: str | Path) -> list[Path]:
+    """Copy the small files of the finished run ``run_dir`` into ``dest`` (see the module docstring).
+
+    A file ``dest`` already holds with the same content is left as it is (an archive is extended, not
+    rewritten); one with other content is an error, as is a run that has not finished training.
+
+    Parameters
+    ----------
+    run_dir
+        A run directory whose training finished (``done.json``).
+    dest
+        The run's folder in the archive.
+
+    Returns
+    -------
+    list of Path
+        The files written (empty when the archive had them all).
+    """
+    run_dir, dest = Path(run_dir), Path(dest)
+    if not (run_dir / DONE).is_file():
+        raise ValueError(f"{run_dir} has not finished training (no {DONE}): only finished runs are archived")
+    written = [p for name in SMALL_FILES if (run_dir / name).is_file() for p in _copy(run_dir / name, dest / name)]
+    for name in RESULT_FILE.values():
+        if (run_dir / "eval" / name).is_file():
+            written += _copy(run_dir / "eval" / name, dest / "eval" / name)
+    name = evaluated_agent(run_dir) or agent_file(run_dir).name
+    source, target = run_dir / AGENTS / name, dest / AGENTS / name
+    if not source.is_file():
+        raise ValueError(f"{run_dir}: its results name the agent {name}, which {run_dir / AGENTS} no longer holds")
+    if target.is_file():
+        if _actor_source(target) != _actor_source(source):
+            raise ValueError(f"{target} holds another agent than {source}; archive into another folder")
+    else:
+        if _actor_source(source) == file_sha256(source.read_bytes()):
+            write_actor_file(source, target)
+        else:  # already an actor file (a run of another archive)
+            _copy(source, target)
+        written.append(target)
+    return written
+
+
+def archive_runs(runs: Iterable[str], sweep_dir: str | Path, archive: str | Path) -> list[Path]:
+    """:func:`archive_run` for each run key of ``runs`` from ``SWEEP_DIR/runs/KEY`` into ``ARCHIVE/runs/KEY``;
+    returns the files written."""
+    sweep_dir, archive = Path(sweep_dir), Path(archive)
+    written = []
+    for key in runs:
+        written += archive_run(sweep_dir / "runs" / key, archive / "runs" / key)
+    return written
+
+
+def _actor_source(path: Path) -> str:
+    """The SHA-256 of the agent file ``path`` is, or was cut from."""
+    data = path.read_bytes()
+    state = read_sealed(path, "cpu", data)
+    return state["source_sha256"] if state.get("format") == ACTOR_ONLY else file_sha256(data)
+
+
+def _copy(src: Path, dst: Path) -> list[Path]:
+    if dst.is_file():
+        if not filecmp.cmp(src, dst, shallow=False):
+            raise ValueError(f"{dst} differs from {src}; archive into another folder")
+        return []
+    data = src.read_bytes()
+    atomic_write(dst, lambda f: f.write(data))
+    return [dst]
