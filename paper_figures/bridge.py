@@ -160,14 +160,15 @@ def run_about(run_dir: Path, mdp: ParametricMDP) -> dict[str, Any]:
     return {"method": config["method"], "seed": config["seed"], "trained_L": trained_radius(run_dir, mdp)}
 
 
-def _run_rows(mdp, run_dir: str, references, tol: float) -> list[dict[str, Any]]:
-    """A run's rows: its actor tabularised on ``mdp`` (torch on one thread: one task per core), then solved."""
+def _run_rows(mdp, run_dir: str, references, tol: float, root: str) -> list[dict[str, Any]]:
+    """A run's rows: its actor tabularised on ``mdp`` (torch on one thread: one task per core), then solved; the
+    run is named relative to ``root``."""
     import torch
 
     torch.set_num_threads(1)
     pi, _ = deep_tabular_policy(Path(run_dir), mdp)
-    # Named relative to the current directory: the tables are committed, and must not hold a machine's paths.
-    name = portable_path(run_dir, Path.cwd())
+    # Named relative to a directory: the tables are committed, and must not hold a machine's paths.
+    name = portable_path(run_dir, root)
     return agent_rows(mdp, name, pi, references, run_about(Path(run_dir), mdp), tol)
 
 
@@ -185,12 +186,15 @@ def runs_rows(
     settings: dict[str, Any],
     workers: int = 1,
     progress: bool = True,
+    root: Path | None = None,
 ) -> list[dict[str, Any]]:
-    """:func:`bridge_rows` for run directories, one Ray task per run on ``workers`` CPUs (serial for 1).
+    """:func:`bridge_rows` for run directories, one Ray task per run on ``workers`` CPUs (serial for 1), each
+    run named by its path relative to ``root`` (default: the current directory).
 
     Each run's rows are written to ``out/agents/`` as soon as they are computed (atomically, with the settings),
     so a killed bridge started again redoes only the runs it had not finished.
     """
+    root = str(Path.cwd() if root is None else root)
     for run in run_dirs:  # refuse bad input before any solve
         run_about(run, mdp)
     todo, rows = [], {}
@@ -205,7 +209,7 @@ def runs_rows(
 
     def keep(run: str, result: list[dict[str, Any]]) -> None:
         rows[run] = result
-        kept = {"settings": settings, "run": portable_path(run, Path.cwd()), "rows": result}
+        kept = {"settings": settings, "run": portable_path(run, root), "rows": result}
         atomic_write_json(run_cache_path(out, Path(run)), kept)
         bar.update()
 
@@ -213,7 +217,7 @@ def runs_rows(
         references = exact_references(mdp, radii, tol, progress)
         if workers <= 1:
             for run in todo:
-                keep(run, _run_rows(mdp, run, references, tol))
+                keep(run, _run_rows(mdp, run, references, tol, root))
         else:
             import ray
 
@@ -222,7 +226,7 @@ def runs_rows(
             try:
                 task = ray.remote(num_cpus=1)(_run_rows)
                 shared = ray.put(mdp)
-                pending = {task.remote(shared, run, references, tol): run for run in todo}
+                pending = {task.remote(shared, run, references, tol, root): run for run in todo}
                 while pending:
                     done, _ = ray.wait(list(pending), num_returns=1)
                     keep(pending.pop(done[0]), ray.get(done[0]))

@@ -1,7 +1,8 @@
 """The Pendulum-v1 answer: do the TC methods beat M2TD3, RARL, DR and TD3, with intervals, from a finished sweep.
 
-``python -m paper_figures.pendulum SWEEP_DIR --out DIR`` reads the runs of ``tcmdp sweep pendulum`` (its first
-grid: 12 methods x seeds at the paper's training radius) and writes, under ``DIR``:
+``python -m paper_figures.pendulum SWEEP_DIR --out DIR`` archives the finished runs of ``tcmdp sweep pendulum``
+into ``DIR/runs`` (:mod:`tcmdp.deep.sweep.archive`: configs, metrics, results, the evaluated agents cut to their
+actors) and builds from that archive alone, under ``DIR``:
 
 - ``answer.md`` / ``answer.json``: per protocol (TC worst case, static worst case, static average: the paper's
   Tables 1-3), each method's mean return over seeds with a 95% Student t interval of the mean, its IQM, and
@@ -12,11 +13,17 @@ grid: 12 methods x seeds at the paper's training radius) and writes, under ``DIR
   3-5 seeds a percentile bootstrap is too narrow);
 - ``answer.png`` / ``answer.pdf``: the means and intervals, one panel per protocol; ``profiles.png`` /
   ``profiles.pdf``: the performance profiles (the fraction of each method's seeds above each return);
-- ``report/`` and ``report-<grid>/``: copies of the sweep's reports (Markdown and LaTeX tables with the paper's
-  normalised scores and their IQM, figures);
+- ``report/`` (the main runs) and ``report-FIELD-ablation/`` (the runs of a swept field, with the main TD3 and
+  M2TD3 runs as references): Markdown and LaTeX tables with the paper's normalised scores and their IQM, figures;
+- with ``--bridge SETTINGS``, ``bridge/``: the exact bridge (:mod:`paper_figures.bridge`) of every agent that has
+  a tabular policy (all but the stacked ones) at every radius the psi grid resolves, with the psi-rectangular
+  value;
 - ``run.json``: the command, the commit and the wall time of the sweep (from the invocations ``sweep.json``
-  records, or ``--command``, ``--commit``, ``--wall-seconds``), every invocation, and its worker-seconds (summed
-  from ``sweep.json``).
+  records, or ``--command``, ``--commit``, ``--wall-seconds``), every invocation, its worker-seconds (summed
+  from ``sweep.json``), the runs of each report and the bridge's settings.
+
+``python -m paper_figures.pendulum --rebuild DIR --out NEW --check`` rebuilds all of it from ``DIR/runs`` and
+``DIR/run.json`` into ``NEW`` (the bridge solved again) and compares every file with ``DIR``'s, byte for byte.
 
 Raw returns are compared, not the paper's normalised score: on Pendulum-v1 the normalisation's denominator
 ``|v_M2TD3 - v_TD3|`` can be small against the seeds' spread (the report flags it), and a difference of raw
@@ -26,6 +33,7 @@ returns needs no reference.
 from __future__ import annotations
 
 import argparse
+import json
 import shutil
 from collections.abc import Sequence
 from pathlib import Path
@@ -355,31 +363,62 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="rebuild answer.md, answer.json and the figure from the per-seed scores of an earlier answer.json "
         "instead of a sweep (run.json and the reports are left as they are)",
     )
+    parser.add_argument(
+        "--rebuild",
+        type=Path,
+        default=None,
+        help="rebuild everything but run.json from the archive DIR (its runs/ and run.json) into --out",
+    )
+    parser.add_argument("--check", action="store_true", help="with --rebuild: compare every file with DIR's, bytes")
     parser.add_argument("--command", default=None, help="the sweep's command line, recorded in run.json")
     parser.add_argument("--commit", default=None, help="the commit the sweep ran on (default: this checkout's)")
     parser.add_argument("--wall-seconds", type=float, default=None, help="the sweep's measured wall time")
+    parser.add_argument(
+        "--bridge",
+        type=json.loads,
+        default=None,
+        metavar="JSON",
+        help="also the exact bridge of every non-stacked agent, with these settings (e.g. '{\"n_psi\": 11}'; "
+        "the defaults of python -m paper_figures.bridge otherwise), recorded in run.json",
+    )
+    parser.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True)
     args = parser.parse_args(argv)
-    if (args.sweep is None) == (args.scores is None):
-        parser.exit(2, "pendulum: error: give a sweep directory or --scores ANSWER_JSON, not both\n")
-    if args.scores is not None:
-        saved = read_json(args.scores, "give the answer.json of an earlier run")
-        return _write_answer(saved["scores"], saved.get("warnings", []), args.out)
-    state = args.sweep / "sweep.json"
-    if not state.is_file():
-        parser.exit(2, f"pendulum: error: {str(args.sweep)!r} has no sweep.json (is it a 'tcmdp sweep' output?)\n")
-    sweep = read_json(state, "run the sweep again to rewrite it")
-    keys = sorted({t["run"] for t in sweep["tasks"].values() if t.get("run") and "=" not in t["run"]})
-    # A sweep stopped early: the runs it had not trained are named and left out.
-    main_runs = [r for r in keys if (args.sweep / "runs" / r / DONE).is_file()]
+    sources = [x for x in (args.sweep, args.scores, args.rebuild) if x is not None]
+    if len(sources) != 1:
+        parser.exit(2, "pendulum: error: give one of a sweep directory, --scores ANSWER_JSON or --rebuild DIR\n")
+    if args.check and args.rebuild is None:
+        parser.exit(2, "pendulum: error: --check goes with --rebuild\n")
     try:
-        scores, warnings = scores_by_method([args.sweep / "runs" / r for r in main_runs])
+        if args.scores is not None:
+            saved = read_json(args.scores, "give the answer.json of an earlier run")
+            return _write_answer(saved["scores"], saved.get("warnings", []), args.out)
+        if args.rebuild is not None:
+            made = rebuild(args.rebuild, args.out, args.progress)
+            return _check(args.rebuild, args.out, made) if args.check else _print(made)
+        archive_sweep(args.sweep, args.out, args)
+        return _print([*rebuild(args.out, args.out, args.progress), args.out / "run.json"])
     except ValueError as exc:
         parser.exit(2, f"pendulum: error: {exc}\n")
-    if len(main_runs) < len(keys):
-        warnings.append(f"not trained, left out: {', '.join(r for r in keys if r not in main_runs)}")
-    made = _answer_files(scores, warnings, args.out)
-    for report in sorted(args.sweep.glob("report*")):
-        shutil.copytree(report, args.out / report.name, dirs_exist_ok=True)
+
+
+def archive_sweep(sweep_dir: Path, out: Path, args: argparse.Namespace) -> dict:
+    """Archive the finished runs of ``sweep_dir`` into ``out/runs`` (:mod:`tcmdp.deep.sweep.archive`) and write
+    ``out/run.json``: the sweep's command, commit and wall time, its worker-seconds, the runs of each report,
+    the bridge's settings and the warnings; returns that record."""
+    from tcmdp.deep.sweep.archive import archive_runs
+
+    state = sweep_dir / "sweep.json"
+    if not state.is_file():
+        raise ValueError(f"{str(sweep_dir)!r} has no sweep.json (is it a 'tcmdp sweep' output?)")
+    sweep = read_json(state, "run the sweep again to rewrite it")
+    keys = sorted({t["run"] for t in sweep["tasks"].values() if t.get("run")})
+    # A sweep stopped early: the runs it had not trained are named and left out.
+    trained = [k for k in keys if (sweep_dir / "runs" / k / DONE).is_file()]
+    main_runs = [k for k in trained if "=" not in k]
+    warnings = []
+    if len(main_runs) < len([k for k in keys if "=" not in k]):
+        warnings.append(f"not trained, left out: {', '.join(k for k in keys if '=' not in k and k not in trained)}")
+    archive_runs(trained, sweep_dir, out)
     worker_s = sum(t.get("wall_s") or 0.0 for t in sweep["tasks"].values())
     # The sweep records each invocation that ran tasks (command, commit, wall time); options override them.
     invocations = sweep.get("invocations", [])
@@ -394,10 +433,85 @@ def main(argv: Sequence[str] | None = None) -> int:
         "worker_seconds": worker_s,
         "tasks": sweep["counts"],
         "runs": main_runs,
+        "reports": report_runs(trained),
+        "bridge": args.bridge,
         "warnings": warnings,
     }
-    atomic_write_json(args.out / "run.json", record)
-    for path in [*made, args.out / "run.json"]:
+    atomic_write_json(out / "run.json", record)
+    return record
+
+
+def report_runs(keys: Sequence[str]) -> dict[str, list[str]]:
+    """The runs of each report: ``report`` the main runs (no swept field in the key), ``report-FIELD-ablation``
+    the runs of each swept field (``radius=...``) with the main grid's TD3 and M2TD3 runs, the normalised
+    scores' references."""
+    main_runs = [k for k in keys if "=" not in k]
+    reports = {"report": main_runs}
+    for key in keys:
+        for part in key.split("/"):
+            if "=" in part:
+                name = f"report-{part.partition('=')[0]}-ablation"
+                reports.setdefault(name, [k for k in main_runs if k.split("/")[1] in ("TD3", "M2TD3")])
+                reports[name].append(key)
+    return reports
+
+
+def rebuild(archive: Path, out: Path, progress: bool = True) -> list[Path]:
+    """Everything the answer shows, from the archive ``archive`` (its ``runs/`` and ``run.json``) into ``out``:
+    ``answer.*`` and ``profiles.*``, each report of ``run.json``'s ``reports`` and, when it records bridge
+    settings, ``bridge/``. Into another folder, the archive's ``runs/`` and ``run.json`` are copied there first
+    (the reports and the bridge name runs relative to the folder), and the bridge solves every agent again; into
+    the archive, the bridge reads the rows it kept. Returns the files written."""
+    from tcmdp.deep.report.api import build_report
+
+    record = read_json(archive / "run.json", "it is written with the archive; archive the sweep again")
+    if Path(out).resolve() != Path(archive).resolve():
+        shutil.copytree(archive / "runs", out / "runs", dirs_exist_ok=True)
+        shutil.copyfile(archive / "run.json", out / "run.json")
+    runs = out / "runs"
+    scores, warnings = scores_by_method([runs / k for k in record["runs"]])
+    made = _answer_files(scores, [*record.get("warnings", []), *warnings], out)
+    for name, keys in record["reports"].items():
+        summary = build_report([runs / k for k in keys], out / name)
+        made += [out / name / f for f in ("tables.md", "tables.tex", "summary.json")]
+        made += [out / name / f for f in summary["figures"]]
+    if record.get("bridge") is not None:
+        made += _bridge(runs, record["reports"]["report"], out / "bridge", record["bridge"], progress)
+    return made
+
+
+def _bridge(runs: Path, keys: Sequence[str], out: Path, options: dict, progress: bool) -> list[Path]:
+    """The exact bridge (:mod:`paper_figures.bridge`) of every archived run whose agent has a tabular policy
+    (not a stacked one), with ``options`` over the bridge's defaults."""
+    from paper_figures import bridge
+    from tcmdp.theory import PendulumConfig, make_pendulum
+
+    defaults = {"n_theta": 25, "n_thdot": 25, "n_torque": 9, "n_psi": 11, "tol": 1e-3, "radii": None, "workers": 1}
+    unknown = sorted(set(options) - set(defaults))
+    if unknown:
+        raise ValueError(f"bridge settings must be among {sorted(defaults)}, got {unknown}")
+    o = {**defaults, **options}
+    config = PendulumConfig(n_theta=o["n_theta"], n_thdot=o["n_thdot"], n_torque=o["n_torque"], n_psi=o["n_psi"])
+    mdp = make_pendulum(config)
+    radii = bridge.resolvable_radii(mdp) if o["radii"] is None else sorted(o["radii"])
+    settings = {**vars(config), "tol": o["tol"], "radii": radii}
+    dirs = [runs / k for k in keys if not k.split("/")[1].startswith("Stacked-")]
+    rows = bridge.runs_rows(mdp, dirs, radii, o["tol"], out, settings, o["workers"], progress, root=runs.parent)
+    return bridge.write_bridge(rows, out, settings)
+
+
+def _check(archive: Path, out: Path, made: list[Path]) -> int:
+    """Compare each rebuilt file with the archive's: 0 when every one is byte for byte the same."""
+    differ = [p for p in made if not (archive / p.relative_to(out)).is_file()]
+    differ += [p for p in made if p not in differ and p.read_bytes() != (archive / p.relative_to(out)).read_bytes()]
+    for path in differ:
+        print(f"differs: {path.relative_to(out)}")
+    print(f"{len(made) - len(differ)} of {len(made)} rebuilt files are byte for byte the archive's")
+    return 1 if differ else 0
+
+
+def _print(paths: list[Path]) -> int:
+    for path in paths:
         print(path)
     return 0
 
@@ -413,9 +527,7 @@ def _answer_files(scores: dict[str, dict[str, list[float]]], warnings: list[str]
 
 
 def _write_answer(scores: dict[str, dict[str, list[float]]], warnings: list[str], out: Path) -> int:
-    for path in _answer_files(scores, warnings, out):
-        print(path)
-    return 0
+    return _print(_answer_files(scores, warnings, out))
 
 
 if __name__ == "__main__":

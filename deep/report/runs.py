@@ -92,14 +92,25 @@ def _latest_agent(root: Path) -> str | None:
 
 def agent_is_current(root: Path, agent: str) -> bool:
     """Whether ``agent`` (``"FILE:SHA256-PREFIX"`` as ``tcmdp evaluate`` records it) is still the run's agent: the
-    file is unchanged and, for an ``agent-STEP.pt``, no later agent file exists (the run was not trained further)."""
+    file is unchanged and, for an ``agent-STEP.pt``, no later agent file exists (the run was not trained further).
+    An archive's actor file stands for the agent file it was cut from
+    (:func:`~tcmdp.deep.train.checkpoint.agent_digest`)."""
     name, sep, digest = str(agent).rpartition(":")
     if not sep or not name or not digest:
         return False
     if _AGENT_FILE.fullmatch(name) and _latest_agent(root) != name:
         return False
     file = _agent_file(root, name)
-    return file.is_file() and file_sha256(file).startswith(digest)
+    if not file.is_file():
+        return False
+    if file_sha256(file).startswith(digest):
+        return True
+    from tcmdp.deep.train.checkpoint import agent_digest
+
+    try:
+        return agent_digest(file).startswith(digest)
+    except (ValueError, OSError):  # not a checksummed torch file (a report test's stand-in): another agent
+        return False
 
 
 def load_run(path: str | Path, warnings: list[str] | None = None) -> EvaluatedRun:

@@ -20,7 +20,7 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from tcmdp.deep.sweep.engine import RESULT_FILE
-from tcmdp.deep.train.checkpoint import ACTOR_ONLY, AGENTS, agent_file, read_sealed, write_actor_file
+from tcmdp.deep.train.checkpoint import AGENTS, agent_digest, agent_file, write_actor_file
 from tcmdp.deep.train.rundir import DONE
 from tcmdp.io import atomic_write, file_sha256
 
@@ -71,10 +71,10 @@ def archive_run(run_dir: str | Path, dest: str | Path) -> list[Path]:
     if not source.is_file():
         raise ValueError(f"{run_dir}: its results name the agent {name}, which {run_dir / AGENTS} no longer holds")
     if target.is_file():
-        if _actor_source(target) != _actor_source(source):
+        if agent_digest(target) != agent_digest(source):
             raise ValueError(f"{target} holds another agent than {source}; archive into another folder")
     else:
-        if _actor_source(source) == file_sha256(source.read_bytes()):
+        if agent_digest(source) == file_sha256(source.read_bytes()):
             write_actor_file(source, target)
         else:  # already an actor file (a run of another archive)
             _copy(source, target)
@@ -90,13 +90,6 @@ def archive_runs(runs: Iterable[str], sweep_dir: str | Path, archive: str | Path
     for key in runs:
         written += archive_run(sweep_dir / "runs" / key, archive / "runs" / key)
     return written
-
-
-def _actor_source(path: Path) -> str:
-    """The SHA-256 of the agent file ``path`` is, or was cut from."""
-    data = path.read_bytes()
-    state = read_sealed(path, "cpu", data)
-    return state["source_sha256"] if state.get("format") == ACTOR_ONLY else file_sha256(data)
 
 
 def _copy(src: Path, dst: Path) -> list[Path]:

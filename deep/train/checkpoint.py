@@ -141,6 +141,15 @@ def write_actor_file(source: str | os.PathLike, dest: str | os.PathLike) -> str:
     return digest
 
 
+def agent_digest(path: str | os.PathLike) -> str:
+    """The SHA-256 the agent file ``path`` stands for in results: its own, or for an actor file
+    (:func:`write_actor_file`) that of the agent file it was cut from."""
+    path = Path(path)
+    data = path.read_bytes()
+    state = read_sealed(path, "cpu", data)
+    return state["source_sha256"] if state.get("format") == ACTOR_ONLY else file_sha256(data)
+
+
 def read_sealed(
     path: Path, device: torch.device | str, data: bytes | None = None, remedy: str = "train the run again"
 ) -> Any:

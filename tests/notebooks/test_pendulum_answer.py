@@ -6,9 +6,14 @@ import json
 
 import numpy as np
 import pytest
+import torch
 
 from paper_figures import pendulum
-from tcmdp.io import atomic_write_json
+from tcmdp.deep.agents import TD3Config
+from tcmdp.deep.evaluation.api import Evaluation, ProtocolSizes, evaluate_run
+from tcmdp.deep.train import TrainConfig, Trainer, prepare_run_dir
+from tcmdp.deep.train.rundir import mark_done
+from tcmdp.io import atomic_write_json, atomic_write_sealed, file_sha256
 from tests.fake_runs import make_run
 
 
@@ -61,6 +66,28 @@ VALUES = {
 }
 
 
+TINY_SIZES = {
+    "grid_size": 2,
+    "episodes": 1,
+    "n_envs": 2,
+    "horizon": 20,
+    "fixed_episodes": 1,
+    "adversary_steps": 60,
+    "adversary_score_episodes": 1,
+}
+
+
+def with_agent_file(run) -> None:
+    """Give a fake run an agent file the archive can cut (an actor with no weights), named by its results."""
+    path = run / "agents" / "agent-000001000.pt"
+    atomic_write_sealed(path, lambda f: torch.save({"core": {"actor": {}}}, f))
+    digest = file_sha256(path.read_bytes())
+    for name in ("static.json", "fixed.json", "tc_worst.json"):
+        result = json.loads((run / "eval" / name).read_text())
+        result["settings"]["agent"] = f"{path.name}:{digest[:16]}"
+        atomic_write_json(run / "eval" / name, result)
+
+
 @pytest.fixture
 def sweep(tmp_path):
     tasks = {}
@@ -71,13 +98,19 @@ def sweep(tmp_path):
             static = json.loads((run / "eval" / "static.json").read_text())
             static["worst"] = value if method != "TC-M2TD3" else -2000.0 - seed
             atomic_write_json(run / "eval" / "static.json", static)
+            with_agent_file(run)
             (run / "done.json").write_text("{}")
             tasks[f"train:{key}"] = {"run": key, "kind": "train", "state": "done", "wall_s": 10.0}
     tasks["train:Pendulum-v1/RARL/seed-0"] = {"run": "Pendulum-v1/RARL/seed-0", "state": "pending"}  # not started
     tasks["train:Pendulum-v1/TC-M2TD3/radius=0.1/seed-0"] = {"run": "Pendulum-v1/TC-M2TD3/radius=0.1/seed-0"}
     invocations = [
         {"command": "tcmdp sweep pendulum --out sweep", "commit": "abc1234", "started": "t0", "wall_s": 100.0},
-        {"command": "tcmdp sweep pendulum --out sweep --workers 2", "commit": "def5678", "started": "t1", "wall_s": 5.5},
+        {
+            "command": "tcmdp sweep pendulum --out sweep --workers 2",
+            "commit": "def5678",
+            "started": "t1",
+            "wall_s": 5.5,
+        },
     ]
     state = {"tasks": tasks, "counts": {"runs": 13}, "invocations": invocations}
     atomic_write_json(tmp_path / "sweep" / "sweep.json", state)
@@ -116,6 +149,11 @@ def test_answer_from_a_sweep(sweep, tmp_path):
     assert all("=" not in r for r in record["runs"]) and len(record["runs"]) == 12  # the ablation run is not main
     assert record["warnings"] == ["not trained, left out: Pendulum-v1/RARL/seed-0"]
     assert (out / "report" / "tables.md").is_file() and (out / "answer.png").stat().st_size > 1000
+    # The report is built from the archive the answer wrote beside it: the runs' small files, agents cut.
+    assert json.loads((out / "report" / "summary.json").read_text())["runs"][0].startswith("../runs/Pendulum-v1/")
+    assert (out / "runs" / "Pendulum-v1" / "TD3" / "seed-0" / "agents" / "agent-000001000.pt").is_file()
+    assert not list((out / "runs").rglob("checkpoint.pt"))
+    assert record["reports"]["report"] == record["runs"] and record["bridge"] is None
     assert (out / "profiles.png").stat().st_size > 1000
     assert m2td3["iqm_low"] <= m2td3["iqm"] <= m2td3["iqm_high"] and "50,000 resamples" in md
 
@@ -135,3 +173,58 @@ def test_the_answer_rebuilds_from_its_own_scores(sweep, tmp_path):
     with pytest.raises(SystemExit) as exc:
         pendulum.main([str(sweep), "--scores", str(first / "answer.json"), "--out", str(again)])
     assert exc.value.code == 2
+
+
+def test_the_answer_rebuilds_from_its_archive_byte_for_byte(sweep, tmp_path, capsys):
+    first, again = tmp_path / "first", tmp_path / "again"
+    assert pendulum.main([str(sweep), "--out", str(first), "--no-progress"]) == 0
+    capsys.readouterr()
+    assert pendulum.main(["--rebuild", str(first), "--out", str(again), "--check", "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    made = int(out.split(" of ")[1].split()[0])
+    assert f"{made} of {made} rebuilt files are byte for byte the archive's" in out and made >= 10
+    assert (again / "answer.pdf").read_bytes() == (first / "answer.pdf").read_bytes()
+    # A result changed in the archive changes what the rebuild gives, and the check says where.
+    tc = first / "runs" / "Pendulum-v1" / "TC-M2TD3" / "seed-0" / "eval" / "tc_worst.json"
+    result = json.loads(tc.read_text())
+    result["mean"] -= 1000.0
+    atomic_write_json(tc, result)
+    assert pendulum.main(["--rebuild", str(first), "--out", str(tmp_path / "third"), "--check"]) == 1
+    out = capsys.readouterr().out
+    assert "differs: answer.json" in out and "differs: answer.md" in out
+    with pytest.raises(SystemExit) as exc:
+        pendulum.main(["--check", "--scores", str(first / "answer.json"), "--out", str(again)])
+    assert exc.value.code == 2
+
+
+@pytest.mark.slow
+def test_a_slice_of_real_runs_rebuilds_with_its_bridge_byte_for_byte(tmp_path, capsys):
+    # Two tiny trained and evaluated runs as a sweep leaves them, the answer with the exact bridge on a small
+    # grid, then the rebuild from the archive alone into another folder: every file the same bytes.
+    sweep, sizes = tmp_path / "sweep", ProtocolSizes(**TINY_SIZES)
+    tasks = {}
+    torch.set_num_threads(1)
+    for method in ("TD3", "TC-RARL"):
+        key = f"Pendulum-v1/{method}/seed-0"
+        td3 = TD3Config(learning_starts=100, batch_size=16, hidden=16)
+        cfg = TrainConfig(env="Pendulum-v1", method=method, steps=200, checkpoint_every=200, log_every=100, td3=td3)
+        run = prepare_run_dir(sweep / "runs" / key, cfg)
+        assert Trainer(cfg, run, progress=False).run() == "done"
+        mark_done(run, cfg)
+        evaluate_run(Evaluation(run_dir=run), sizes, progress=False)
+        tasks[f"train:{key}"] = {"run": key, "kind": "train", "state": "done", "wall_s": 1.0}
+    atomic_write_json(sweep / "sweep.json", {"tasks": tasks, "counts": {"runs": 2}, "invocations": []})
+    first, again = tmp_path / "answer", tmp_path / "again"
+    bridge = json.dumps({"n_theta": 5, "n_thdot": 5, "n_torque": 3, "n_psi": 3, "tol": 1e-4})
+    assert pendulum.main([str(sweep), "--out", str(first), "--bridge", bridge, "--no-progress"]) == 0
+    rows = json.loads((first / "bridge" / "bridge.json").read_text())["rows"]
+    assert {(r["method"], r["L"]) for r in rows} == {(m, L) for m in ("TD3", "TC-RARL") for L in (0.0, 0.5, 1.0)}
+    assert rows[0]["agent"] == "runs/Pendulum-v1/TC-RARL/seed-0"  # named inside the archive
+    capsys.readouterr()
+    assert pendulum.main(["--rebuild", str(first), "--out", str(again), "--check", "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert (
+        "differs" not in out
+        and (again / "bridge" / "bridge.csv").read_bytes() == (first / "bridge" / "bridge.csv").read_bytes()
+    )
+    assert len(list((again / "bridge" / "agents").iterdir())) == 2  # solved again, not read from the archive
