@@ -26,6 +26,7 @@ import numpy as np
 
 from tcmdp import Ball
 from tcmdp.ball import DEFAULT_RADIUS, DEFAULT_UNITS
+from tcmdp.deep.agents import TD3Config
 from tcmdp.deep.envs import ENV_NAMES, VARIANTS, make_env
 from tcmdp.deep.evaluation.planning import PlanningConfig
 from tcmdp.deep.evaluation.protocol import PROTOCOLS, positive
@@ -61,6 +62,8 @@ class ProtocolSizes:
     adversary_steps: int = AdversaryConfig.steps
     """TC worst case: the cap on the adversary's training steps (the paper's 5M); it stops earlier once its
     held-out score has stopped falling."""
+    adversary_learning_starts: int = TD3Config.learning_starts
+    """TC worst case: the adversary's random steps before it learns (at most a quarter of adversary_steps)."""
     adversary_score_every: int = AdversaryConfig.score_every
     """TC worst case: K, steps between held-out scorings of the adversary (docs/evaluation.md)."""
     adversary_score_episodes: int = AdversaryConfig.score_episodes
@@ -99,6 +102,10 @@ class ProtocolSizes:
             adversary_score_episodes=self.adversary_score_episodes,
             adversary_patience=self.adversary_patience,
         )
+        if isinstance(self.adversary_learning_starts, bool) or not isinstance(self.adversary_learning_starts, int):
+            raise ValueError(f"adversary_learning_starts must be an integer, got {self.adversary_learning_starts!r}")
+        if self.adversary_learning_starts < 0:
+            raise ValueError(f"adversary_learning_starts must be >= 0, got {self.adversary_learning_starts}")
         # One spelling of each choice ("learned,planning"), so that equal choices give equal settings.
         object.__setattr__(self, "natures", ",".join(nature_names(self.natures)))
         try:
@@ -241,6 +248,7 @@ def evaluate_policy(
                 patience=sizes.adversary_patience,
                 tolerance=sizes.adversary_tolerance,
                 seed=sizes.seed,
+                td3=TD3Config(learning_starts=sizes.adversary_learning_starts),
                 natures=nature_names(sizes.natures),
                 planning=PlanningConfig(sizes.planning_horizon, sizes.planning_samples, sizes.seed),
             )

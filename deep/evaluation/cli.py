@@ -37,6 +37,7 @@ _GROUPS = {
     "fixed adversaries": ("fixed_radius", "fixed_units", "horizon", "fixed_episodes"),
     "tc worst case": (
         "adversary_steps",
+        "adversary_learning_starts",
         "adversary_score_every",
         "adversary_score_episodes",
         "adversary_patience",
