@@ -102,12 +102,13 @@ PAPER = SweepSpec(
     },
 )
 
-# The paper's protocol on Pendulum-v1 (2-D Psi: mass, length in [0.5, 2]), with the training and the TC
-# adversary cut to where their learning curves flatten (the measurements that chose the budget, and its wall
-# time: docs/sweep.md#how-the-pendulum-preset-was-sized). The three protocols keep the paper's sizes; the radius
-# is the one whose reach per episode matches the paper's (matched_radius), and the radius ablation runs one seed
-# at 10 and 100 times it. Trainings run in waves of seeds, so a sweep stopped early has every method at the same
-# number of seeds.
+# The paper's protocol on Pendulum-v1 (2-D Psi: mass, length in [0.5, 2]) with the paper's ten seeds, the training
+# and the TC adversary cut to budgets measured on Pendulum-v1 (docs/protocol.md#deviations-on-pendulum-v1: the
+# training budget from the pendulum-budget sweep, the adversary's cap and random steps from the worst-case check).
+# The three protocols keep the paper's sizes; the radius is the one whose reach per episode matches the paper's
+# (matched_radius), and the radius ablation runs one seed at 10 and 100 times it. Trainings run in waves of seeds,
+# so a sweep stopped early has every method at the same number of seeds.
+PENDULUM_STEPS = 20_000
 PENDULUM = SweepSpec(
     name="pendulum",
     grids=(
@@ -115,8 +116,8 @@ PENDULUM = SweepSpec(
             "main",
             envs=("Pendulum-v1",),
             methods=tuple(METHODS),
-            seeds=tuple(range(5)),
-            train={"steps": 8000, "checkpoint_every": 2000, "log_every": 1000, **PENDULUM_RADIUS},
+            seeds=tuple(range(10)),
+            train={"steps": PENDULUM_STEPS, "checkpoint_every": 2000, "log_every": 1000, **PENDULUM_RADIUS},
             td3={"learning_starts": 1000},
         ),
         Grid(
@@ -125,7 +126,7 @@ PENDULUM = SweepSpec(
             methods=TC_ABLATION,
             seeds=(0,),
             train={
-                "steps": 8000,
+                "steps": PENDULUM_STEPS,
                 "checkpoint_every": 2000,
                 "log_every": 1000,
                 "radius": [PENDULUM_L, float(f"{10 * PENDULUM_L:.3g}"), float(f"{100 * PENDULUM_L:.3g}")],
@@ -140,7 +141,8 @@ PENDULUM = SweepSpec(
         "n_envs": 20,
         "horizon": 200,
         "fixed_episodes": 10,
-        "adversary_steps": 2000,
+        "adversary_steps": 30_000,
+        "adversary_learning_starts": 1000,
         "adversary_radius": PENDULUM_L,
         "adversary_units": "normalized",
     },
@@ -158,7 +160,8 @@ def _at_papers_radius(spec: SweepSpec, name: str) -> SweepSpec:
     return dataclasses.replace(spec, name=name, grids=tuple(grids), eval={**spec.eval, **paper_eval})
 
 
-# The pendulum preset at the paper's radius in raw units, as the committed pilot answer was run.
+# The pendulum preset at the paper's radius in raw units (the committed pilot answer ran it with 8k training steps,
+# 5 seeds and a 2000-step adversary).
 PENDULUM_PAPER_RADIUS = _at_papers_radius(PENDULUM, "pendulum-paper-radius")
 
 # What chose the pendulum preset's training budget (paper_figures/pendulum_budget.py): every method, three

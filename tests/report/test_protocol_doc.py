@@ -80,3 +80,22 @@ def test_matched_radius_table_matches_the_presets_rule():
         median = f"{np.median(paper.reach(space, horizon)):.3f}"
         expected.append((env, str(horizon), median, f"{L:g}", f"{reach[0]:.3f}"))
     assert rows == expected
+
+
+def test_the_pendulum_deviations_table_is_the_presets():
+    from tcmdp.deep.sweep.presets import PENDULUM, PENDULUM_L
+
+    text = PROTOCOL.read_text()
+    table = text[text.index("<!-- deviations-table") : text.index("## TC worst-case evaluation radius")]
+    rows = {r[0]: r[2] for r in re.findall(r"^\| ([^|]+?) \| ([^|]+?) \| ([^|]+?) \|", table, re.M)}
+    main = PENDULUM.grids[0]
+    ev = PENDULUM.eval
+    assert rows["training steps"] == f"{main.train['steps']:,}"
+    assert rows["`learning_starts`"] == f"{main.td3['learning_starts']:,}"
+    assert rows["episode length"] == str(ev["horizon"]) == "200"
+    assert rows["training and TC radius"] == f"{PENDULUM_L:g} normalised" == f"{ev['adversary_radius']:g} normalised"
+    assert rows["static grid"] == f"{ev['grid_size']} per parameter (10^2), {ev['episodes']} episodes"
+    assert rows["fixed adversaries"] == f"5 x {ev['fixed_episodes']} of {ev['horizon']} steps"
+    cap, starts = f"{ev['adversary_steps']:,}", f"{ev['adversary_learning_starts']:,}"
+    assert f"at most {cap} steps, `learning_starts` {starts}" in rows["TC adversary"]
+    assert rows["seeds"].startswith(f"{len(main.seeds)} (0-{max(main.seeds)},") and main.seeds == tuple(range(10))
