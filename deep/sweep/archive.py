@@ -4,7 +4,7 @@ A run's archive holds its ``config.json``, ``done.json``, metrics file, the agen
 cut to the actor's weights (:func:`~tcmdp.deep.train.checkpoint.write_actor_file`, under the agent file's own
 name) and the protocols' result files (``eval/static.json``, ``fixed.json``, ``tc_worst.json``); not the
 checkpoints, replay buffers, the TC worst-case adversary's state, TensorBoard logs or the sweep's own
-``sweep.json`` and ``tasks/``. A Pendulum-v1 run's archive is about 0.3 MB against 10 MB or more for the run.
+``sweep.json`` and ``tasks/``: a small fraction of the run (docs/sweep.md gives the size).
 
 Sweeping a spec into an archive (``tcmdp sweep SPEC --out ARCHIVE``) treats its runs as finished: their trainings
 are recorded done (``done.json``), their results name the archived agent (the actor file reports the hash of the

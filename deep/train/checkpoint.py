@@ -11,7 +11,7 @@ checkpoint first keeps the one it replaces as ``checkpoint.prev.pt`` (a hard lin
 ``checkpoint.pt`` turns out corrupt a resume falls back to the previous one with a warning.
 
 A results archive keeps an actor file in place of an agent file (:func:`write_actor_file`): the same name and
-the actor's weights alone, about a tenth of the size, with the SHA-256 of the agent file it was cut from, which
+the actor's weights alone, a fraction of the size, with the SHA-256 of the agent file it was cut from, which
 loading it reports as the file's, so results that name the agent (``agent-STEP.pt:HASH``) still name it.
 
 Loading never runs code from a file: every file is read with ``torch.load(weights_only=True)``, which unpickles
@@ -115,7 +115,7 @@ def write_checkpoint(run_dir: Path, state: dict[str, Any], keep_previous: bool =
 def write_actor_file(source: str | os.PathLike, dest: str | os.PathLike) -> str:
     """Write ``dest``: the agent file ``source`` cut to its actor's weights, what a results archive keeps (the
     actor is all that evaluation and the exact bridge read; the critics, the targets, the optimisers' states and
-    a learned nature are the rest, about nine tenths of the file).
+    a learned nature are the rest, most of the file).
 
     Parameters
     ----------
