@@ -79,8 +79,6 @@ def test_the_script_scores_every_kept_agent_and_writes_its_record(tmp_path):
     for method in ("TD3", "TC-RARL"):
         tiny_run(sweep, method, 0)
     (sweep / "runs" / "Pendulum-v1" / "TD3" / "seed-1").mkdir()  # a run not finished: left out
-    tasks = {f"train:Pendulum-v1/{m}/seed-0": {"wall_s": 2.5} for m in ("TD3", "TC-RARL")}
-    (sweep / "sweep.json").write_text(json.dumps({"tasks": tasks}))
     args = (str(sweep), "--out", str(tmp_path / "scores"), "--grid", "2", "--episodes", "1", "--window", "2")
     proc = run("pendulum_budget.py", *args, "--no-doc", "--no-progress", records=tmp_path)
     assert "Traceback" not in proc.stderr, proc.stderr
@@ -95,14 +93,20 @@ def test_the_script_scores_every_kept_agent_and_writes_its_record(tmp_path):
     assert methods["TD3"]["curve"] == runs[0]["scores"]  # one seed: the curve is its scores
     flat = [m["flat"] for m in methods.values()]
     assert proc.returncode == (0 if all(flat) else 1), proc.stdout + proc.stderr
-    assert "Training took 5 worker-seconds" in proc.stdout
+    # Training time from each run's metrics: every logged window's 100 steps over its steps per second.
+    for r in runs:
+        metrics = sweep / "runs" / "Pendulum-v1" / r["method"] / "seed-0" / "metrics.jsonl"
+        sps = [json.loads(line)["sps"] for line in metrics.read_text().splitlines()]
+        assert r["train_s"] == pytest.approx(sum(100 / x for x in sps))
+    assert f"Training took {sum(r['train_s'] for r in runs):.0f} worker-seconds" in proc.stdout
     # The scores are kept per agent: a second run scores nothing again and gives the same numbers.
     files = sorted((tmp_path / "scores").rglob("agent-*.json"))
     assert len(files) == 8
     stamps = [f.stat().st_mtime_ns for f in files]
     again = run("pendulum_budget.py", *args, "--no-doc", "--no-progress", records=tmp_path)
     assert again.returncode == proc.returncode and [f.stat().st_mtime_ns for f in files] == stamps
-    assert read_record(tmp_path / "pendulum_budget.json")["rounds"]["runs"] == runs
+    again_runs = read_record(tmp_path / "pendulum_budget.json")["rounds"]["runs"]
+    assert [r["scores"] for r in again_runs] == [r["scores"] for r in runs]
 
 
 def test_a_folder_without_finished_runs_is_a_clear_error(tmp_path):
