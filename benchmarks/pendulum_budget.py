@@ -179,23 +179,24 @@ def study_budget(methods: list[dict]) -> int | None:
 
 def markdown(methods: list[dict], args: argparse.Namespace, seconds: float, trained: float) -> str:
     lines = [
-        "| method | seeds | first scoring | final window | tolerance | budget | flat | seeds flat (their budgets) |",
-        "|---|---|---|---|---|---|---|---|",
+        "| method | seeds | measured | first scoring | final window | tolerance | budget | flat | seeds flat (their "
+        "budgets) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for m in methods:
         budgets = ", ".join(f"{b // 1000}k" for b in m["seed_budgets"])
         lines.append(
-            f"| {m['method']} | {len(m['seeds'])} | {m['curve'][0]:.0f} | {m['final']:.0f} | {m['tol']:.0f} | "
-            f"{m['budget'] // 1000}k | {'yes' if m['flat'] else 'no'} | {m['seeds_flat']} of {len(m['seeds'])} "
-            f"({budgets}) |"
+            f"| {m['method']} | {len(m['seeds'])} | {m['steps'][-1] // 1000}k | {m['curve'][0]:.0f} | "
+            f"{m['final']:.0f} | {m['tol']:.0f} | {m['budget'] // 1000}k | {'yes' if m['flat'] else 'no'} | "
+            f"{m['seeds_flat']} of {len(m['seeds'])} ({budgets}) |"
         )
     budget = study_budget(methods)
-    last = max(m["steps"][-1] for m in methods)
+    not_flat = [f"{m['method']} within {m['steps'][-1] // 1000}k" for m in methods if not m["flat"]]
     verdict = (
         f"Every method is flat; the largest budget, {budget // 1000}k steps, is the one budget for all methods."
         if budget is not None
-        else f"Not every method flattened within {last // 1000}k steps (flat: "
-        f"{', '.join(m['method'] for m in methods if m['flat']) or 'none'}); the study's budget is not measured."
+        else f"{len(methods) - len(not_flat)} of {len(methods)} methods are flat; not flat: {', '.join(not_flat)}. "
+        "The study's one budget is not measured."
     )
     command = " ".join(["python benchmarks/pendulum_budget.py", *(str(records.portable(a)) for a in sys.argv[1:])])
     return "\n".join(
