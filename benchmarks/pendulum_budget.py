@@ -36,8 +36,10 @@ from tqdm import tqdm
 from tcmdp.deep.evaluation.policy import rowwise_policy
 from tcmdp.deep.evaluation.static import evaluate_static
 from tcmdp.deep.methods import METHODS
-from tcmdp.deep.train.checkpoint import agent_file, load_agent_file
+from tcmdp.deep.train.checkpoint import agent_steps, load_run_agent
 from tcmdp.deep.train.config import TrainConfig
+from tcmdp.deep.train.metrics import read_metrics
+from tcmdp.deep.train.rundir import DONE
 from tcmdp.io import atomic_write_text
 from tcmdp.plotting import save_figure
 
@@ -46,17 +48,10 @@ FIGURE = records.ROOT / "docs" / "figures" / "pendulum_budget"
 ENV = "Pendulum-v1"
 
 
-def agent_steps(run_dir: Path) -> list[int]:
-    """The steps of a run's kept agents, in order."""
-    return sorted(int(p.stem.removeprefix("agent-")) for p in (run_dir / "agents").glob("agent-*.pt"))
-
-
 def score_agent(run_dir: Path, step: int, out: Path, args: argparse.Namespace) -> float:
     """The held-out score of the run's agent at ``step``: its static average over the grid (resumes from
     ``out``, which holds the static protocol's file)."""
-    path = agent_file(run_dir, step)
-    agent, env, sha256 = load_agent_file(run_dir, path)
-    env.close()
+    agent, agent_id = load_run_agent(run_dir, step)
     result = evaluate_static(
         ENV,
         agent.method.variant,
@@ -68,7 +63,7 @@ def score_agent(run_dir: Path, step: int, out: Path, args: argparse.Namespace) -
         seed=args.seed,
         progress=False,
         threads=1,
-        agent=f"{path.name}:{sha256[:16]}",
+        agent=agent_id,
     )
     return float(result["average"])
 
@@ -115,7 +110,7 @@ def collect(runs: Path, out: Path, args: argparse.Namespace) -> list[dict]:
     found = []
     for method in METHODS:
         for run_dir in sorted((runs / "runs" / ENV / method).glob("seed-*"), key=lambda p: int(p.name[5:])):
-            if not (run_dir / "done.json").is_file():
+            if not (run_dir / DONE).is_file():
                 continue  # a run still training (or stopped) is left out
             cfg = TrainConfig.from_json(run_dir / "config.json")
             found.append({"method": method, "seed": cfg.seed, "run_dir": run_dir, "steps": agent_steps(run_dir)})
@@ -252,19 +247,10 @@ def plot(rows: list[dict], methods: list[dict]):
 
 def train_seconds(run_dir: Path) -> float:
     """A run's training wall time from its metrics: each logged window's steps over its steps per second."""
-    import csv
-    import json
-
-    path = run_dir / "metrics.csv"
-    if path.is_file():
-        rows = list(csv.DictReader(path.open()))
-    else:
-        rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines() if line.strip()]
     seconds, last = 0.0, 0
-    for row in rows:
-        step = int(row["step"])
-        seconds += (step - last) / float(row["sps"])
-        last = step
+    for row in read_metrics(run_dir):
+        seconds += (row["step"] - last) / row["sps"]
+        last = row["step"]
     return seconds
 
 

@@ -54,6 +54,12 @@ def agent_path(run_dir: str | os.PathLike, step: int) -> Path:
     return Path(run_dir) / AGENTS / f"agent-{step:09d}.pt"
 
 
+def agent_steps(run_dir: str | os.PathLike) -> list[int]:
+    """The training steps of a run's agent files (``agents/agent-STEP.pt``), in increasing order."""
+    folder = Path(run_dir) / AGENTS
+    return sorted(int(m[1]) for p in folder.glob("agent-*.pt") if (m := _AGENT_FILE.fullmatch(p.name)))
+
+
 def agent_file(run_dir: str | os.PathLike, step: int | None = None) -> Path:
     """The agent file of a run at ``step``, or its latest one.
 
@@ -74,8 +80,7 @@ def agent_file(run_dir: str | os.PathLike, step: int | None = None) -> Path:
         if not path.is_file():
             raise ValueError(f"run_dir {str(run_dir)!r} has no agent file {path.name!r} (step={step})")
         return path
-    folder = Path(run_dir) / AGENTS
-    steps = sorted(int(m[1]) for p in folder.glob("agent-*.pt") if (m := _AGENT_FILE.fullmatch(p.name)))
+    steps = agent_steps(run_dir)
     if not steps:
         raise ValueError(f"run_dir {str(run_dir)!r} has no agent file in {AGENTS}/ (no checkpoint was written yet)")
     return agent_path(run_dir, steps[-1])
