@@ -329,31 +329,53 @@ def _radii(text: str) -> list[float]:
     return radii
 
 
+# The bridge's grid, tolerance, radii (None: every radius the grid resolves) and Ray workers by default.
+DEFAULTS = {"n_theta": 25, "n_thdot": 25, "n_torque": 9, "n_psi": 11, "tol": 1e-3, "radii": None, "workers": 1}
+
+
+def run_bridge(
+    run_dirs: Sequence[Path], out: Path, progress: bool = True, root: Path | None = None, **options: Any
+) -> list[Path]:
+    """The whole bridge of ``run_dirs`` into ``out``: the pendulum model of ``options`` over :data:`DEFAULTS`,
+    :func:`runs_rows` at its radii (runs named relative to ``root``, default the current directory) and
+    :func:`write_bridge`. Returns the files written; ``ValueError`` names an unknown option."""
+    unknown = sorted(set(options) - set(DEFAULTS))
+    if unknown:
+        raise ValueError(f"bridge settings must be among {sorted(DEFAULTS)}, got {unknown}")
+    o = {**DEFAULTS, **options}
+    config = PendulumConfig(n_theta=o["n_theta"], n_thdot=o["n_thdot"], n_torque=o["n_torque"], n_psi=o["n_psi"])
+    mdp = make_pendulum(config)
+    radii = resolvable_radii(mdp) if o["radii"] is None else sorted(o["radii"])
+    settings = {**vars(config), "tol": o["tol"], "radii": radii}
+    rows = runs_rows(mdp, run_dirs, radii, o["tol"], out, settings, o["workers"], progress, root)
+    return write_bridge(rows, out, settings)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m paper_figures.bridge", description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+", type=Path, help="Pendulum-v1 run directories (vanilla or oracle agents)")
     parser.add_argument("--out", type=Path, required=True)
-    parser.add_argument("--n-theta", type=int, default=25)
-    parser.add_argument("--n-thdot", type=int, default=25)
-    parser.add_argument("--n-torque", type=int, default=9)
-    parser.add_argument("--n-psi", type=int, default=11, help="psi grid points per dimension (default 11)")
-    parser.add_argument("--tol", type=float, default=1e-3, help="solver tolerance on the values (default 1e-3)")
+    parser.add_argument("--n-theta", type=int, default=DEFAULTS["n_theta"])
+    parser.add_argument("--n-thdot", type=int, default=DEFAULTS["n_thdot"])
+    parser.add_argument("--n-torque", type=int, default=DEFAULTS["n_torque"])
+    n_psi, tol = DEFAULTS["n_psi"], DEFAULTS["tol"]
+    parser.add_argument("--n-psi", type=int, default=n_psi, help=f"psi grid points per dimension (default {n_psi})")
+    parser.add_argument("--tol", type=float, default=tol, help=f"solver tolerance on the values (default {tol:g})")
     parser.add_argument(
         "--radii", type=_radii, default=None, help="comma-separated normalised radii (default: all the grid resolves)"
     )
-    parser.add_argument("--workers", type=int, default=1, help="runs solved side by side on Ray (default 1)")
+    parser.add_argument(
+        "--workers", type=int, default=DEFAULTS["workers"], help="runs solved side by side on Ray (default 1)"
+    )
     args = parser.parse_args(argv)
     if args.workers < 1:
         parser.error(f"--workers must be >= 1, got {args.workers}")
-    config = PendulumConfig(n_theta=args.n_theta, n_thdot=args.n_thdot, n_torque=args.n_torque, n_psi=args.n_psi)
+    options = {k: getattr(args, k) for k in DEFAULTS}
     try:
-        mdp = make_pendulum(config)
-        radii = resolvable_radii(mdp) if args.radii is None else args.radii
-        settings = {**vars(config), "tol": args.tol, "radii": radii}
-        rows = runs_rows(mdp, args.runs, radii, args.tol, args.out, settings, args.workers)
+        made = run_bridge(args.runs, args.out, **options)
     except ValueError as exc:
         parser.exit(2, f"bridge: error: {exc}\n")
-    for path in write_bridge(rows, args.out, settings):
+    for path in made:
         print(path)
     return 0
 

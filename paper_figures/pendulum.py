@@ -481,23 +481,13 @@ def rebuild(archive: Path, out: Path, progress: bool = True) -> list[Path]:
 
 
 def _bridge(runs: Path, keys: Sequence[str], out: Path, options: dict, progress: bool) -> list[Path]:
-    """The exact bridge (:mod:`paper_figures.bridge`) of every archived run whose agent has a tabular policy
-    (not a stacked one), with ``options`` over the bridge's defaults."""
-    from paper_figures import bridge
-    from tcmdp.theory import PendulumConfig, make_pendulum
+    """The exact bridge (:func:`paper_figures.bridge.run_bridge`, ``options`` over its defaults) of every
+    archived run whose agent has a tabular policy (not a stacked one), runs named inside the archive."""
+    from paper_figures.bridge import run_bridge
+    from tcmdp.deep.methods import METHODS
 
-    defaults = {"n_theta": 25, "n_thdot": 25, "n_torque": 9, "n_psi": 11, "tol": 1e-3, "radii": None, "workers": 1}
-    unknown = sorted(set(options) - set(defaults))
-    if unknown:
-        raise ValueError(f"bridge settings must be among {sorted(defaults)}, got {unknown}")
-    o = {**defaults, **options}
-    config = PendulumConfig(n_theta=o["n_theta"], n_thdot=o["n_thdot"], n_torque=o["n_torque"], n_psi=o["n_psi"])
-    mdp = make_pendulum(config)
-    radii = bridge.resolvable_radii(mdp) if o["radii"] is None else sorted(o["radii"])
-    settings = {**vars(config), "tol": o["tol"], "radii": radii}
-    dirs = [runs / k for k in keys if not k.split("/")[1].startswith("Stacked-")]
-    rows = bridge.runs_rows(mdp, dirs, radii, o["tol"], out, settings, o["workers"], progress, root=runs.parent)
-    return bridge.write_bridge(rows, out, settings)
+    dirs = [runs / k for k in keys if METHODS[k.split("/")[1]].variant != "stacked"]
+    return run_bridge(dirs, out, progress, root=runs.parent, **options)
 
 
 def _check(archive: Path, out: Path, made: list[Path]) -> int:

@@ -228,3 +228,10 @@ def test_a_slice_of_real_runs_rebuilds_with_its_bridge_byte_for_byte(tmp_path, c
         and (again / "bridge" / "bridge.csv").read_bytes() == (first / "bridge" / "bridge.csv").read_bytes()
     )
     assert len(list((again / "bridge" / "agents").iterdir())) == 2  # solved again, not read from the archive
+
+
+def test_an_unknown_bridge_setting_is_named(sweep, tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        pendulum.main([str(sweep), "--out", str(tmp_path / "out"), "--bridge", '{"n_phi": 3}', "--no-progress"])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and "bridge settings must be among" in err and "got ['n_phi']" in err
