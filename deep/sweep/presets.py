@@ -164,9 +164,9 @@ def _at_papers_radius(spec: SweepSpec, name: str) -> SweepSpec:
 # 5 seeds and a 2000-step adversary).
 PENDULUM_PAPER_RADIUS = _at_papers_radius(PENDULUM, "pendulum-paper-radius")
 
-# What chose the pendulum preset's training budget (paper_figures/pendulum_budget.py): every method, three
-# seeds, trained well past where the curves flatten at the matched radius, an agent kept every 1000 steps. No
-# protocol runs: the budget script scores each kept agent on held-out episodes.
+# What chose the pendulum preset's training budget (benchmarks/pendulum_budget.py): every method, three seeds,
+# 20k steps at the matched radius, an agent kept every 1000 steps. No protocol runs: the budget script scores
+# each kept agent on held-out episodes (docs/pendulum_budget.md says which methods are flat by then).
 PENDULUM_BUDGET = SweepSpec(
     name="pendulum-budget",
     grids=(
