@@ -415,9 +415,8 @@ def archive_sweep(sweep_dir: Path, out: Path, args: argparse.Namespace) -> dict:
     # A sweep stopped early: the runs it had not trained are named and left out.
     trained = [k for k in keys if (sweep_dir / "runs" / k / DONE).is_file()]
     main_runs = [k for k in trained if "=" not in k]
-    warnings = []
-    if len(main_runs) < len([k for k in keys if "=" not in k]):
-        warnings.append(f"not trained, left out: {', '.join(k for k in keys if '=' not in k and k not in trained)}")
+    untrained = [k for k in keys if "=" not in k and k not in trained]
+    warnings = [f"not trained, left out: {', '.join(untrained)}"] if untrained else []
     archive_runs(trained, sweep_dir, out)
     worker_s = sum(t.get("wall_s") or 0.0 for t in sweep["tasks"].values())
     # The sweep records each invocation that ran tasks (command, commit, wall time); options override them.
@@ -443,15 +442,17 @@ def archive_sweep(sweep_dir: Path, out: Path, args: argparse.Namespace) -> dict:
 
 def report_runs(keys: Sequence[str]) -> dict[str, list[str]]:
     """The runs of each report: ``report`` the main runs (no swept field in the key), ``report-FIELD-ablation``
-    the runs of each swept field (``radius=...``) with the main grid's TD3 and M2TD3 runs, the normalised
-    scores' references."""
+    the runs of each swept field (``radius=...``) with the main grid's runs of the normalised scores'
+    references (TD3, M2TD3), as the sweep's own reports borrow them."""
+    from tcmdp.deep.sweep.grid_reports import REFERENCES
+
     main_runs = [k for k in keys if "=" not in k]
     reports = {"report": main_runs}
     for key in keys:
         for part in key.split("/"):
             if "=" in part:
                 name = f"report-{part.partition('=')[0]}-ablation"
-                reports.setdefault(name, [k for k in main_runs if k.split("/")[1] in ("TD3", "M2TD3")])
+                reports.setdefault(name, [k for k in main_runs if k.split("/")[1] in REFERENCES])
                 reports[name].append(key)
     return reports
 
@@ -492,8 +493,12 @@ def _bridge(runs: Path, keys: Sequence[str], out: Path, options: dict, progress:
 
 def _check(archive: Path, out: Path, made: list[Path]) -> int:
     """Compare each rebuilt file with the archive's: 0 when every one is byte for byte the same."""
-    differ = [p for p in made if not (archive / p.relative_to(out)).is_file()]
-    differ += [p for p in made if p not in differ and p.read_bytes() != (archive / p.relative_to(out)).read_bytes()]
+
+    def same(path: Path) -> bool:
+        kept = archive / path.relative_to(out)
+        return kept.is_file() and kept.read_bytes() == path.read_bytes()
+
+    differ = [p for p in made if not same(p)]
     for path in differ:
         print(f"differs: {path.relative_to(out)}")
     print(f"{len(made) - len(differ)} of {len(made)} rebuilt files are byte for byte the archive's")
