@@ -411,6 +411,7 @@ def evaluate_tc_worst(
         "patience": cfg.patience,
         "tolerance": cfg.tolerance,
         "seed": cfg.seed,
+        "td3": dataclasses.asdict(cfg.td3),  # the adversary's learner: another one is another result
         "agent": agent,
         "natures": names,
         "plays": PLAYS if "learned" in names else None,

@@ -213,3 +213,21 @@ def test_evaluate_cli_without_progress_bars_prints_only_its_news(tmp_path, capsy
     out, err = capsys.readouterr()
     assert "fixed adversaries:" in out and "results in" in out
     assert "it/s" not in err and "%|" not in err  # no tqdm bar
+
+
+def test_the_adversarys_learning_starts_is_checked_recorded_and_not_served_stale(tmp_path):
+    for bad, message in (
+        (-1, "must be >= 0, got -1"),
+        (1.5, "must be an integer, got 1.5"),
+        (True, "must be an integer, got True"),
+    ):
+        with pytest.raises(ValueError, match=f"adversary_learning_starts {message}"):
+            ProtocolSizes(adversary_learning_starts=bad)
+    run = tiny_run(tmp_path / "run")
+    evaluate_run(*eval_args(run, "tc-worst", adversary_learning_starts=5), progress=False)
+    first = json.loads((run / "eval" / "tc_worst.json").read_text())
+    assert first["settings"]["td3"]["learning_starts"] == 5
+    # Another learning_starts is another adversary: its result is computed, not the first one's served.
+    evaluate_run(*eval_args(run, "tc-worst", adversary_learning_starts=10), progress=False)
+    again = json.loads((run / "eval" / "tc_worst.json").read_text())
+    assert again["settings"]["td3"]["learning_starts"] == 10  # at most a quarter of the 40-step cap
