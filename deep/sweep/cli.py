@@ -40,6 +40,11 @@ class SweepCommand:
     rates: Path | None = None
     """The rates record --estimate reads (default: the one shipped with tcmdp; write one with
     benchmarks/bench_sweep.py --rates)."""
+    seeds: str | None = None
+    """Only these seeds of every grid, e.g. 0-2 or 0,4-6: one wave of a study, which the whole spec later
+    extends without redoing it."""
+    grids: str | None = None
+    """Only these grids of the spec, comma-separated names."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -54,9 +59,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     from tcmdp.deep.sweep.grid_reports import write_reports
 
-    spec = load_spec(args.spec)
     options = Options(**given_options(Options, args))
     command = SweepCommand(**given_options(SweepCommand, args))
+    spec = load_spec(args.spec)
+    if command.seeds is not None or command.grids is not None:
+        spec = spec.restricted(command.seeds, command.grids)
     if command.estimate:
         from tcmdp.deep.sweep.estimate import estimate, format_estimate, load_rates
 

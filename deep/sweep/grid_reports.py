@@ -1,5 +1,6 @@
-"""The sweep's reports: one per grid (``DIR/report`` for the first, ``DIR/report-NAME`` for the others), over the
-grid's runs that have every protocol evaluated under the spec's current settings.
+"""The sweep's reports: one per grid (``DIR/report`` for the first, ``DIR/report-NAME`` for the others; a grid
+that sets ``report`` joins that grid's), over the grid's runs that have every protocol evaluated under the spec's
+current settings.
 
 A run counts when ``sweep.json`` records its training and every protocol as finished with the spec's settings
 (the fingerprint of its config and of the ``[eval]`` sizes). Results made under settings the spec no longer has
@@ -78,10 +79,11 @@ def write_reports(sweep: Sweep) -> dict[Path, list[str]]:
     current, stale = current_runs(sweep)
     runs = [r for r in sweep.spec.runs() if r.key in current]
     written: dict[Path, list[str]] = {}
-    for grid in sweep.spec.grids:
-        keys_of_grid = dict.fromkeys(r.key for r in sweep.spec.runs() if r.grid == grid.name)
+    for grid in [g for g in sweep.spec.grids if g.report is None]:
+        joins = {g.name for g in sweep.spec.grids if sweep.spec.report_of(g.name) == grid.name}
+        keys_of_grid = dict.fromkeys(r.key for r in sweep.spec.runs() if r.grid in joins)
         left_out = [f"{k}: {stale[k]}: left out; run the sweep again to redo it" for k in keys_of_grid if k in stale]
-        mine = [r for r in runs if r.grid == grid.name]
+        mine = [r for r in runs if r.grid in joins]
         out = report_dir(sweep, grid.name)
         if not mine:
             if left_out:

@@ -104,22 +104,46 @@ PAPER = SweepSpec(
 
 # The paper's protocol on Pendulum-v1 (2-D Psi: mass, length in [0.5, 2]) with the paper's ten seeds, the training
 # and the TC adversary cut to budgets measured on Pendulum-v1 (docs/protocol.md#deviations-on-pendulum-v1: the
-# training budget from the pendulum-budget sweep, the adversary's cap and random steps from the worst-case check).
+# training budgets from the pendulum-budget sweep, the adversary's cap and random steps from the worst-case check).
 # The three protocols keep the paper's sizes; the radius is the one whose reach per episode matches the paper's
 # (matched_radius), and the radius ablation runs one seed at 10 and 100 times it. Trainings run in waves of seeds,
-# so a sweep stopped early has every method at the same number of seeds.
+# so a sweep stopped early has every method at the same number of seeds. An agent is kept every 1000 steps, as in
+# pendulum-budget, so that the budget sweep's runs are this study's seeds 0-2 (same configs, trained once).
 PENDULUM_STEPS = 20_000
-PENDULUM = SweepSpec(
-    name="pendulum",
-    grids=(
+# The methods still rising at 20k steps on held-out episodes (docs/pendulum_budget.md) train twice as long.
+PENDULUM_LONG = ("M2TD3", "Oracle-RARL")
+PENDULUM_LONG_STEPS = 40_000
+PENDULUM_TRAIN = {"checkpoint_every": 1000, "log_every": 500, **PENDULUM_RADIUS}
+PENDULUM_TD3 = {"learning_starts": 1000}
+
+
+def _pendulum_grids(seeds: tuple[int, ...]) -> tuple[Grid, Grid]:
+    """The study's two training grids over ``seeds``: every method at its measured budget."""
+    return (
         Grid(
             "main",
             envs=("Pendulum-v1",),
-            methods=tuple(METHODS),
-            seeds=tuple(range(10)),
-            train={"steps": PENDULUM_STEPS, "checkpoint_every": 2000, "log_every": 1000, **PENDULUM_RADIUS},
-            td3={"learning_starts": 1000},
+            methods=tuple(m for m in METHODS if m not in PENDULUM_LONG),
+            seeds=seeds,
+            train={"steps": PENDULUM_STEPS, **PENDULUM_TRAIN},
+            td3=PENDULUM_TD3,
         ),
+        Grid(
+            "long",
+            envs=("Pendulum-v1",),
+            methods=PENDULUM_LONG,
+            seeds=seeds,
+            train={"steps": PENDULUM_LONG_STEPS, **PENDULUM_TRAIN},
+            td3=PENDULUM_TD3,
+            report="main",
+        ),
+    )
+
+
+PENDULUM = SweepSpec(
+    name="pendulum",
+    grids=(
+        *_pendulum_grids(tuple(range(10))),
         Grid(
             "radius-ablation",
             envs=("Pendulum-v1",),
@@ -127,12 +151,10 @@ PENDULUM = SweepSpec(
             seeds=(0,),
             train={
                 "steps": PENDULUM_STEPS,
-                "checkpoint_every": 2000,
-                "log_every": 1000,
+                **PENDULUM_TRAIN,
                 "radius": [PENDULUM_L, float(f"{10 * PENDULUM_L:.3g}"), float(f"{100 * PENDULUM_L:.3g}")],
-                "radius_units": "normalized",
             },
-            td3={"learning_starts": 1000},
+            td3=PENDULUM_TD3,
         ),
     ),
     eval={
@@ -164,24 +186,10 @@ def _at_papers_radius(spec: SweepSpec, name: str) -> SweepSpec:
 # 5 seeds and a 2000-step adversary).
 PENDULUM_PAPER_RADIUS = _at_papers_radius(PENDULUM, "pendulum-paper-radius")
 
-# What chose the pendulum preset's training budget (benchmarks/pendulum_budget.py): every method, three seeds,
-# 20k steps at the matched radius, an agent kept every 1000 steps. No protocol runs: the budget script scores
-# each kept agent on held-out episodes (docs/pendulum_budget.md says which methods are flat by then).
-PENDULUM_BUDGET = SweepSpec(
-    name="pendulum-budget",
-    grids=(
-        Grid(
-            "main",
-            envs=("Pendulum-v1",),
-            methods=tuple(METHODS),
-            seeds=tuple(range(3)),
-            train={"steps": 20_000, "checkpoint_every": 1000, "log_every": 500, **PENDULUM_RADIUS},
-            td3={"learning_starts": 1000},
-        ),
-    ),
-    eval={},
-    protocols=(),
-)
+# What chose the pendulum preset's training budgets (benchmarks/pendulum_budget.py): the study's training grids
+# at three seeds, no protocol. The budget script scores every kept agent (one each 1000 steps) on held-out
+# episodes (docs/pendulum_budget.md says which methods are flat, and when).
+PENDULUM_BUDGET = SweepSpec(name="pendulum-budget", grids=_pendulum_grids((0, 1, 2)), eval={}, protocols=())
 
 PRESETS: dict[str, SweepSpec] = {
     "demo": DEMO,

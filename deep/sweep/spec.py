@@ -20,6 +20,11 @@ A TOML spec (every key but ``envs``, ``methods`` and ``seeds`` optional)::
     name = "radius-ablation"
     methods = ["TC-RARL", "TC-M2TD3"]
     radius = [0.001, 0.01, 0.1]
+    [[grid]]
+    name = "long"                # more steps for some methods, in the first grid's report
+    methods = ["M2TD3"]
+    steps = 40000
+    report = "main"
 
 Runs live in ``runs/ENV/METHOD[/FIELD=VALUE...]/seed-S`` (a field appears in the path when its grid sweeps it);
 a run that two grids share (the same config) is trained once, under its first grid's name.
@@ -168,6 +173,9 @@ class Grid:
     seeds: tuple[int, ...]
     train: dict[str, Any] = field(default_factory=dict)
     td3: dict[str, Any] = field(default_factory=dict)
+    report: str | None = None
+    """The name of an earlier grid whose report this grid's runs join (methods trained at other budgets, say);
+    ``None``: a report of its own."""
 
     def __post_init__(self) -> None:
         problems = self._problems()
@@ -326,6 +334,13 @@ class SweepSpec:
         problems = eval_problems(self.eval, self.protocols)
         if len({g.name for g in self.grids}) != len(self.grids):
             problems.append(f"grid names must differ, got {[g.name for g in self.grids]}")
+        for i, grid in enumerate(self.grids):
+            own = [g.name for g in self.grids[:i] if g.report is None]
+            if grid.report is not None and grid.report not in own:
+                problems.append(
+                    f"grid {grid.name!r}: report {grid.report!r} must name an earlier grid with its own report, "
+                    f"one of {own}"
+                )
         if problems:
             raise SpecError(problems)
 
@@ -351,12 +366,69 @@ class SweepSpec:
                 out.append(run)
         return out
 
+    def restricted(self, seeds: str | None = None, grids: str | None = None) -> SweepSpec:
+        """This spec cut to some of its grids and seeds: one wave of a study, which a later sweep of the whole
+        spec on the same ``--out`` extends (every run's config, and so its directory, is the one the whole spec
+        gives it).
+
+        Parameters
+        ----------
+        seeds
+            Seeds to keep in every grid, as ``"0-2"``, ``"3"`` or ``"0,4-6"``; ``None`` keeps all. A grid left
+            with none of its seeds is dropped.
+        grids
+            Comma-separated grid names to keep; ``None`` keeps all.
+
+        Returns
+        -------
+        SweepSpec
+            The cut spec, under the same name and evaluation.
+        """
+        kept = list(self.grids)
+        if grids is not None:
+            names = [n.strip() for n in grids.split(",") if n.strip()]
+            unknown = [n for n in names if n not in {g.name for g in self.grids}]
+            if unknown or not names:
+                raise ValueError(f"--grids {grids!r}: {unknown or 'no name'} not among {[g.name for g in self.grids]}")
+            kept = [g for g in kept if g.name in names]
+        if seeds is not None:
+            wanted = parse_seeds(seeds)
+            kept = [
+                dataclasses.replace(g, seeds=tuple(s for s in g.seeds if s in wanted))
+                for g in kept
+                if any(s in wanted for s in g.seeds)
+            ]
+        if not kept:
+            raise ValueError(f"--seeds {seeds!r} --grids {grids!r} leave no run of spec {self.name!r}")
+        names = {g.name for g in kept}  # a grid whose report's grid is cut reports alone
+        kept = [g if g.report in names or g.report is None else dataclasses.replace(g, report=None) for g in kept]
+        return dataclasses.replace(self, grids=tuple(kept))
+
+    def report_of(self, grid: str) -> str:
+        """The name of the grid whose report holds ``grid``'s runs (``grid`` itself unless it sets ``report``)."""
+        return next(g.report or g.name for g in self.grids if g.name == grid)
+
     def unique_runs(self) -> list[SweepRun]:
         """:meth:`runs` with each run directory once."""
         first: dict[str, SweepRun] = {}
         for run in self.runs():
             first.setdefault(run.key, run)
         return list(first.values())
+
+
+def parse_seeds(text: str) -> set[int]:
+    """The seeds of ``text``: comma-separated integers and inclusive ranges (``"0-2,5"`` is {0, 1, 2, 5})."""
+    seeds: set[int] = set()
+    for part in text.split(","):
+        lo, sep, hi = part.strip().partition("-")
+        try:
+            first, last = int(lo), int(hi if sep else lo)
+        except ValueError:
+            raise ValueError(f"--seeds {text!r}: {part.strip()!r} is not a seed or a range like 0-2") from None
+        if first > last:
+            raise ValueError(f"--seeds {text!r}: the range {part.strip()!r} is empty")
+        seeds.update(range(first, last + 1))
+    return seeds
 
 
 def _table(where: str, value: Any, problems: list[str]) -> dict[str, Any]:
@@ -374,13 +446,16 @@ def _grid(name: Any, table: dict[str, Any], base: dict[str, Any], problems: list
     for key in ("eval", "grid"):
         if key in table:
             problems.append(f"{where}: [{key}] belongs at the top of the spec, not in a [[grid]] table")
+    if "report" in base:
+        problems.append(f"{where}: report (the grid whose report it joins) belongs in a [[grid]] table")
     merged = {**base, **table}
     td3 = {**_table("td3", base.get("td3", {}), []), **_table(f"grid.td3 of {where}", table.get("td3", {}), problems)}
     missing = [k for k in ("envs", "methods", "seeds") if k not in merged]
     if missing:
         problems.append(f"{where}: {missing} missing")
         return None
-    train = {k: v for k, v in merged.items() if k not in ("name", "envs", "methods", "seeds", "td3", "grid", "eval")}
+    not_train = ("name", "envs", "methods", "seeds", "td3", "grid", "eval", "report")
+    train = {k: v for k, v in merged.items() if k not in not_train}
     try:
         return Grid(
             name,
@@ -389,6 +464,7 @@ def _grid(name: Any, table: dict[str, Any], base: dict[str, Any], problems: list
             tuple(_as_list(merged["seeds"])),
             train,
             td3,
+            table.get("report"),
         )
     except SpecError as exc:
         problems.extend(exc.problems)

@@ -165,3 +165,65 @@ def test_trainings_come_in_waves_of_seeds(tmp_path):
         "Pendulum-v1/TD3/seed-2",
         "Pendulum-v1/DR/seed-2",
     ]
+
+
+def test_a_wave_of_seeds_plans_the_whole_specs_runs():
+    whole = PRESETS["pendulum"]
+    every = {r.key: (r.config, r.grid) for r in whole.unique_runs()}
+    wave = whole.restricted("0-2,5", "main,long")
+    runs = wave.runs()
+    assert {r.config["seed"] for r in runs} == {0, 1, 2, 5}
+    assert {r.grid for r in runs} == {"main", "long"}
+    assert len(runs) == 12 * 4
+    # Same directory, same config: the whole spec's later sweep finds the wave's runs finished.
+    assert all(every[r.key] == (r.config, r.grid) for r in runs)
+    # The budget sweep's runs are the study's seeds 0-2.
+    budget = {r.key: r.config for r in PRESETS["pendulum-budget"].runs()}
+    assert budget == {r.key: r.config for r in whole.restricted("0-2", "main,long").runs()}
+
+
+@pytest.mark.parametrize(
+    ("seeds", "grids", "message"),
+    [
+        ("0-x", None, "--seeds '0-x': '0-x' is not a seed or a range like 0-2"),
+        ("3-1", None, "the range '3-1' is empty"),
+        ("42", None, "leave no run of spec 'pendulum'"),
+        (None, "main,mian", "['mian'] not among ['main', 'long', 'radius-ablation']"),
+    ],
+)
+def test_a_bad_wave_names_what_is_wrong(seeds, grids, message):
+    with pytest.raises(ValueError) as info:
+        PRESETS["pendulum"].restricted(seeds, grids)
+    assert message in str(info.value)
+
+
+def test_a_wave_keeps_a_grid_only_with_its_seeds():
+    wave = PRESETS["pendulum"].restricted("0")
+    assert [g.name for g in wave.grids] == ["main", "long", "radius-ablation"]
+    assert [g.name for g in PRESETS["pendulum"].restricted("1").grids] == ["main", "long"]
+
+
+def test_a_grid_joins_an_earlier_grids_report(tmp_path):
+    spec = spec_from_toml(
+        _write(
+            tmp_path,
+            """
+envs = ["Pendulum-v1"]
+methods = ["TD3"]
+seeds = [0]
+steps = 500
+[td3]
+learning_starts = 100
+[[grid]]
+name = "long"
+methods = ["M2TD3"]
+steps = 1000
+report = "main"
+""",
+        )
+    )
+    assert [spec.report_of(g.name) for g in spec.grids] == ["main", "main"]
+    assert spec.restricted(grids="long").grids[0].report is None
+    grids = (Grid("a", ("Pendulum-v1",), ("TD3",), (0,)), Grid("b", ("Pendulum-v1",), ("DR",), (0,), report="mian"))
+    with pytest.raises(ValueError, match=r"report 'mian' must name an earlier grid with its own report, one of \['a"):
+        SweepSpec("x", grids)
