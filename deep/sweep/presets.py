@@ -107,37 +107,33 @@ PAPER = SweepSpec(
 # training budgets from the pendulum-budget sweep, the adversary's cap and random steps from the worst-case check).
 # The three protocols keep the paper's sizes; the radius is the one whose reach per episode matches the paper's
 # (matched_radius), and the radius ablation runs one seed at 10 and 100 times it. Trainings run in waves of seeds,
-# so a sweep stopped early has every method at the same number of seeds. An agent is kept every 1000 steps, as in
-# pendulum-budget, so that the budget sweep's runs are this study's seeds 0-2 (same configs, trained once).
+# so a sweep stopped early has every method at the same number of seeds; '--seeds 0-2 --grids main,40k,60k' is one
+# wave. An agent is kept every 1000 steps, as in pendulum-budget, whose runs are this study's seeds 0-2 (same
+# configs, trained once).
 PENDULUM_STEPS = 20_000
-# The methods still rising at 20k steps on held-out episodes (docs/pendulum_budget.md) train twice as long.
-PENDULUM_LONG = ("M2TD3", "Oracle-RARL")
-PENDULUM_LONG_STEPS = 40_000
+# Where each method's held-out curve is flat (docs/pendulum_budget.md); the others are flat by PENDULUM_STEPS.
+PENDULUM_BUDGETS = {"Stacked-TC-M2TD3": 40_000, "M2TD3": 60_000, "Oracle-RARL": 60_000}
 PENDULUM_TRAIN = {"checkpoint_every": 1000, "log_every": 500, **PENDULUM_RADIUS}
 PENDULUM_TD3 = {"learning_starts": 1000}
 
 
-def _pendulum_grids(seeds: tuple[int, ...]) -> tuple[Grid, Grid]:
-    """The study's two training grids over ``seeds``: every method at its measured budget."""
-    return (
-        Grid(
-            "main",
-            envs=("Pendulum-v1",),
-            methods=tuple(m for m in METHODS if m not in PENDULUM_LONG),
-            seeds=seeds,
-            train={"steps": PENDULUM_STEPS, **PENDULUM_TRAIN},
-            td3=PENDULUM_TD3,
-        ),
-        Grid(
-            "long",
-            envs=("Pendulum-v1",),
-            methods=PENDULUM_LONG,
-            seeds=seeds,
-            train={"steps": PENDULUM_LONG_STEPS, **PENDULUM_TRAIN},
-            td3=PENDULUM_TD3,
-            report="main",
-        ),
-    )
+def _pendulum_grids(seeds: tuple[int, ...]) -> tuple[Grid, ...]:
+    """The study's training grids over ``seeds``: one per budget, every method at its own, in one report."""
+    budgets = {m: PENDULUM_BUDGETS.get(m, PENDULUM_STEPS) for m in METHODS}
+    grids = []
+    for steps in sorted(set(budgets.values())):
+        grids.append(
+            Grid(
+                "main" if steps == PENDULUM_STEPS else f"{steps // 1000}k",
+                envs=("Pendulum-v1",),
+                methods=tuple(m for m in METHODS if budgets[m] == steps),
+                seeds=seeds,
+                train={"steps": steps, **PENDULUM_TRAIN},
+                td3=PENDULUM_TD3,
+                report=None if steps == PENDULUM_STEPS else "main",
+            )
+        )
+    return tuple(grids)
 
 
 PENDULUM = SweepSpec(

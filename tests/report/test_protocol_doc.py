@@ -83,15 +83,17 @@ def test_matched_radius_table_matches_the_presets_rule():
 
 
 def test_the_pendulum_deviations_table_is_the_presets():
-    from tcmdp.deep.sweep.presets import PENDULUM, PENDULUM_L, PENDULUM_LONG
+    from tcmdp.deep.sweep.presets import PENDULUM, PENDULUM_L
 
     text = PROTOCOL.read_text()
     table = text[text.index("<!-- deviations-table") : text.index("## TC worst-case evaluation radius")]
     rows = {r[0]: r[2] for r in re.findall(r"^\| ([^|]+?) \| ([^|]+?) \| ([^|]+?) \|", table, re.M)}
-    main, long = PENDULUM.grids[:2]
+    main = PENDULUM.grids[0]
     ev = PENDULUM.eval
-    assert (long.name, long.methods) == ("long", PENDULUM_LONG)
-    assert rows["training steps"] == f"{main.train['steps']:,}; {long.train['steps']:,} for M2TD3 and Oracle-RARL"
+    budgets = "; ".join(
+        f"{g.train['steps']:,} for {' and '.join(g.methods)}" for g in PENDULUM.grids[1:] if g.report == "main"
+    )
+    assert rows["training steps"] == f"{main.train['steps']:,}; {budgets}"
     assert rows["`learning_starts`"] == f"{main.td3['learning_starts']:,}"
     assert rows["episode length"] == str(ev["horizon"]) == "200"
     assert rows["training and TC radius"] == f"{PENDULUM_L:g} normalised" == f"{ev['adversary_radius']:g} normalised"

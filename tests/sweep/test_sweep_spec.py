@@ -170,16 +170,16 @@ def test_trainings_come_in_waves_of_seeds(tmp_path):
 def test_a_wave_of_seeds_plans_the_whole_specs_runs():
     whole = PRESETS["pendulum"]
     every = {r.key: (r.config, r.grid) for r in whole.unique_runs()}
-    wave = whole.restricted("0-2,5", "main,long")
+    wave = whole.restricted("0-2,5", "main,40k,60k")
     runs = wave.runs()
     assert {r.config["seed"] for r in runs} == {0, 1, 2, 5}
-    assert {r.grid for r in runs} == {"main", "long"}
+    assert {r.grid for r in runs} == {"main", "40k", "60k"}
     assert len(runs) == 12 * 4
     # Same directory, same config: the whole spec's later sweep finds the wave's runs finished.
     assert all(every[r.key] == (r.config, r.grid) for r in runs)
     # The budget sweep's runs are the study's seeds 0-2.
     budget = {r.key: r.config for r in PRESETS["pendulum-budget"].runs()}
-    assert budget == {r.key: r.config for r in whole.restricted("0-2", "main,long").runs()}
+    assert budget == {r.key: r.config for r in whole.restricted("0-2", "main,40k,60k").runs()}
 
 
 @pytest.mark.parametrize(
@@ -188,7 +188,7 @@ def test_a_wave_of_seeds_plans_the_whole_specs_runs():
         ("0-x", None, "--seeds '0-x': '0-x' is not a seed or a range like 0-2"),
         ("3-1", None, "the range '3-1' is empty"),
         ("42", None, "leave no run of spec 'pendulum'"),
-        (None, "main,mian", "['mian'] not among ['main', 'long', 'radius-ablation']"),
+        (None, "main,mian", "['mian'] not among ['main', '40k', '60k', 'radius-ablation']"),
     ],
 )
 def test_a_bad_wave_names_what_is_wrong(seeds, grids, message):
@@ -199,8 +199,8 @@ def test_a_bad_wave_names_what_is_wrong(seeds, grids, message):
 
 def test_a_wave_keeps_a_grid_only_with_its_seeds():
     wave = PRESETS["pendulum"].restricted("0")
-    assert [g.name for g in wave.grids] == ["main", "long", "radius-ablation"]
-    assert [g.name for g in PRESETS["pendulum"].restricted("1").grids] == ["main", "long"]
+    assert [g.name for g in wave.grids] == ["main", "40k", "60k", "radius-ablation"]
+    assert [g.name for g in PRESETS["pendulum"].restricted("1").grids] == ["main", "40k", "60k"]
 
 
 def test_a_grid_joins_an_earlier_grids_report(tmp_path):
