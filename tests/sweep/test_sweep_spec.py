@@ -147,6 +147,26 @@ def test_resume_between_episodes_replays_the_uninterrupted_run(tmp_path):
         assert torch.equal(a, b)
 
 
+@pytest.mark.parametrize("method", ["Oracle-RARL", "Stacked-TC-M2TD3"])
+def test_training_a_finished_run_on_is_training_it_longer_at_once(tmp_path, method):
+    # What lets the pendulum preset's longer budgets reuse the shorter runs of methods without a schedule over
+    # the run's total steps (docs/sweep.md): 400 steps, then on to 600, is the 600-step run.
+    torch.set_num_threads(1)
+    td3 = TD3Config(learning_starts=100, batch_size=32, hidden=32)
+    longer = TrainConfig(
+        env="Pendulum-v1", method=method, steps=600, td3=td3, log_every=100, checkpoint_every=200, metrics="jsonl"
+    )
+    shorter = TrainConfig(**{**longer.to_json(), "td3": td3, "steps": 400})
+    whole = Trainer(longer, prepare_run_dir(tmp_path / "whole", longer), progress=False)
+    whole.run()
+    assert Trainer(shorter, prepare_run_dir(tmp_path / "on", shorter), progress=False).run() == "done"
+    on = Trainer(longer, tmp_path / "on", resume=True, progress=False)
+    assert on.step == 400 and on.run() == "done"
+    assert _rows(tmp_path / "on" / "metrics.jsonl") == _rows(tmp_path / "whole" / "metrics.jsonl")
+    for a, b in zip(whole.agent.core.actor.parameters(), on.agent.core.actor.parameters(), strict=True):
+        assert torch.equal(a, b)
+
+
 def test_trainings_come_in_waves_of_seeds(tmp_path):
     spec = SweepSpec(
         "waves",
