@@ -38,7 +38,7 @@ from tcmdp.deep.evaluation.static import evaluate_static
 from tcmdp.deep.methods import METHODS
 from tcmdp.deep.train.checkpoint import agent_steps, load_run_agent
 from tcmdp.deep.train.config import TrainConfig
-from tcmdp.deep.train.metrics import read_metrics
+from tcmdp.deep.train.metrics import training_seconds
 from tcmdp.deep.train.rundir import DONE
 from tcmdp.io import atomic_write_text
 from tcmdp.plotting import save_figure
@@ -124,7 +124,7 @@ def collect(runs: Path, out: Path, args: argparse.Namespace) -> list[dict]:
                 path = out / run["method"] / f"seed-{run['seed']}" / f"agent-{step}.json"
                 scores.append(score_agent(run["run_dir"], step, path, args))
                 bar.update()
-            seconds = train_seconds(run["run_dir"])
+            seconds = training_seconds(run["run_dir"])
             rows.append(
                 {
                     "method": run["method"],
@@ -243,15 +243,6 @@ def plot(rows: list[dict], methods: list[dict]):
     fig.supylabel("held-out static average", fontsize=9)
     fig.tight_layout()
     return fig
-
-
-def train_seconds(run_dir: Path) -> float:
-    """A run's training wall time from its metrics: each logged window's steps over its steps per second."""
-    seconds, last = 0.0, 0
-    for row in read_metrics(run_dir):
-        seconds += (row["step"] - last) / row["sps"]
-        last = row["step"]
-    return seconds
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -20,7 +20,8 @@ actors) and builds from that archive alone, under ``DIR``:
   value;
 - ``run.json``: the command, the commit and the wall time of the sweep (from the invocations ``sweep.json``
   records, or ``--command``, ``--commit``, ``--wall-seconds``), every invocation, its worker-seconds (summed
-  from ``sweep.json``), the runs of each report and the bridge's settings.
+  from ``sweep.json``), the study's cost per method (training from each run's metrics, evaluation from
+  ``sweep.json``), the runs of each report and the bridge's settings.
 
 ``python -m paper_figures.pendulum --rebuild DIR --out NEW --check`` rebuilds all of it from ``DIR/runs`` and
 ``DIR/run.json`` into ``NEW`` (the bridge solved again) and compares every file with ``DIR``'s, byte for byte.
@@ -419,6 +420,7 @@ def archive_sweep(sweep_dir: Path, out: Path, args: argparse.Namespace) -> dict:
     warnings = [f"not trained, left out: {', '.join(untrained)}"] if untrained else []
     archive_runs(trained, sweep_dir, out)
     worker_s = sum(t.get("wall_s") or 0.0 for t in sweep["tasks"].values())
+    cost = study_cost(out / "runs", trained, sweep["tasks"])
     # The sweep records each invocation that ran tasks (command, commit, wall time); options override them.
     invocations = sweep.get("invocations", [])
     walls = [i["wall_s"] for i in invocations if i.get("wall_s") is not None]
@@ -430,6 +432,7 @@ def archive_sweep(sweep_dir: Path, out: Path, args: argparse.Namespace) -> dict:
         "wall_seconds": args.wall_seconds if args.wall_seconds is not None else (sum(walls) if walls else None),
         "invocations": invocations,
         "worker_seconds": worker_s,
+        "cost": cost,
         "tasks": sweep["counts"],
         "runs": main_runs,
         "reports": report_runs(trained),
@@ -438,6 +441,24 @@ def archive_sweep(sweep_dir: Path, out: Path, args: argparse.Namespace) -> dict:
     }
     atomic_write_json(out / "run.json", record)
     return record
+
+
+def study_cost(runs: Path, keys: Sequence[str], tasks: dict[str, dict]) -> dict[str, Any]:
+    """What the study cost, in worker-seconds, per method and in all: each run's training from its metrics
+    (:func:`~tcmdp.deep.train.metrics.training_seconds`, so a run trained by an earlier sweep and reused, or
+    trained on from a shorter one, counts whole) and its evaluation from ``tasks`` (``sweep.json``'s records)."""
+    from tcmdp.deep.train.metrics import training_seconds
+
+    per_method: dict[str, dict[str, float]] = {}
+    for key in keys:
+        row = per_method.setdefault(key.split("/")[1], {"runs": 0, "train_s": 0.0, "eval_s": 0.0})
+        row["runs"] += 1
+        row["train_s"] += training_seconds(runs / key)
+        row["eval_s"] += sum(
+            t.get("wall_s") or 0.0 for t in tasks.values() if t.get("run") == key and t["kind"] != "train"
+        )
+    total = {k: sum(r[k] for r in per_method.values()) for k in ("runs", "train_s", "eval_s")}
+    return {"per_method": dict(sorted(per_method.items())), "total": total}
 
 
 def report_runs(keys: Sequence[str]) -> dict[str, list[str]]:

@@ -40,7 +40,7 @@ def make_run(
     run = root / (name or f"{method}_{env}_{seed}")
     saved = {"env": env, "method": method, "seed": seed, "radius": radius, **(config or {})}
     atomic_write_json(run / "config.json", saved)
-    rows = "step,return_mean\n" + "".join(f"{s},{value * s / 1000}\n" for s in (200, 400, 600, 800, 1000))
+    rows = "step,return_mean,sps\n" + "".join(f"{s},{value * s / 1000},1000.0\n" for s in (200, 400, 600, 800, 1000))
     atomic_write_text(run / "metrics.csv", rows)
     agent_bytes = f"{method}{env}{seed}{radius}{sorted((config or {}).items())}".encode()
     (run / "checkpoint.pt").write_bytes(agent_bytes)

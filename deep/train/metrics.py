@@ -178,6 +178,27 @@ def training_curve(run_dir: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     return np.array([int(r["step"]) for r in rows], dtype=int), np.array([float(r["return_mean"]) for r in rows])
 
 
+def training_seconds(run_dir: str | os.PathLike) -> float:
+    """A run's training wall time from its metrics: ``sum_k (step_k - step_{k-1}) / sps_k`` over its rows.
+
+    Parameters
+    ----------
+    run_dir
+        A run directory written by ``tcmdp train``.
+
+    Returns
+    -------
+    float
+        Seconds over every row logged, across every resumption (each row's ``sps`` is its own window's rate);
+        0 without metrics.
+    """
+    seconds, last = 0.0, 0
+    for row in read_metrics(run_dir):
+        seconds += (row["step"] - last) / row["sps"]
+        last = row["step"]
+    return seconds
+
+
 class MetricsWindow:
     """Running statistics between two metric rows: episodes, loss sums, psi (as ``u``) and nature's action.
 

@@ -101,6 +101,7 @@ def sweep(tmp_path):
             with_agent_file(run)
             (run / "done.json").write_text("{}")
             tasks[f"train:{key}"] = {"run": key, "kind": "train", "state": "done", "wall_s": 10.0}
+    tasks["tc-worst:Pendulum-v1/DR/seed-1"] = {"run": "Pendulum-v1/DR/seed-1", "kind": "tc-worst", "wall_s": 7.0}
     tasks["train:Pendulum-v1/RARL/seed-0"] = {"run": "Pendulum-v1/RARL/seed-0", "state": "pending"}  # not started
     tasks["train:Pendulum-v1/TC-M2TD3/radius=0.1/seed-0"] = {"run": "Pendulum-v1/TC-M2TD3/radius=0.1/seed-0"}
     invocations = [
@@ -141,7 +142,10 @@ def test_answer_from_a_sweep(sweep, tmp_path):
     assert "| TC-M2TD3 | M2TD3 | +300.0 |" in md and "2 better, 0 worse, 1 not resolved of 3 pairs" in md
     assert "Holm's adjustment over this protocol's 3 pairs" in md
     record = json.loads((out / "run.json").read_text())
-    assert record["wall_seconds"] == 12.5 and record["worker_seconds"] == 120.0  # --wall-seconds wins
+    assert record["wall_seconds"] == 12.5 and record["worker_seconds"] == 127.0  # --wall-seconds wins
+    # The cost: training from each run's metrics (1000 steps at 1000 steps/s), evaluation from sweep.json.
+    assert record["cost"]["per_method"]["DR"] == {"runs": 3, "train_s": pytest.approx(3.0), "eval_s": 7.0}
+    assert record["cost"]["total"]["runs"] == 12 and record["cost"]["total"]["eval_s"] == 7.0
     assert record["command"] == "tcmdp sweep pendulum --out sweep --workers 2" and record["commit"] == "def5678"
     again = tmp_path / "again"
     assert pendulum.main([str(sweep), "--out", str(again)]) == 0
