@@ -2,9 +2,11 @@
 
 A run's archive holds its ``config.json``, ``done.json``, metrics file, the agent its results were evaluated on
 cut to the actor's weights (:func:`~tcmdp.deep.train.checkpoint.write_actor_file`, under the agent file's own
-name) and the protocols' result files (``eval/static.json``, ``fixed.json``, ``tc_worst.json``); not the
-checkpoints, replay buffers, the TC worst-case adversary's state, TensorBoard logs or the sweep's own
-``sweep.json`` and ``tasks/``: a small fraction of the run (docs/sweep.md gives the size).
+name) and the protocols' result files (``eval/static.json``, ``fixed.json``, ``tc_worst.json``) as compact JSON,
+without the fixed adversaries' psi path of their first episode (``psi_path_episode0``, which no report reads and
+which is most of ``fixed.json``); not the checkpoints, replay buffers, the TC worst-case adversary's state,
+TensorBoard logs or the sweep's own ``sweep.json`` and ``tasks/``: a small fraction of the run (docs/sweep.md
+gives the size).
 
 Sweeping a spec into an archive (``tcmdp sweep SPEC --out ARCHIVE``) treats its runs as finished: their trainings
 are recorded done (``done.json``), their results name the archived agent (the actor file reports the hash of the
@@ -14,7 +16,6 @@ rewritten.
 
 from __future__ import annotations
 
-import filecmp
 import json
 from collections.abc import Iterable
 from pathlib import Path
@@ -65,7 +66,7 @@ def archive_run(run_dir: str | Path, dest: str | Path) -> list[Path]:
     written = [p for name in SMALL_FILES if (run_dir / name).is_file() for p in _copy(run_dir / name, dest / name)]
     for name in RESULT_FILE.values():
         if (run_dir / "eval" / name).is_file():
-            written += _copy(run_dir / "eval" / name, dest / "eval" / name)
+            written += _put(archived_result(run_dir / "eval" / name), dest / "eval" / name, run_dir / "eval" / name)
     name = evaluated_agent(run_dir) or agent_file(run_dir).name
     source, target = run_dir / AGENTS / name, dest / AGENTS / name
     if not source.is_file():
@@ -92,11 +93,26 @@ def archive_runs(runs: Iterable[str], sweep_dir: str | Path, archive: str | Path
     return written
 
 
+def archived_result(path: Path) -> bytes:
+    """A protocol's result file as the archive keeps it: compact JSON, the fixed adversaries' schedules without
+    ``psi_path_episode0``."""
+    result = json.loads(path.read_text())
+    for schedule in (result.get("schedules") or {}).values():
+        if isinstance(schedule, dict):
+            schedule.pop("psi_path_episode0", None)
+    return (json.dumps(result, separators=(",", ":")) + "\n").encode()
+
+
 def _copy(src: Path, dst: Path) -> list[Path]:
+    return _put(src.read_bytes(), dst, src)
+
+
+def _put(data: bytes, dst: Path, src: Path) -> list[Path]:
+    """Write ``data`` (made from ``src``) to ``dst``, unless ``dst`` already holds it; other content there is an
+    error."""
     if dst.is_file():
-        if not filecmp.cmp(src, dst, shallow=False):
+        if dst.read_bytes() != data:
             raise ValueError(f"{dst} differs from {src}; archive into another folder")
         return []
-    data = src.read_bytes()
     atomic_write(dst, lambda f: f.write(data))
     return [dst]

@@ -14,7 +14,7 @@ from tcmdp.deep.sweep.archive import archive_run
 from tcmdp.deep.train import TrainConfig, Trainer, prepare_run_dir
 from tcmdp.deep.train.checkpoint import agent_file, load_agent_file, write_actor_file
 from tcmdp.deep.train.rundir import mark_done
-from tcmdp.io import file_sha256
+from tcmdp.io import atomic_write_json, file_sha256
 
 
 def finished(root, method: str) -> tuple:
@@ -73,3 +73,18 @@ def test_archive_run_copies_the_small_files_and_refuses_what_it_should(tmp_path)
     (run / "done.json").unlink()
     with pytest.raises(ValueError, match="has not finished training"):
         archive_run(run, tmp_path / "other")
+
+
+def test_archived_results_are_compact_and_leave_out_the_psi_paths(tmp_path):
+    run, _ = finished(tmp_path, "TD3")
+    name = agent_file(run).name
+    schedule = {"returns": [-1.5, -2.0], "mean": -1.75, "std": 0.25, "psi_path_episode0": [[1.0, 1.0]] * 200}
+    fixed = {"protocol": "fixed", "settings": {"agent": f"{name}:0123"}, "schedules": {"random": schedule}}
+    atomic_write_json(run / "eval" / "fixed.json", fixed)  # as the protocol writes it: indented
+    dest = tmp_path / "archive" / "TD3"
+    archive_run(run, dest)
+    kept = (dest / "eval" / "fixed.json").read_text()
+    assert "\n" not in kept.rstrip("\n") and "psi_path_episode0" not in kept
+    del schedule["psi_path_episode0"]
+    assert json.loads(kept) == fixed  # everything else, as it was
+    assert archive_run(run, dest) == []  # the same archive again: nothing written
