@@ -244,7 +244,22 @@ def answer(scores: dict[str, dict[str, list[float]]]) -> dict[str, Any]:
             c["verdict"] = verdict(c["diff"], c["p_holm"])
         counts = {v: sum(c["verdict"] == v for c in comparisons) for v in VERDICTS}
         out[protocol] = {"methods": methods, "comparisons": comparisons, "counts": counts}
+    if "tc_worst" in out and "static_average" in scores:
+        out["tc_worst"]["above_static_average"] = above_static_average(scores)
     return out
+
+
+def above_static_average(scores: dict[str, dict[str, list[float]]]) -> dict[str, Any]:
+    """How many runs score higher under the TC worst case than under their own static average (runs paired by
+    their place in each method's seed order): a worst case should not beat the average over the grid, and when
+    it does the TC protocol's random starts and slow nature, not nature's harm, set its number."""
+    per_method = {
+        m: int(sum(t > a for t, a in zip(tc, scores["static_average"][m], strict=True)))
+        for m, tc in scores["tc_worst"].items()
+        if len(scores["static_average"].get(m, [])) == len(tc)
+    }
+    runs = sum(len(scores["tc_worst"][m]) for m in per_method)
+    return {"runs": runs, "above": sum(per_method.values()), "per_method": per_method}
 
 
 def answer_markdown(result: dict[str, Any]) -> str:
@@ -272,6 +287,13 @@ def answer_markdown(result: dict[str, Any]) -> str:
             f"\nIQM intervals: percentile intervals of the stratified bootstrap over seeds, {BOOTSTRAP:,} resamples "
             "(as rliable computes them); none for one seed.\n"
         )
+        if "above_static_average" in res:
+            above = res["above_static_average"]
+            parts.append(
+                f"\nIn {above['above']} of {above['runs']} runs the TC worst case is above the run's own static "
+                "average: there the number is set by the TC protocol's starts (psi_0 drawn uniformly, then moved "
+                "at most the radius per step), not by what nature can do.\n"
+            )
         c = res["counts"]
         counted = ", ".join(f"{c[v]} {v}" for v in VERDICTS if c[v] or v != "too few seeds")
         parts.append(
@@ -478,12 +500,13 @@ def report_runs(keys: Sequence[str]) -> dict[str, list[str]]:
     return reports
 
 
-def rebuild(archive: Path, out: Path, progress: bool = True) -> list[Path]:
+def rebuild(archive: Path, out: Path, progress: bool = True, bridge: bool = True) -> list[Path]:
     """Everything the answer shows, from the archive ``archive`` (its ``runs/`` and ``run.json``) into ``out``:
     ``answer.*`` and ``profiles.*``, each report of ``run.json``'s ``reports`` and, when it records bridge
     settings, ``bridge/``. Into another folder, the archive's ``runs/`` and ``run.json`` are copied there first
     (the reports and the bridge name runs relative to the folder), and the bridge solves every agent again; into
-    the archive, the bridge reads the rows it kept. Returns the files written."""
+    the archive, the bridge reads the rows it kept; ``bridge=False`` leaves the bridge out. Returns the files
+    written."""
     from tcmdp.deep.report.api import build_report
 
     record = read_json(archive / "run.json", "it is written with the archive; archive the sweep again")
@@ -497,7 +520,7 @@ def rebuild(archive: Path, out: Path, progress: bool = True) -> list[Path]:
         summary = build_report([runs / k for k in keys], out / name)
         made += [out / name / f for f in ("tables.md", "tables.tex", "summary.json")]
         made += [out / name / f for f in summary["figures"]]
-    if record.get("bridge") is not None:
+    if bridge and record.get("bridge") is not None:
         made += _bridge(runs, record["reports"]["report"], out / "bridge", record["bridge"], progress)
     return made
 

@@ -32,6 +32,11 @@ def test_intervals_by_hand():
     assert verdicts == ["better", "worse", "not resolved", "too few seeds"]
 
 
+def test_runs_whose_tc_worst_case_beats_their_static_average_are_counted():
+    scores = {"tc_worst": {"A": [-1.0, -5.0], "B": [-2.0]}, "static_average": {"A": [-3.0, -4.0], "B": [-2.0]}}
+    assert pendulum.above_static_average(scores) == {"runs": 3, "above": 1, "per_method": {"A": 1, "B": 0}}
+
+
 def test_holm_by_hand_and_against_bonferroni():
     # Sorted 0.01, 0.03, 0.04 times 3, 2, 1: 0.03, 0.06, 0.04 -> running max 0.03, 0.06, 0.06.
     np.testing.assert_allclose(pendulum.holm([0.01, 0.04, 0.03]), [0.03, 0.06, 0.06])
@@ -132,6 +137,9 @@ def test_answer_from_a_sweep(sweep, tmp_path):
     assert pairs["tc_worst"][("TC-M2TD3", "TD3")]["verdict"] == "better"
     assert set(pairs["tc_worst"]) == {("TC-M2TD3", "M2TD3"), ("TC-M2TD3", "DR"), ("TC-M2TD3", "TD3")}  # no RARL
     assert result["tc_worst"]["counts"] == {"better": 2, "worse": 0, "not resolved": 1, "too few seeds": 0}
+    # The fake runs' static average lies below their TC worst case (their grid's returns fall from it).
+    assert result["tc_worst"]["above_static_average"] == {"runs": 12, "above": 12, "per_method": dict.fromkeys(VALUES, 3)}
+    assert "In 12 of 12 runs the TC worst case is above the run's own static average" in (out / "answer.md").read_text()
     # Holm over the protocol's 3 pairs: the smallest p is multiplied by 3.
     ps = sorted(c["p"] for c in result["tc_worst"]["comparisons"])
     assert min(c["p_holm"] for c in result["tc_worst"]["comparisons"]) == pytest.approx(3 * ps[0])
