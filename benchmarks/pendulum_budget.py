@@ -164,14 +164,6 @@ def per_method(rows: list[dict], args: argparse.Namespace) -> list[dict]:
     return out
 
 
-def study_budget(methods: list[dict]) -> int | None:
-    """One budget for every method (the paper trains all at one budget): the largest flat budget, or ``None``
-    when some method did not flatten within the measured steps."""
-    if not methods or not all(m["flat"] for m in methods):
-        return None
-    return max(m["budget"] for m in methods)
-
-
 def markdown(methods: list[dict], args: argparse.Namespace, seconds: float, trained: float) -> str:
     lines = [
         "| method | seeds | measured | first scoring | final window | tolerance | budget | flat | seeds flat (their "
@@ -185,13 +177,11 @@ def markdown(methods: list[dict], args: argparse.Namespace, seconds: float, trai
             f"{m['final']:.0f} | {m['tol']:.0f} | {m['budget'] // 1000}k | {'yes' if m['flat'] else 'no'} | "
             f"{m['seeds_flat']} of {len(m['seeds'])} ({budgets}) |"
         )
-    budget = study_budget(methods)
     not_flat = [f"{m['method']} within {m['steps'][-1] // 1000}k" for m in methods if not m["flat"]]
     verdict = (
-        f"Every method is flat; the largest budget, {budget // 1000}k steps, is the one budget for all methods."
-        if budget is not None
-        else f"{len(methods) - len(not_flat)} of {len(methods)} methods are flat; not flat: {', '.join(not_flat)}. "
-        "The study's one budget is not measured."
+        "Every method is flat within the steps it was measured at, which the `pendulum` preset trains it for."
+        if not not_flat
+        else f"{len(methods) - len(not_flat)} of {len(methods)} methods are flat; not flat: {', '.join(not_flat)}."
     )
     command = " ".join(["python benchmarks/pendulum_budget.py", *(str(records.portable(a)) for a in sys.argv[1:])])
     return "\n".join(
@@ -291,7 +281,7 @@ def main(argv: list[str] | None = None) -> int:
         ],
         unit="held-out static average (episodic return)",
         out=args.record_dir,
-        extra={"study_budget": study_budget(methods), "scoring_seconds": seconds},
+        extra={"budgets": {m["method"]: m["budget"] for m in methods if m["flat"]}, "scoring_seconds": seconds},
     )
     return 0 if flat == 1.0 else 1
 

@@ -93,6 +93,8 @@ def test_the_script_scores_every_kept_agent_and_writes_its_record(tmp_path):
     assert methods["TD3"]["curve"] == runs[0]["scores"]  # one seed: the curve is its scores
     flat = [m["flat"] for m in methods.values()]
     assert proc.returncode == (0 if all(flat) else 1), proc.stdout + proc.stderr
+    budgets = {m: x["budget"] for m, x in methods.items() if x["flat"]}
+    assert record["extra"]["budgets"] == budgets  # each flat method's own budget
     # Training time from each run's metrics: every logged window's 100 steps over its steps per second.
     for r in runs:
         metrics = sweep / "runs" / "Pendulum-v1" / r["method"] / "seed-0" / "metrics.jsonl"
