@@ -63,9 +63,10 @@ def notebook_settings(name: str) -> tuple[bool, Path]:
 
 
 def pendulum_sweep_dir() -> Path:
-    """The Pendulum-v1 sweep notebook 04 reads at full size: ``$TCMDP_PENDULUM_SWEEP``, else ``runs/pendulum``
-    (where ``tcmdp sweep pendulum --out runs/pendulum`` puts it)."""
-    return Path(os.environ.get("TCMDP_PENDULUM_SWEEP") or REPO / "runs" / "pendulum")
+    """The Pendulum-v1 sweep notebook 04 reads at full size: ``$TCMDP_PENDULUM_SWEEP``, else the committed
+    answer's archive ``paper_figures/results/pendulum`` (its ``runs/`` holds the study's agents, cut to their
+    actors)."""
+    return Path(os.environ.get("TCMDP_PENDULUM_SWEEP") or REPO / "paper_figures" / "results" / "pendulum")
 
 
 def sweep_runs(sweep: Path, methods: list[str], seed: int = 0, env: str = "Pendulum-v1") -> dict[str, Path]:
@@ -76,7 +77,7 @@ def sweep_runs(sweep: Path, methods: list[str], seed: int = 0, env: str = "Pendu
     if missing:
         raise FileNotFoundError(
             f"no finished {env} run of {missing} (seed {seed}) under {sweep}: run 'tcmdp sweep pendulum --out "
-            f"{sweep}' (about 2.5 h on 2 cores), or point TCMDP_PENDULUM_SWEEP at such a sweep"
+            f"{sweep} --seeds {seed}' (docs/sweep.md gives its cost), or point TCMDP_PENDULUM_SWEEP at such a sweep"
         )
     return runs
 
