@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from tcmdp.theory import PendulumConfig, make_pendulum, river_swim, theorem2_check, worst_case_oracle
 
 from paper_figures import analysis
 from tcmdp import Ball
+from tcmdp.theory import PendulumConfig, make_pendulum, river_swim, theorem2_check, worst_case_oracle
 
 
 def test_settings_read_the_size_and_output(tmp_path, monkeypatch):

@@ -7,10 +7,10 @@ import json
 
 import numpy as np
 import pytest
-from tcmdp.theory import TC, PendulumConfig, PsiRect, make_pendulum, solve
 
 from paper_figures import analysis, bridge
 from tcmdp import Ball
+from tcmdp.theory import TC, PendulumConfig, PsiRect, make_pendulum, solve
 
 TINY = PendulumConfig(n_theta=5, n_thdot=5, n_torque=3, n_psi=3)
 TOL = 1e-6

@@ -7,13 +7,13 @@ import json
 import numpy as np
 import pytest
 import scipy.sparse as sp
-from tcmdp.theory import PendulumConfig, make_pendulum, tabular_policy, worst_case_oracle
 
 from paper_figures import bridge, exact_nature
 from paper_figures.exact_nature import ExactNature, exact_episodes, exact_values
 from tcmdp import Ball, neighbours
 from tcmdp.deep.envs import make_env
 from tcmdp.deep.evaluation.natures import nature_episodes
+from tcmdp.theory import PendulumConfig, make_pendulum, tabular_policy, worst_case_oracle
 
 SMALL = PendulumConfig(n_theta=11, n_thdot=11, n_torque=5, n_psi=5)
 STEP = 0.25  # one step of the 5-point psi grid, normalised (0.375 raw: both ranges are 1.5 wide)

@@ -138,7 +138,8 @@ def test_answer_from_a_sweep(sweep, tmp_path):
     assert set(pairs["tc_worst"]) == {("TC-M2TD3", "M2TD3"), ("TC-M2TD3", "DR"), ("TC-M2TD3", "TD3")}  # no RARL
     assert result["tc_worst"]["counts"] == {"better": 2, "worse": 0, "not resolved": 1, "too few seeds": 0}
     # The fake runs' static average lies below their TC worst case (their grid's returns fall from it).
-    assert result["tc_worst"]["above_static_average"] == {"runs": 12, "above": 12, "per_method": dict.fromkeys(VALUES, 3)}
+    above = {"runs": 12, "above": 12, "per_method": dict.fromkeys(VALUES, 3)}
+    assert result["tc_worst"]["above_static_average"] == above
     assert "In 12 of 12 runs the TC worst case is above the run's own static average" in (out / "answer.md").read_text()
     # Holm over the protocol's 3 pairs: the smallest p is multiplied by 3.
     ps = sorted(c["p"] for c in result["tc_worst"]["comparisons"])
