@@ -46,8 +46,8 @@ EVAL_FILES = tuple(dict.fromkeys(filename for filename, _, _ in METRICS.values()
 # a fixed-adversary file evaluated on fewer schedules still has comparable numbers for those it has.
 _FREE_SETTINGS = ("agent", "seed", "schedules")
 # Config fields that do not make two trainings different: the env is the table's column, the seed is what a row
-# averages over, and the others change where a run is written, not what it learns.
-_FREE_CONFIG = ("env", "method", "seed", "device", "checkpoint_every", "log_every", "metrics")
+# averages over, and the others change where a run is written, or name it (its run_id), not what it learns.
+_FREE_CONFIG = ("env", "method", "seed", "device", "checkpoint_every", "log_every", "metrics", "run_id")
 _RADIUS = ("radius", "radius_units")  # what only the TC methods' nature reads
 
 

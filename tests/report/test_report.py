@@ -238,9 +238,9 @@ def test_runs_of_one_method_under_different_settings_are_never_averaged_as_seeds
 
 
 def test_seeds_devices_bookkeeping_and_other_envs_do_not_split_a_row(tmp_path):
-    free = [
-        {"device": "cpu", "log_every": 100, "checkpoint_every": 200, "metrics": "csv"},
-        {"device": "cuda", "log_every": 500, "checkpoint_every": 1000, "metrics": "jsonl"},
+    free = [  # every run's config.json has its own run_id
+        {"device": "cpu", "log_every": 100, "checkpoint_every": 200, "metrics": "csv", "run_id": "a1"},
+        {"device": "cuda", "log_every": 500, "checkpoint_every": 1000, "metrics": "jsonl", "run_id": "b2"},
     ]
     assert _rows(tmp_path / "a", *(("TD3", "Hopper-v5", s, c) for s, c in enumerate(free))) == {"TD3": {"Hopper-v5": 2}}
     # A setting that differs between envs only (each env's cell has one setting) keeps one row.
