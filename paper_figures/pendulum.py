@@ -46,7 +46,7 @@ from scipy import stats
 from tcmdp.deep.report.runs import collect_runs
 from tcmdp.deep.report.scores import iqm, stratified_bootstrap_ci
 from tcmdp.deep.train.rundir import DONE
-from tcmdp.io import atomic_write_json, atomic_write_text, git_commit, read_json
+from tcmdp.io import atomic_write_json, atomic_write_text, git_commit, portable_path, read_json
 from tcmdp.markdown import markdown_table
 from tcmdp.plotting import save_figure
 
@@ -444,7 +444,10 @@ def archive_sweep(sweep_dir: Path, out: Path, args: argparse.Namespace) -> dict:
     worker_s = sum(t.get("wall_s") or 0.0 for t in sweep["tasks"].values())
     cost = study_cost(out / "runs", trained, sweep["tasks"])
     # The sweep records each invocation that ran tasks (command, commit, wall time); options override them.
-    invocations = sweep.get("invocations", [])
+    # Their command lines name the sweep folder as this machine has it: committed, they name it portably.
+    invocations = [
+        {**i, "command": portable_command(i.get("command"), sweep_dir)} for i in sweep.get("invocations") or []
+    ]
     walls = [i["wall_s"] for i in invocations if i.get("wall_s") is not None]
     record = {
         "command": args.command or (invocations[-1]["command"] if invocations else None),
@@ -463,6 +466,17 @@ def archive_sweep(sweep_dir: Path, out: Path, args: argparse.Namespace) -> dict:
     }
     atomic_write_json(out / "run.json", record)
     return record
+
+
+def portable_command(command: str | None, sweep_dir: Path) -> str | None:
+    """``command`` with every word that names ``sweep_dir`` (absolute or not) replaced by its
+    :func:`~tcmdp.io.portable_path` from the current directory: ``--out /home/me/runs/pendulum`` becomes ``--out
+    .../runs/pendulum``, ``--out runs/pendulum`` stays as it is."""
+    if command is None:
+        return None
+    target = Path(sweep_dir).resolve()
+    words = command.split(" ")
+    return " ".join(portable_path(w, Path.cwd()) if w and Path(w).resolve() == target else w for w in words)
 
 
 def study_cost(runs: Path, keys: Sequence[str], tasks: dict[str, dict]) -> dict[str, Any]:

@@ -122,11 +122,14 @@ def portable_path(path: str | os.PathLike, root: str | os.PathLike, keep: int = 
     'runs/demo/seed-0'
     >>> portable_path("/home/me/sweeps/pendulum/runs/Pendulum-v1/TD3/seed-0", "/repo")
     '.../runs/Pendulum-v1/TD3/seed-0'
+    >>> portable_path("/scratch/study", "/repo")
+    '.../scratch/study'
     """
     full, base = Path(os.path.abspath(path)), Path(os.path.abspath(root))
     if full == base or base in full.parents:
         return full.relative_to(base).as_posix() or "."
-    return "/".join(("...", *full.parts[-keep:]))
+    parts = full.parts[1:] if full.anchor else full.parts  # the anchor ('/') is never a part to keep
+    return "/".join(("...", *parts[-keep:]))
 
 
 def read_json(path: str | os.PathLike, remedy: str = "restore it or remove it") -> Any:

@@ -37,6 +37,16 @@ def test_runs_whose_tc_worst_case_beats_their_static_average_are_counted():
     assert pendulum.above_static_average(scores) == {"runs": 3, "above": 1, "per_method": {"A": 1, "B": 0}}
 
 
+def test_a_recorded_command_names_the_sweep_folder_portably(tmp_path):
+    study = tmp_path / "scratch" / "study"
+    line = f"tcmdp sweep pendulum --out {study} --seeds 0-2"
+    assert (
+        pendulum.portable_command(line, study)
+        == "tcmdp sweep pendulum --out .../" + "/".join(study.parts[-4:]) + " --seeds 0-2"
+    )
+    assert pendulum.portable_command("tcmdp sweep demo --out other", study) == "tcmdp sweep demo --out other"
+
+
 def test_holm_by_hand_and_against_bonferroni():
     # Sorted 0.01, 0.03, 0.04 times 3, 2, 1: 0.03, 0.06, 0.04 -> running max 0.03, 0.06, 0.06.
     np.testing.assert_allclose(pendulum.holm([0.01, 0.04, 0.03]), [0.03, 0.06, 0.06])
