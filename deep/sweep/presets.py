@@ -178,8 +178,8 @@ def _at_papers_radius(spec: SweepSpec, name: str) -> SweepSpec:
     return dataclasses.replace(spec, name=name, grids=tuple(grids), eval={**spec.eval, **paper_eval})
 
 
-# The pendulum preset at the paper's radius in raw units (the committed pilot answer ran it with 8k training steps,
-# 5 seeds and a 2000-step adversary).
+# The pendulum preset at the paper's radius in raw units (an earlier pilot answer ran it with 8k training steps,
+# 3-5 seeds and a 2000-step adversary).
 PENDULUM_PAPER_RADIUS = _at_papers_radius(PENDULUM, "pendulum-paper-radius")
 
 # What chose the pendulum preset's training budgets (benchmarks/pendulum_budget.py): the study's training grids
