@@ -59,6 +59,7 @@ BASELINES = ("M2TD3", "RARL", "DR", "TD3")
 ALPHA = 0.05  # the family-wise error rate of each protocol's comparisons (Holm)
 BOOTSTRAP = 50_000  # resamples of the IQM intervals (rliable's default, which stratified_bootstrap_ci follows)
 VERDICTS = ("better", "worse", "not resolved", "too few seeds")
+ZERO = "tc_zero"  # scores' key of each run's zero-nature mean on the TC protocol's episodes (psi held at psi_0)
 
 
 def mean_ci(values: Sequence[float], confidence: float = 0.95) -> tuple[float, float, float]:
@@ -199,13 +200,16 @@ def scores_by_method(run_dirs: Sequence[Path]) -> tuple[dict[str, dict[str, list
         for protocol in PROTOCOLS:
             if protocol in run.metrics:
                 scores[protocol].setdefault(run.label, []).append(float(run.metrics[protocol]))
+        zero = ((run.evals.get("tc_worst.json") or {}).get("natures") or {}).get("zero")
+        if zero is not None:
+            scores.setdefault(ZERO, {}).setdefault(run.label, []).append(float(zero["mean"]))
     return scores, warnings
 
 
 def answer(scores: dict[str, dict[str, list[float]]]) -> dict[str, Any]:
     """Per protocol: each method's mean, interval and IQM, and each TC method against each baseline."""
     out: dict[str, Any] = {}
-    for protocol, by_method in scores.items():
+    for protocol, by_method in ((p, scores[p]) for p in PROTOCOLS if p in scores):
         methods = {}
         for method, values in by_method.items():
             mean, low, high = mean_ci(values)
@@ -246,7 +250,37 @@ def answer(scores: dict[str, dict[str, list[float]]]) -> dict[str, Any]:
         out[protocol] = {"methods": methods, "comparisons": comparisons, "counts": counts}
     if "tc_worst" in out and "static_average" in scores:
         out["tc_worst"]["above_static_average"] = above_static_average(scores)
+    if "tc_worst" in out and ZERO in scores:
+        out["tc_worst"]["harm"] = nature_harm(scores)
     return out
+
+
+def nature_harm(scores: dict[str, dict[str, list[float]]]) -> dict[str, Any]:
+    """What the worst nature takes off the static value of the TC protocol's own episodes, per method.
+
+    Per run ``h = G_zero - G_worst >= 0``: the zero nature's mean (psi held at psi_0 on the same episodes) minus
+    the TC worst case, the lowest mean over the natures, zero among them. ``h = 0`` means no nature played did
+    better than leaving psi alone. Per method the mean of ``h`` over seeds with its 95% Student t interval
+    (:func:`mean_ci`), and the runs with ``h = 0``.
+    """
+    methods = {}
+    for method, worst in scores["tc_worst"].items():
+        zero = scores[ZERO].get(method, [])
+        if len(zero) != len(worst):
+            continue
+        h = np.asarray(zero) - np.asarray(worst)
+        mean, low, high = mean_ci(h)
+        methods[method] = {
+            "n": int(h.size),
+            "zero": float(np.mean(zero)),
+            "worst": float(np.mean(worst)),
+            "harm": mean,
+            "low": low,
+            "high": high,
+            "unharmed": int(np.sum(h <= 0)),
+        }
+    unharmed = sum(m["unharmed"] for m in methods.values())
+    return {"methods": methods, "runs": sum(m["n"] for m in methods.values()), "unharmed": unharmed}
 
 
 def above_static_average(scores: dict[str, dict[str, list[float]]]) -> dict[str, Any]:
@@ -291,9 +325,10 @@ def answer_markdown(result: dict[str, Any]) -> str:
             above = res["above_static_average"]
             parts.append(
                 f"\nIn {above['above']} of {above['runs']} runs the TC worst case is above the run's own static "
-                "average: there the number is set by the TC protocol's starts (psi_0 drawn uniformly, then moved "
-                "at most the radius per step), not by what nature can do.\n"
+                "average (the static protocol's episodes at every grid point).\n"
             )
+        if "harm" in res:
+            parts.append(harm_markdown(res["harm"]))
         c = res["counts"]
         counted = ", ".join(f"{c[v]} {v}" for v in VERDICTS if c[v] or v != "too few seeds")
         parts.append(
@@ -317,6 +352,30 @@ def answer_markdown(result: dict[str, Any]) -> str:
         header = ["TC method", "baseline", "difference", "95% Welch CI", "Holm p", "P(TC > baseline)", "verdict"]
         parts.append(markdown_table(header, rows) + "\n")
     return "\n".join(parts)
+
+
+def harm_markdown(harm: dict[str, Any]) -> str:
+    """The table of :func:`nature_harm`: per method the zero nature's mean, the TC worst case and their gap."""
+    rows = [
+        [
+            m,
+            str(r["n"]),
+            f"{r['zero']:.1f}",
+            f"{r['worst']:.1f}",
+            f"{r['harm']:.1f}",
+            "–" if np.isnan(r["low"]) else f"[{r['low']:.1f}, {r['high']:.1f}]",
+            str(r["unharmed"]),
+        ]
+        for m, r in sorted(harm["methods"].items(), key=lambda kv: -kv[1]["harm"])
+    ]
+    header = ["method", "seeds", "zero nature", "TC worst case", "harm", "95% t CI of the harm", "runs unharmed"]
+    return (
+        "\nIs it a worst case? The zero nature holds psi at psi_0 on the TC protocol's own episodes, so its mean "
+        "is the static value of those episodes, and the TC worst case (the lowest nature, zero among them) is "
+        "never above it. The harm is the zero nature's mean minus the TC worst case, per run, averaged over "
+        f"seeds; a run is unharmed when no nature beat leaving psi alone ({harm['unharmed']} of {harm['runs']} "
+        "runs).\n\n" + markdown_table(header, rows) + "\n"
+    )
 
 
 def plot_answer(result: dict[str, Any]):

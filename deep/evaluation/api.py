@@ -77,10 +77,14 @@ class ProtocolSizes:
     adversary_units: str = AdversaryConfig.units
     """TC worst case: units of that L, normalized or raw (docs/protocol.md#one-unit-for-l)."""
     adversary_episodes: int = AdversaryConfig.eval_episodes
-    """TC worst case: evaluation episodes, the same for every nature."""
+    """TC worst case: evaluation episodes, the same for every nature (with adversary_start_grid, per start)."""
+    adversary_start_grid: int = AdversaryConfig.start_grid
+    """TC worst case: 0 draws each episode's psi_0 from U(Psi) (the paper's); k > 0 starts the episodes at each
+    point of the static protocol's k^d grid, the same starts for every nature."""
     natures: str = ",".join(NATURES)
     """TC worst case: the natures played, comma-separated: learned (the adversary above, trained first), planning
-    (a lookahead in the simulator, no training); the lowest mean is the worst case (docs/evaluation.md#the-natures)."""
+    (a lookahead in the simulator, no training), zero (psi held at psi_0, the static value of the same episodes);
+    the lowest mean is the worst case (docs/evaluation.md#the-natures)."""
     planning_horizon: int = PlanningConfig.horizon
     """TC worst case: H, the planning nature's lookahead steps per candidate move."""
     planning_samples: int = PlanningConfig.samples
@@ -104,6 +108,9 @@ class ProtocolSizes:
         )
         if isinstance(self.adversary_learning_starts, bool) or not isinstance(self.adversary_learning_starts, int):
             raise ValueError(f"adversary_learning_starts must be an integer, got {self.adversary_learning_starts!r}")
+        start_grid = self.adversary_start_grid
+        if isinstance(start_grid, bool) or not isinstance(start_grid, int) or start_grid < 0:
+            raise ValueError(f"adversary_start_grid must be an integer >= 0, got {start_grid!r}")
         if self.adversary_learning_starts < 0:
             raise ValueError(f"adversary_learning_starts must be >= 0, got {self.adversary_learning_starts}")
         # One spelling of each choice ("learned,planning"), so that equal choices give equal settings.
@@ -243,6 +250,7 @@ def evaluate_policy(
                 radius=sizes.adversary_radius,
                 units=sizes.adversary_units,
                 eval_episodes=sizes.adversary_episodes,
+                start_grid=sizes.adversary_start_grid,
                 score_every=sizes.adversary_score_every,
                 score_episodes=sizes.adversary_score_episodes,
                 patience=sizes.adversary_patience,

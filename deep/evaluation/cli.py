@@ -45,6 +45,7 @@ _GROUPS = {
         "adversary_radius",
         "adversary_units",
         "adversary_episodes",
+        "adversary_start_grid",
         "natures",
         "planning_horizon",
         "planning_samples",

@@ -63,6 +63,7 @@ def nature_episodes(
     nature: Nature,
     first_seed: int,
     n: int,
+    starts: np.ndarray | None = None,
 ) -> np.ndarray:
     """Returns of ``n`` episodes of the frozen ``policy`` against ``nature``, seeds ``first_seed + e``.
 
@@ -76,15 +77,21 @@ def nature_episodes(
         Who plays ``x_t``.
     first_seed, n
         Episode ``e`` is reset with seed ``first_seed + e``.
+    starts
+        psi_0 of each episode, shape ``(n, d)`` (reset option ``"psi"``); ``None`` leaves it to the env's psi_0
+        rule, which draws it from the episode's seed.
 
     Returns
     -------
     numpy.ndarray
         The ``n`` undiscounted episodic returns ``sum_t r_t``.
     """
+    if starts is not None and np.shape(starts)[0] != n:
+        raise ValueError(f"starts must hold one psi_0 per episode ({n}), got shape {np.shape(starts)}")
     returns = np.empty(n)
     for e in range(n):
-        obs, info = env.reset(seed=first_seed + e)
+        options = None if starts is None else {"psi": np.asarray(starts[e], dtype=float)}
+        obs, info = env.reset(seed=first_seed + e, options=options)
         nature.reset(env, first_seed + e)
         total, done = 0.0, False
         while not done:

@@ -1,11 +1,17 @@
 """Time-constrained worst case: natures played against the frozen agent, the lowest return the worst case.
 
 :func:`evaluate_tc_worst` plays each nature of :data:`NATURES` that the config names, and any natures its caller
-builds, on the same evaluation episodes (seeds ``seed + 10_000 + e``) in one episode loop
+builds, on the same evaluation episodes (seeds ``seed + 10_000 + e``, or the static protocol's) in one episode loop
 (:func:`tcmdp.deep.evaluation.natures.nature_episodes`); ``tc_worst.json`` records each nature's returns, mean, std
 and cost, and the lowest mean as the TC worst case. ``planning`` is
 :class:`~tcmdp.deep.evaluation.planning.PlanningNature`, which needs no training; ``learned`` is the adversary
-below, trained first (:class:`LearnedNature` plays its deterministic policy). Without ``learned`` nothing trains.
+below, trained first (:class:`LearnedNature` plays its deterministic policy); ``zero`` holds psi at psi_0
+(:class:`~tcmdp.deep.evaluation.natures.ZeroNature`), the static value of the same episodes, which a worst case
+is never above. Without ``learned`` nothing trains. The episodes' psi_0 is drawn from U(Psi) by their seeds (the
+paper's), or with ``start_grid = k`` the episodes are the static protocol's, psi_0 at its k^d grid points and its
+seeds: ten uniform draws of psi_0 move the mean by more than nature moves it at a small radius, and on the static
+protocol's own episodes the ``zero`` nature's returns are the static protocol's, so the TC worst case is never
+above the static value of its episodes.
 
 The adversary is the plain TD3 agent of :mod:`tcmdp.deep.agents` on nature's side of the game (docs/design.md#the-game):
 it observes ``z_t = [s_t, a_t, u_t]`` (raw state, the frozen agent's deterministic action, normalised psi),
@@ -46,7 +52,7 @@ from tcmdp import Ball
 from tcmdp.ball import DEFAULT_RADIUS, DEFAULT_UNITS
 from tcmdp.deep.agents import METHODS, Agent, EnvInfo, ReplayBuffer, TD3Config
 from tcmdp.deep.envs import make_env
-from tcmdp.deep.evaluation.natures import Nature, nature_episodes
+from tcmdp.deep.evaluation.natures import Nature, ZeroNature, nature_episodes
 from tcmdp.deep.evaluation.planning import PlanningConfig, PlanningNature
 from tcmdp.deep.evaluation.protocol import Partial, run_protocol
 from tcmdp.deep.train.checkpoint import read_sealed
@@ -55,9 +61,10 @@ from tcmdp.io import CorruptFile, atomic_write_sealed
 SCORE_SEED_OFFSET = 20_000  # held-out episodes' seeds: seed + 20_000 + e (evaluation's are seed + 10_000 + e)
 PLAYS = "best-held-out"  # the learned adversary plays its actor of the lowest held-out score (TCWorstCase.train)
 EVAL_SEED_OFFSET = 10_000  # the evaluation episodes of every nature: seed + 10_000 + e
-NATURES = ("learned", "planning")  # the natures the protocol builds itself (callers may add their own)
-# AdversaryConfig fields that choose the other natures: they leave the adversary's checkpoint valid.
-_OTHER_NATURES = ("natures", "planning")
+NATURES = ("learned", "planning", "zero")  # the natures the protocol builds itself (callers may add their own)
+# AdversaryConfig fields that choose the other natures or the evaluation's starts: they leave the adversary's
+# checkpoint valid.
+_NOT_TRAINING = ("natures", "planning", "start_grid")
 
 
 def nature_names(value: str | Sequence[str], field: str = "natures") -> tuple[str, ...]:
@@ -137,7 +144,11 @@ class AdversaryConfig:
     units: str = DEFAULT_UNITS
     """Units of ``radius``: ``normalized`` or ``raw`` (docs/protocol.md#one-unit-for-l)."""
     eval_episodes: int = 10
-    """Episodes of the final evaluation."""
+    """Episodes of the final evaluation (with ``start_grid``, episodes per start)."""
+    start_grid: int = 0
+    """psi_0 of the evaluation's episodes: 0 draws it from U(Psi) with each episode's seed (the paper's); k > 0
+    plays the static protocol's first ``eval_episodes`` episodes at each point of its k^d grid, psi_0 the point and
+    the seeds its own, so that the ``zero`` nature's returns are the static protocol's (same seed and k)."""
     checkpoint_every: int = 50_000
     """Steps between checkpoints of the adversary's training."""
     score_every: int = 1_000
@@ -153,8 +164,9 @@ class AdversaryConfig:
     td3: TD3Config = dataclasses.field(default_factory=TD3Config)
     """The adversary's TD3 hyper-parameters."""
     natures: tuple[str, ...] = NATURES
-    """The natures played on the evaluation episodes: ``learned`` (this adversary, trained first) and ``planning``
-    (:class:`~tcmdp.deep.evaluation.planning.PlanningNature`, no training); the lowest mean is the worst case."""
+    """The natures played on the evaluation episodes: ``learned`` (this adversary, trained first), ``planning``
+    (:class:`~tcmdp.deep.evaluation.planning.PlanningNature`, no training) and ``zero`` (psi held at psi_0); the
+    lowest mean is the worst case, so with ``zero`` it is never above the static value of its own starts."""
     planning: PlanningConfig = dataclasses.field(default_factory=PlanningConfig)
     """The planning nature's lookahead."""
 
@@ -168,6 +180,8 @@ class AdversaryConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        if isinstance(self.start_grid, bool) or not isinstance(self.start_grid, int) or self.start_grid < 0:
+            raise ValueError(f"start_grid must be an integer >= 0, got {self.start_grid!r}")
         if isinstance(self.tolerance, bool) or not isinstance(self.tolerance, (int, float)) or not self.tolerance >= 0:
             raise ValueError(f"tolerance must be a number >= 0, got {self.tolerance!r}")
         Ball(self.radius, units=self.units)
@@ -226,7 +240,7 @@ class TCWorstCase:
         agent: str = "",
     ) -> None:
         self.cfg, self.policy, self.state_path = cfg, policy, state_path
-        adversary = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in _OTHER_NATURES}
+        adversary = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in _NOT_TRAINING}
         self.settings = {"env": env_name, "variant": variant, "agent": agent, "plays": PLAYS, **adversary}
         self.ball = Ball(cfg.radius, units=cfg.units)
         self.env = make_env(env_name, nature="tc", variant=variant, psi0="uniform", ball=self.ball)
@@ -368,8 +382,15 @@ def evaluate_tc_worst(
     """Run (or resume) the TC worst-case protocol and write ``out``; returns the result.
 
     Each nature of ``cfg.natures`` (the learned adversary is trained first, or resumed from
-    ``eval/tc_worst_state.pt``), then each of ``natures``, plays the same ``eval_episodes`` episodes (seeds
-    ``seed + 10_000 + e``) against ``policy``; the TC worst case is the lowest mean return among them.
+    ``eval/tc_worst_state.pt``), then each of ``natures``, plays the same episodes against ``policy``:
+    ``eval_episodes`` of them, seeds ``seed + 10_000 + e`` and psi_0 drawn by the seed, or with
+    ``cfg.start_grid = k`` the static protocol's first ``eval_episodes`` episodes at each of its k^d grid points
+    (psi_0 the point, episode ``e`` at point ``j`` seeded ``seed + e k^d + j``); the TC worst case is the lowest
+    mean return among them,
+
+        TC worst = min over natures nu of (1/n) sum_e G_e(pi, nu),
+
+    an upper bound on the TC-RMDP's worst case over all natures of the ball (each one played is feasible).
 
     Parameters
     ----------
@@ -406,6 +427,7 @@ def evaluate_tc_worst(
         "radius": cfg.radius,
         "units": cfg.units,
         "eval_episodes": cfg.eval_episodes,
+        "start_grid": cfg.start_grid,
         "score_every": cfg.score_every,
         "score_episodes": cfg.score_episodes,
         "patience": cfg.patience,
@@ -436,11 +458,19 @@ def evaluate_tc_worst(
             }
         if "planning" in cfg.natures:
             players.append(PlanningNature(policy, cfg.planning))
-        players += natures
         env = make_env(env_name, nature="tc", variant=variant, psi0="uniform", ball=Ball(cfg.radius, units=cfg.units))
+        space = env.get_wrapper_attr("param_space")
+        if "zero" in cfg.natures:
+            players.append(ZeroNature(space.d))
+        players += natures
+        starts, first, n = None, cfg.seed + EVAL_SEED_OFFSET, cfg.eval_episodes
+        if cfg.start_grid:
+            # Episode e at grid point j has the static protocol's seed, seed + e * k^d + j (tcmdp.deep.envs.vector).
+            starts = np.tile(space.grid(cfg.start_grid), (cfg.eval_episodes, 1))
+            first, n = cfg.seed, len(starts)
         per: dict[str, dict] = {}
         for nature in players:
-            returns = nature_episodes(env, policy, nature, cfg.seed + EVAL_SEED_OFFSET, cfg.eval_episodes)
+            returns = nature_episodes(env, policy, nature, first, n, starts)
             per[nature.name] = {
                 "returns": returns.tolist(),
                 "mean": float(returns.mean()),

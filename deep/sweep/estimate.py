@@ -153,9 +153,10 @@ def estimate(spec: SweepSpec, record: dict[str, Any], workers: int) -> Estimate:
         if "tc-worst" in spec.protocols:
             natures = nature_names(ev["natures"])
             tc = ev["adversary_steps"] / r["adversary_sps"] if "learned" in natures else 0.0
+            episodes = ev["adversary_episodes"] * max(ev["adversary_start_grid"], 1) ** param_space(env).d
             if "planning" in natures:
                 candidates = len(fixed_candidates(param_space(env).d)) + ev["planning_samples"]
-                lookahead = ev["adversary_episodes"] * ev["horizon"] * candidates * ev["planning_horizon"]
+                lookahead = episodes * ev["horizon"] * candidates * ev["planning_horizon"]
                 tc += lookahead / r["rollout_sps"]
             evals.append(tc + overhead)
         cost = methods.setdefault(method, MethodCost())

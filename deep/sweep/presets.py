@@ -163,6 +163,10 @@ PENDULUM = SweepSpec(
         "adversary_learning_starts": 1000,
         "adversary_radius": PENDULUM_L,
         "adversary_units": "normalized",
+        # One TC episode from each point of the static grid: the zero nature then plays the static average's
+        # starts, and the TC worst case is compared with it on equal terms.
+        "adversary_start_grid": 10,
+        "adversary_episodes": 1,
     },
 )
 

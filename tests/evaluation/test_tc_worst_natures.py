@@ -12,6 +12,7 @@ from tcmdp.deep.evaluation.api import ProtocolSizes
 from tcmdp.deep.evaluation.cli import add_arguments
 from tcmdp.deep.evaluation.natures import ZeroNature
 from tcmdp.deep.evaluation.planning import PlanningConfig
+from tcmdp.deep.evaluation.static import evaluate_static
 from tcmdp.deep.evaluation.tc_worst import NATURES, AdversaryConfig, TCWorstCase, evaluate_tc_worst
 from tcmdp.options import given_options
 
@@ -52,12 +53,15 @@ def test_planning_alone_trains_no_adversary(tmp_path):
     assert json.loads(out.read_text())["natures"] == result["natures"]
 
 
-def test_both_natures_and_a_callers_on_the_same_episodes_the_lowest_is_the_worst_case(tmp_path):
+def test_every_nature_and_a_callers_on_the_same_episodes_the_lowest_is_the_worst_case(tmp_path):
     out = tmp_path / "tc_worst.json"
     extra = Counting()
     result = evaluate_tc_worst("Pendulum-v1", "vanilla", swing_up, out, adversary(), progress=False, natures=[extra])
     natures = result["natures"]
-    assert list(natures) == ["learned", "planning", "counted"] and extra.episodes == 2
+    assert list(natures) == ["learned", "planning", "zero", "counted"] and extra.episodes == 2
+    # The caller's nature plays x = 0 as the built-in zero nature does: the same episodes give the same returns.
+    assert natures["counted"]["returns"] == natures["zero"]["returns"]
+    assert result["mean"] <= natures["zero"]["mean"]
     worst = min(natures, key=lambda n: natures[n]["mean"])
     assert result["worst_nature"] == worst and result["mean"] == natures[worst]["mean"]
     assert result["std"] == natures[worst]["std"] and result["returns"] == natures[worst]["returns"]
@@ -67,7 +71,7 @@ def test_both_natures_and_a_callers_on_the_same_episodes_the_lowest_is_the_worst
     assert natures["learned"]["cost"]["training_steps"] == result["stop_step"]
     game = TCWorstCase("Pendulum-v1", "vanilla", swing_up, adversary(), tmp_path / "tc_worst_state.pt")
     assert natures["learned"]["returns"] == game.evaluate().tolist()
-    assert result["settings"]["natures"] == ["learned", "planning", "counted"]
+    assert result["settings"]["natures"] == ["learned", "planning", "zero", "counted"]
 
 
 def test_a_changed_choice_of_natures_recomputes(tmp_path):
@@ -115,10 +119,42 @@ def test_the_command_line_and_protocol_sizes_choose_the_natures():
     args = parser.parse_args(["run", "--natures", "planning, learned", "--planning-horizon", "3"])
     sizes = ProtocolSizes(**given_options(ProtocolSizes, args))
     assert (sizes.natures, sizes.planning_horizon, sizes.planning_samples) == ("planning,learned", 3, 4)
-    assert ProtocolSizes().natures == "learned,planning"
-    with pytest.raises(ValueError, match="natures must .*got 'learned,zero'"):
-        ProtocolSizes(natures="learned,zero")
+    assert ProtocolSizes().natures == "learned,planning,zero"
+    with pytest.raises(ValueError, match="natures must .*got 'learned,exact'"):
+        ProtocolSizes(natures="learned,exact")
     with pytest.raises(ValueError, match="planning_horizon must be a positive integer, got 0"):
         ProtocolSizes(planning_horizon=0)
     with pytest.raises(ValueError, match="planning_samples must be a non-negative integer, got -2"):
         ProtocolSizes(planning_samples=-2)
+
+
+def test_a_start_grid_plays_the_static_protocols_episodes_and_zero_returns_its_returns(tmp_path):
+    cfg = adversary(natures=("planning", "zero"), start_grid=2, eval_episodes=2)
+    result = evaluate_tc_worst("Pendulum-v1", "vanilla", pd_policy, tmp_path / "t.json", cfg, progress=False)
+    static = evaluate_static(
+        "Pendulum-v1", "vanilla", pd_policy, tmp_path / "s.json", 2, 2, 4, cfg.seed, progress=False
+    )
+    zero = result["natures"]["zero"]
+    # The TC episodes run episode by episode over the grid's points: (episodes, points) against static's transpose.
+    np.testing.assert_allclose(np.reshape(zero["returns"], (2, 4)).T, static["returns"], rtol=1e-9)
+    assert zero["mean"] == pytest.approx(static["average"], rel=1e-9)
+    assert len(result["natures"]["planning"]["returns"]) == 8 and result["settings"]["start_grid"] == 2
+    assert result["mean"] == min(zero["mean"], result["natures"]["planning"]["mean"]) <= static["average"] + 1e-9
+
+
+def test_the_start_grid_leaves_the_trained_adversary_valid(tmp_path):
+    out = tmp_path / "tc_worst.json"
+    first = evaluate_tc_worst("Pendulum-v1", "vanilla", pd_policy, out, adversary(), progress=False)
+    state = tmp_path / "tc_worst_state.pt"
+    written = state.stat().st_mtime_ns
+    again = evaluate_tc_worst("Pendulum-v1", "vanilla", pd_policy, out, adversary(start_grid=2), progress=False)
+    assert len(again["natures"]["learned"]["returns"]) == 2 * 4 and again["held_out"] == first["held_out"]
+    assert state.stat().st_mtime_ns == written  # the finished adversary was read back, not trained again
+
+
+@pytest.mark.parametrize("value", [-1, 1.5, True])
+def test_a_bad_start_grid_is_refused(value):
+    with pytest.raises(ValueError, match=f"start_grid must be an integer >= 0, got {value!r}"):
+        AdversaryConfig(start_grid=value)
+    with pytest.raises(ValueError, match=f"adversary_start_grid must be an integer >= 0, got {value!r}"):
+        ProtocolSizes(adversary_start_grid=value)

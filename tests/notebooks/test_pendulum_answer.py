@@ -37,6 +37,22 @@ def test_runs_whose_tc_worst_case_beats_their_static_average_are_counted():
     assert pendulum.above_static_average(scores) == {"runs": 3, "above": 1, "per_method": {"A": 1, "B": 0}}
 
 
+def test_the_harm_is_the_zero_natures_mean_minus_the_tc_worst_case_per_run():
+    scores = {
+        "tc_worst": {"A": [-10.0, -20.0, -30.0], "B": [-5.0], "C": [-1.0, -2.0]},
+        pendulum.ZERO: {"A": [-10.0, -15.0, -24.0], "B": [-5.0], "C": [-1.0]},  # C's seeds do not pair
+    }
+    harm = pendulum.nature_harm(scores)
+    a = harm["methods"]["A"]  # harms 0, 5, 6: mean 11/3, s = sqrt(31/3), t_{0.975, 2} = 4.303
+    half = 4.302653 * np.sqrt(31 / 3) / np.sqrt(3)
+    assert a["harm"] == pytest.approx(11 / 3) and (a["low"], a["high"]) == pytest.approx((11 / 3 - half, 11 / 3 + half))
+    assert (a["n"], a["zero"], a["worst"], a["unharmed"]) == (3, pytest.approx(-49 / 3), -20.0, 1)
+    assert harm["methods"]["B"]["unharmed"] == 1 and np.isnan(harm["methods"]["B"]["low"])
+    assert "C" not in harm["methods"] and (harm["runs"], harm["unharmed"]) == (4, 2)
+    md = pendulum.harm_markdown(harm)
+    assert "(2 of 4 runs)" in md and "| A | 3 | -16.3 | -20.0 | 3.7 |" in md
+
+
 def test_a_recorded_command_names_the_sweep_folder_portably(tmp_path):
     study = tmp_path / "scratch" / "study"
     line = f"tcmdp sweep pendulum --out {study} --seeds 0-2"
@@ -109,7 +125,8 @@ def sweep(tmp_path):
     for method, values in VALUES.items():
         for seed, value in enumerate(values):
             key = f"Pendulum-v1/{method}/seed-{seed}"
-            run = make_run(tmp_path / "sweep" / "runs", method, "Pendulum-v1", seed, value, name=key)
+            natures = {"learned": value, "zero": value + 25.0}  # the learned nature takes 25 off every run
+            run = make_run(tmp_path / "sweep" / "runs", method, "Pendulum-v1", seed, value, name=key, natures=natures)
             static = json.loads((run / "eval" / "static.json").read_text())
             static["worst"] = value if method != "TC-M2TD3" else -2000.0 - seed
             atomic_write_json(run / "eval" / "static.json", static)
@@ -151,6 +168,9 @@ def test_answer_from_a_sweep(sweep, tmp_path):
     above = {"runs": 12, "above": 12, "per_method": dict.fromkeys(VALUES, 3)}
     assert result["tc_worst"]["above_static_average"] == above
     assert "In 12 of 12 runs the TC worst case is above the run's own static average" in (out / "answer.md").read_text()
+    harm = result["tc_worst"]["harm"]
+    assert (harm["runs"], harm["unharmed"]) == (12, 0) and harm["methods"]["DR"]["harm"] == pytest.approx(25.0)
+    assert "| DR | 3 | -341.7 | -366.7 | 25.0 | [25.0, 25.0] | 0 |" in (out / "answer.md").read_text()
     # Holm over the protocol's 3 pairs: the smallest p is multiplied by 3.
     ps = sorted(c["p"] for c in result["tc_worst"]["comparisons"])
     assert min(c["p_holm"] for c in result["tc_worst"]["comparisons"]) == pytest.approx(3 * ps[0])

@@ -57,6 +57,10 @@ def test_the_planning_nature_costs_its_lookaheads_at_the_rollout_rate(record):
     # step of 10 episodes of 200 steps: 260,000 steps at 2000/s = 130 s per run.
     assert both - learned == pytest.approx(2 * 130.0)
     assert planning - learned == pytest.approx(2 * (130.0 - 5.0))  # no adversary training (1000 steps at 200/s)
+    # On a 3 x 3 start grid with 2 episodes at each point the planning nature plays 18 episodes, not 10.
+    grid = spec(natures="planning", adversary_start_grid=3, adversary_episodes=2)
+    on_grid = estimate(grid, load_rates(record), workers=2).methods["TD3"].eval_s
+    assert on_grid - planning == pytest.approx(2 * 130.0 * (18 - 10) / 10)
 
 
 def test_the_estimate_adds_up_every_task_of_the_spec(record):
