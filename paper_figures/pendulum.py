@@ -544,14 +544,16 @@ def study_cost(runs: Path, keys: Sequence[str], tasks: dict[str, dict]) -> dict[
     trained on from a shorter one, counts whole) and its evaluation from ``tasks`` (``sweep.json``'s records)."""
     from tcmdp.deep.train.metrics import training_seconds
 
+    eval_s: dict[str, float] = {}  # run key -> the wall time of its evaluation tasks
+    for t in tasks.values():
+        if t.get("run") and t.get("kind") != "train":
+            eval_s[t["run"]] = eval_s.get(t["run"], 0.0) + (t.get("wall_s") or 0.0)
     per_method: dict[str, dict[str, float]] = {}
     for key in keys:
         row = per_method.setdefault(key.split("/")[1], {"runs": 0, "train_s": 0.0, "eval_s": 0.0})
         row["runs"] += 1
         row["train_s"] += training_seconds(runs / key)
-        row["eval_s"] += sum(
-            t.get("wall_s") or 0.0 for t in tasks.values() if t.get("run") == key and t["kind"] != "train"
-        )
+        row["eval_s"] += eval_s.get(key, 0.0)
     total = {k: sum(r[k] for r in per_method.values()) for k in ("runs", "train_s", "eval_s")}
     return {"per_method": dict(sorted(per_method.items())), "total": total}
 

@@ -62,8 +62,7 @@ def main(args: argparse.Namespace) -> int:
     options = Options(**given_options(Options, args))
     command = SweepCommand(**given_options(SweepCommand, args))
     spec = load_spec(args.spec)
-    if command.seeds is not None or command.grids is not None:
-        spec = spec.restricted(command.seeds, command.grids)
+    spec = spec.restricted(command.seeds, command.grids)
     if command.estimate:
         from tcmdp.deep.sweep.estimate import estimate, format_estimate, load_rates
 

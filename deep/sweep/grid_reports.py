@@ -80,7 +80,7 @@ def write_reports(sweep: Sweep) -> dict[Path, list[str]]:
     runs = [r for r in sweep.spec.runs() if r.key in current]
     written: dict[Path, list[str]] = {}
     for grid in [g for g in sweep.spec.grids if g.report is None]:
-        joins = {g.name for g in sweep.spec.grids if sweep.spec.report_of(g.name) == grid.name}
+        joins = {g.name for g in sweep.spec.grids if (g.report or g.name) == grid.name}
         keys_of_grid = dict.fromkeys(r.key for r in sweep.spec.runs() if r.grid in joins)
         left_out = [f"{k}: {stale[k]}: left out; run the sweep again to redo it" for k in keys_of_grid if k in stale]
         mine = [r for r in runs if r.grid in joins]

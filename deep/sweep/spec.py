@@ -404,10 +404,6 @@ class SweepSpec:
         kept = [g if g.report in names or g.report is None else dataclasses.replace(g, report=None) for g in kept]
         return dataclasses.replace(self, grids=tuple(kept))
 
-    def report_of(self, grid: str) -> str:
-        """The name of the grid whose report holds ``grid``'s runs (``grid`` itself unless it sets ``report``)."""
-        return next(g.report or g.name for g in self.grids if g.name == grid)
-
     def unique_runs(self) -> list[SweepRun]:
         """:meth:`runs` with each run directory once."""
         first: dict[str, SweepRun] = {}

@@ -242,7 +242,7 @@ report = "main"
 """,
         )
     )
-    assert [spec.report_of(g.name) for g in spec.grids] == ["main", "main"]
+    assert [(g.name, g.report) for g in spec.grids] == [("main", None), ("long", "main")]
     assert spec.restricted(grids="long").grids[0].report is None
     grids = (Grid("a", ("Pendulum-v1",), ("TD3",), (0,)), Grid("b", ("Pendulum-v1",), ("DR",), (0,), report="mian"))
     with pytest.raises(ValueError, match=r"report 'mian' must name an earlier grid with its own report, one of \['a"):
