@@ -261,12 +261,14 @@ def nature_harm(scores: dict[str, dict[str, list[float]]]) -> dict[str, Any]:
     Per run ``h = G_zero - G_worst >= 0``: the zero nature's mean (psi held at psi_0 on the same episodes) minus
     the TC worst case, the lowest mean over the natures, zero among them. ``h = 0`` means no nature played did
     better than leaving psi alone. Per method the mean of ``h`` over seeds with its 95% Student t interval
-    (:func:`mean_ci`), and the runs with ``h = 0``.
+    (:func:`mean_ci`), and the runs with ``h = 0``; a method some of whose runs have no zero nature is left out
+    and named.
     """
-    methods = {}
+    methods, left_out = {}, []
     for method, worst in scores["tc_worst"].items():
         zero = scores[ZERO].get(method, [])
         if len(zero) != len(worst):
+            left_out.append(method)  # some of its runs were evaluated without the zero nature
             continue
         h = np.asarray(zero) - np.asarray(worst)
         mean, low, high = mean_ci(h)
@@ -280,7 +282,8 @@ def nature_harm(scores: dict[str, dict[str, list[float]]]) -> dict[str, Any]:
             "unharmed": int(np.sum(h <= 0)),
         }
     unharmed = sum(m["unharmed"] for m in methods.values())
-    return {"methods": methods, "runs": sum(m["n"] for m in methods.values()), "unharmed": unharmed}
+    runs = sum(m["n"] for m in methods.values())
+    return {"methods": methods, "runs": runs, "unharmed": unharmed, "left_out": left_out}
 
 
 def above_static_average(scores: dict[str, dict[str, list[float]]]) -> dict[str, Any]:
@@ -369,12 +372,14 @@ def harm_markdown(harm: dict[str, Any]) -> str:
         for m, r in sorted(harm["methods"].items(), key=lambda kv: -kv[1]["harm"])
     ]
     header = ["method", "seeds", "zero nature", "TC worst case", "harm", "95% t CI of the harm", "runs unharmed"]
+    left_out = harm["left_out"]
+    note = f"\nLeft out, some runs without the zero nature: {', '.join(left_out)}.\n" if left_out else ""
     return (
         "\nIs it a worst case? The zero nature holds psi at psi_0 on the TC protocol's own episodes, so its mean "
         "is the static value of those episodes, and the TC worst case (the lowest nature, zero among them) is "
         "never above it. The harm is the zero nature's mean minus the TC worst case, per run, averaged over "
         f"seeds; a run is unharmed when no nature beat leaving psi alone ({harm['unharmed']} of {harm['runs']} "
-        "runs).\n\n" + markdown_table(header, rows) + "\n"
+        "runs).\n\n" + markdown_table(header, rows) + "\n" + note
     )
 
 

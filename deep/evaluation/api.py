@@ -30,7 +30,13 @@ from tcmdp.deep.agents import TD3Config
 from tcmdp.deep.envs import ENV_NAMES, VARIANTS, make_env
 from tcmdp.deep.evaluation.planning import PlanningConfig
 from tcmdp.deep.evaluation.protocol import PROTOCOLS, positive
-from tcmdp.deep.evaluation.tc_worst import NATURES, AdversaryConfig, evaluate_tc_worst, nature_names
+from tcmdp.deep.evaluation.tc_worst import (
+    NATURES,
+    AdversaryConfig,
+    check_start_grid,
+    evaluate_tc_worst,
+    nature_names,
+)
 from tcmdp.io import RunLock, atomic_write_json, file_sha256
 
 Policy = Callable[[np.ndarray], np.ndarray]
@@ -79,8 +85,9 @@ class ProtocolSizes:
     adversary_episodes: int = AdversaryConfig.eval_episodes
     """TC worst case: evaluation episodes, the same for every nature (with adversary_start_grid, per start)."""
     adversary_start_grid: int = AdversaryConfig.start_grid
-    """TC worst case: 0 draws each episode's psi_0 from U(Psi) (the paper's); k > 0 starts the episodes at each
-    point of the static protocol's k^d grid, the same starts for every nature."""
+    """TC worst case: 0 draws each episode's psi_0 from U(Psi) (the paper's); k >= 2 plays the static protocol's
+    first adversary_episodes episodes at each point of its k^d grid (its psi_0 and seeds), the same for every
+    nature."""
     natures: str = ",".join(NATURES)
     """TC worst case: the natures played, comma-separated: learned (the adversary above, trained first), planning
     (a lookahead in the simulator, no training), zero (psi held at psi_0, the static value of the same episodes);
@@ -108,9 +115,7 @@ class ProtocolSizes:
         )
         if isinstance(self.adversary_learning_starts, bool) or not isinstance(self.adversary_learning_starts, int):
             raise ValueError(f"adversary_learning_starts must be an integer, got {self.adversary_learning_starts!r}")
-        start_grid = self.adversary_start_grid
-        if isinstance(start_grid, bool) or not isinstance(start_grid, int) or start_grid < 0:
-            raise ValueError(f"adversary_start_grid must be an integer >= 0, got {start_grid!r}")
+        check_start_grid(self.adversary_start_grid, "adversary_start_grid")
         if self.adversary_learning_starts < 0:
             raise ValueError(f"adversary_learning_starts must be >= 0, got {self.adversary_learning_starts}")
         # One spelling of each choice ("learned,planning"), so that equal choices give equal settings.

@@ -56,15 +56,16 @@ from tcmdp.deep.evaluation.natures import Nature, ZeroNature, nature_episodes
 from tcmdp.deep.evaluation.planning import PlanningConfig, PlanningNature
 from tcmdp.deep.evaluation.protocol import Partial, run_protocol
 from tcmdp.deep.train.checkpoint import read_sealed
+from tcmdp.env_registry import param_space
 from tcmdp.io import CorruptFile, atomic_write_sealed
 
 SCORE_SEED_OFFSET = 20_000  # held-out episodes' seeds: seed + 20_000 + e (evaluation's are seed + 10_000 + e)
 PLAYS = "best-held-out"  # the learned adversary plays its actor of the lowest held-out score (TCWorstCase.train)
-EVAL_SEED_OFFSET = 10_000  # the evaluation episodes of every nature: seed + 10_000 + e
+EVAL_SEED_OFFSET = 10_000  # the evaluation episodes of every nature: seed + 10_000 + e (start_grid 0)
 NATURES = ("learned", "planning", "zero")  # the natures the protocol builds itself (callers may add their own)
-# AdversaryConfig fields that choose the other natures or the evaluation's starts: they leave the adversary's
+# AdversaryConfig fields that choose the other natures or the evaluation's episodes: they leave the adversary's
 # checkpoint valid.
-_NOT_TRAINING = ("natures", "planning", "start_grid")
+_NOT_TRAINING = ("natures", "planning", "eval_episodes", "start_grid")
 
 
 def nature_names(value: str | Sequence[str], field: str = "natures") -> tuple[str, ...]:
@@ -91,6 +92,13 @@ def nature_names(value: str | Sequence[str], field: str = "natures") -> tuple[st
     if not names or any(n not in NATURES for n in names) or len(set(names)) != len(names):
         raise ValueError(f"{field} must name distinct natures among {list(NATURES)}, got {value!r}")
     return names
+
+
+def check_start_grid(value: object, field: str) -> None:
+    """``ValueError`` naming ``field`` unless ``value`` is 0 (uniform starts) or a grid size k >= 2 (a grid's
+    linspace needs both ends of each range)."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0 or value == 1:
+        raise ValueError(f"{field} must be 0 (psi_0 ~ U(Psi)) or a grid size >= 2, got {value!r}")
 
 
 def converged(scores: Sequence[float], window: int, tolerance: float) -> bool:
@@ -146,7 +154,7 @@ class AdversaryConfig:
     eval_episodes: int = 10
     """Episodes of the final evaluation (with ``start_grid``, episodes per start)."""
     start_grid: int = 0
-    """psi_0 of the evaluation's episodes: 0 draws it from U(Psi) with each episode's seed (the paper's); k > 0
+    """psi_0 of the evaluation's episodes: 0 draws it from U(Psi) with each episode's seed (the paper's); k >= 2
     plays the static protocol's first ``eval_episodes`` episodes at each point of its k^d grid, psi_0 the point and
     the seeds its own, so that the ``zero`` nature's returns are the static protocol's (same seed and k)."""
     checkpoint_every: int = 50_000
@@ -180,8 +188,7 @@ class AdversaryConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
-        if isinstance(self.start_grid, bool) or not isinstance(self.start_grid, int) or self.start_grid < 0:
-            raise ValueError(f"start_grid must be an integer >= 0, got {self.start_grid!r}")
+        check_start_grid(self.start_grid, "start_grid")
         if isinstance(self.tolerance, bool) or not isinstance(self.tolerance, (int, float)) or not self.tolerance >= 0:
             raise ValueError(f"tolerance must be a number >= 0, got {self.tolerance!r}")
         Ball(self.radius, units=self.units)
@@ -422,6 +429,12 @@ def evaluate_tc_worst(
     names = [*cfg.natures, *(n.name for n in natures)]
     if len(set(names)) != len(names):
         raise ValueError(f"natures must have distinct names, got {names}")
+    episodes = cfg.eval_episodes * cfg.start_grid ** param_space(env_name).d if cfg.start_grid else 0
+    if episodes > SCORE_SEED_OFFSET:
+        raise ValueError(
+            f"start_grid {cfg.start_grid} with eval_episodes {cfg.eval_episodes} plays {episodes} episodes, whose "
+            f"seeds would reach the held-out scoring's (seed + {SCORE_SEED_OFFSET}): at most {SCORE_SEED_OFFSET}"
+        )
     settings = {
         "steps": cfg.steps,
         "radius": cfg.radius,

@@ -163,8 +163,8 @@ PENDULUM = SweepSpec(
         "adversary_learning_starts": 1000,
         "adversary_radius": PENDULUM_L,
         "adversary_units": "normalized",
-        # One TC episode from each point of the static grid: the zero nature then plays the static average's
-        # starts, and the TC worst case is compared with it on equal terms.
+        # The TC episodes are the static protocol's first episode at each grid point: the zero nature's returns
+        # are then the static protocol's, and the TC worst case is never above the static value of its episodes.
         "adversary_start_grid": 10,
         "adversary_episodes": 1,
     },

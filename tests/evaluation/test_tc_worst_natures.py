@@ -14,6 +14,7 @@ from tcmdp.deep.evaluation.natures import ZeroNature
 from tcmdp.deep.evaluation.planning import PlanningConfig
 from tcmdp.deep.evaluation.static import evaluate_static
 from tcmdp.deep.evaluation.tc_worst import NATURES, AdversaryConfig, TCWorstCase, evaluate_tc_worst
+from tcmdp.env_registry import param_space
 from tcmdp.options import given_options
 
 QUICK = PlanningConfig(horizon=2, samples=0)
@@ -61,7 +62,6 @@ def test_every_nature_and_a_callers_on_the_same_episodes_the_lowest_is_the_worst
     assert list(natures) == ["learned", "planning", "zero", "counted"] and extra.episodes == 2
     # The caller's nature plays x = 0 as the built-in zero nature does: the same episodes give the same returns.
     assert natures["counted"]["returns"] == natures["zero"]["returns"]
-    assert result["mean"] <= natures["zero"]["mean"]
     worst = min(natures, key=lambda n: natures[n]["mean"])
     assert result["worst_nature"] == worst and result["mean"] == natures[worst]["mean"]
     assert result["std"] == natures[worst]["std"] and result["returns"] == natures[worst]["returns"]
@@ -128,33 +128,70 @@ def test_the_command_line_and_protocol_sizes_choose_the_natures():
         ProtocolSizes(planning_samples=-2)
 
 
+class Starts(ZeroNature):
+    """The zero nature under a name of its own, recording each episode's psi_0 and seed."""
+
+    name = "starts"
+
+    def __init__(self):
+        super().__init__(2)
+        self.seen = []
+
+    def reset(self, env, seed):
+        self.seen.append((env.get_wrapper_attr("get_psi")().tolist(), seed))
+
+
 def test_a_start_grid_plays_the_static_protocols_episodes_and_zero_returns_its_returns(tmp_path):
-    cfg = adversary(natures=("planning", "zero"), start_grid=2, eval_episodes=2)
-    result = evaluate_tc_worst("Pendulum-v1", "vanilla", pd_policy, tmp_path / "t.json", cfg, progress=False)
+    # 3 x 3 points in shards of 2 sub-envs: the static protocol's shard offsets and its last, short shard.
+    cfg = adversary(natures=("planning", "zero"), start_grid=3, eval_episodes=2)
+    starts = Starts()
+    out = tmp_path / "t.json"
+    result = evaluate_tc_worst("Pendulum-v1", "vanilla", pd_policy, out, cfg, progress=False, natures=[starts])
     static = evaluate_static(
-        "Pendulum-v1", "vanilla", pd_policy, tmp_path / "s.json", 2, 2, 4, cfg.seed, progress=False
+        "Pendulum-v1", "vanilla", pd_policy, tmp_path / "s.json", 3, 2, 2, cfg.seed, progress=False
     )
     zero = result["natures"]["zero"]
     # The TC episodes run episode by episode over the grid's points: (episodes, points) against static's transpose.
-    np.testing.assert_allclose(np.reshape(zero["returns"], (2, 4)).T, static["returns"], rtol=1e-9)
+    np.testing.assert_allclose(np.reshape(zero["returns"], (2, 9)).T, static["returns"], rtol=1e-9)
     assert zero["mean"] == pytest.approx(static["average"], rel=1e-9)
-    assert len(result["natures"]["planning"]["returns"]) == 8 and result["settings"]["start_grid"] == 2
-    assert result["mean"] == min(zero["mean"], result["natures"]["planning"]["mean"]) <= static["average"] + 1e-9
+    grid = param_space("Pendulum-v1").grid(3).tolist()
+    assert starts.seen == [(grid[j], cfg.seed + 9 * e + j) for e in range(2) for j in range(9)]
+    assert len(result["natures"]["planning"]["returns"]) == 18 and result["settings"]["start_grid"] == 3
 
 
-def test_the_start_grid_leaves_the_trained_adversary_valid(tmp_path):
+def test_the_evaluation_episodes_leave_the_trained_adversary_valid(tmp_path):
     out = tmp_path / "tc_worst.json"
     first = evaluate_tc_worst("Pendulum-v1", "vanilla", pd_policy, out, adversary(), progress=False)
     state = tmp_path / "tc_worst_state.pt"
     written = state.stat().st_mtime_ns
-    again = evaluate_tc_worst("Pendulum-v1", "vanilla", pd_policy, out, adversary(start_grid=2), progress=False)
-    assert len(again["natures"]["learned"]["returns"]) == 2 * 4 and again["held_out"] == first["held_out"]
+    other = adversary(start_grid=2, eval_episodes=1)  # other episodes, the same training
+    again = evaluate_tc_worst("Pendulum-v1", "vanilla", pd_policy, out, other, progress=False)
+    assert len(again["natures"]["learned"]["returns"]) == 4 and again["held_out"] == first["held_out"]
     assert state.stat().st_mtime_ns == written  # the finished adversary was read back, not trained again
 
 
-@pytest.mark.parametrize("value", [-1, 1.5, True])
+@pytest.mark.parametrize("value", [-1, 1, 1.5, True])
 def test_a_bad_start_grid_is_refused(value):
-    with pytest.raises(ValueError, match=f"start_grid must be an integer >= 0, got {value!r}"):
+    with pytest.raises(
+        ValueError, match=rf"start_grid must be 0 \(psi_0 ~ U\(Psi\)\) or a grid size >= 2, got {value!r}"
+    ):
         AdversaryConfig(start_grid=value)
-    with pytest.raises(ValueError, match=f"adversary_start_grid must be an integer >= 0, got {value!r}"):
+    with pytest.raises(ValueError, match=f"adversary_start_grid must be 0 .* got {value!r}"):
         ProtocolSizes(adversary_start_grid=value)
+
+
+def test_a_start_grid_whose_seeds_reach_the_held_out_ones_is_refused_before_training(tmp_path):
+    cfg = adversary(start_grid=100, eval_episodes=3)  # 30,000 episodes: seeds up to seed + 29,999
+    with pytest.raises(ValueError, match="plays 30000 episodes, whose seeds would reach the held-out"):
+        evaluate_tc_worst("Pendulum-v1", "vanilla", pd_policy, tmp_path / "t.json", cfg, progress=False)
+    assert not (tmp_path / "tc_worst_state.pt").exists()
+
+
+def test_the_command_line_takes_a_start_grid():
+    import argparse
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    args = parser.parse_args(["run", "--adversary-start-grid", "10", "--adversary-episodes", "1"])
+    sizes = ProtocolSizes(**given_options(ProtocolSizes, args))
+    assert (sizes.adversary_start_grid, sizes.adversary_episodes) == (10, 1)

@@ -48,9 +48,10 @@ def test_the_harm_is_the_zero_natures_mean_minus_the_tc_worst_case_per_run():
     assert a["harm"] == pytest.approx(11 / 3) and (a["low"], a["high"]) == pytest.approx((11 / 3 - half, 11 / 3 + half))
     assert (a["n"], a["zero"], a["worst"], a["unharmed"]) == (3, pytest.approx(-49 / 3), -20.0, 1)
     assert harm["methods"]["B"]["unharmed"] == 1 and np.isnan(harm["methods"]["B"]["low"])
-    assert "C" not in harm["methods"] and (harm["runs"], harm["unharmed"]) == (4, 2)
+    assert harm["left_out"] == ["C"] and (harm["runs"], harm["unharmed"]) == (4, 2)
     md = pendulum.harm_markdown(harm)
     assert "(2 of 4 runs)" in md and "| A | 3 | -16.3 | -20.0 | 3.7 |" in md
+    assert "Left out, some runs without the zero nature: C." in md
 
 
 def test_a_recorded_command_names_the_sweep_folder_portably(tmp_path):
