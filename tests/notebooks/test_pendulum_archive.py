@@ -13,7 +13,8 @@ import pytest
 from paper_figures import pendulum
 
 RESULTS = Path(__file__).resolve().parents[2] / "paper_figures" / "results" / "pendulum"
-ARCHIVE_BUDGET_BYTES = 40_000_000  # the whole study: 128 runs of about 0.3 MB (docs/sweep.md)
+# The whole study: 128 runs of about 0.33 MB, 0.27 MB of it the actor's weights (docs/sweep.md).
+ARCHIVE_BUDGET_BYTES = 45_000_000
 RESULT_NAMES = {
     "config.json",
     "done.json",
@@ -51,6 +52,21 @@ def test_the_committed_archive_stays_small_and_holds_only_small_files():
     assert not odd, odd[:5]
     record = json.loads((RESULTS / "run.json").read_text())
     assert all((RESULTS / "runs" / key / "done.json").is_file() for key in record["runs"])
+
+
+def test_every_archived_tc_worst_case_is_at_or_below_the_static_value_of_its_own_episodes():
+    # The TC protocol plays the static protocol's first episode at each grid point: its zero nature (psi held at
+    # psi_0) gives the static protocol's returns, and the worst case, the lowest nature, is at or below them.
+    checked = 0
+    for path in sorted((RESULTS / "runs").rglob("tc_worst.json")):
+        tc = json.loads(path.read_text())
+        static = json.loads((path.parent / "static.json").read_text())
+        first = [episodes[0] for episodes in static["returns"]]
+        assert tc["settings"]["start_grid"] == static["settings"]["grid_size"], path
+        assert not _close(tc["natures"]["zero"]["returns"], first), path
+        assert tc["mean"] == min(n["mean"] for n in tc["natures"].values()) <= tc["natures"]["zero"]["mean"], path
+        checked += 1
+    assert checked >= len(json.loads((RESULTS / "run.json").read_text())["runs"])  # the ablation's runs beside
 
 
 def test_the_committed_answer_and_reports_rebuild_from_the_archive(tmp_path):
