@@ -10,7 +10,8 @@ actors) and builds from that archive alone, under ``DIR``:
   Welch interval, Welch's two-sided p-value adjusted by Holm's method over the protocol's pairs (read as
   ``better`` or ``worse`` when the adjusted p is below 0.05, ``not resolved`` otherwise, ``too few seeds`` when a
   side has one seed), and the probability of improvement over pairs of seeds (t statistics, not a bootstrap: at
-  3-5 seeds a percentile bootstrap is too narrow);
+  3-5 seeds a percentile bootstrap is too narrow); under the TC worst case, the runs above their own static
+  average and each method's harm, the zero nature's mean minus the TC worst case (:func:`nature_harm`);
 - ``answer.png`` / ``answer.pdf``: the means and intervals, one panel per protocol; ``profiles.png`` /
   ``profiles.pdf``: the performance profiles (the fraction of each method's seeds above each return);
 - ``report/`` (the main runs) and ``report-FIELD-ablation/`` (the runs of a swept field, with the main TD3 and
