@@ -25,6 +25,7 @@ from __future__ import annotations
 import csv
 import errno
 import fcntl
+import fnmatch
 import hashlib
 import io
 import json
@@ -66,10 +67,10 @@ def make_dir(path: str | os.PathLike) -> Path:
 
 
 # mkstemp's names, ``.{target}.{8 random characters}.tmp``: only these are removed as stale temporaries.
-_TEMPORARY = re.compile(r"\..+\.[a-z0-9_]{8}\.tmp")
+_TEMPORARY = re.compile(r"\.(.+)\.[a-z0-9_]{8}\.tmp")
 
 
-def remove_stale_temporaries(folder: str | os.PathLike) -> list[Path]:
+def remove_stale_temporaries(folder: str | os.PathLike, spare: tuple[str, ...] = ()) -> list[Path]:
     """Remove the temporary files that :func:`atomic_write` left in ``folder`` when its process was killed between
     writing and renaming. Call it only while holding the folder's :class:`RunLock`: a live writer's temporary file
     looks the same.
@@ -78,6 +79,9 @@ def remove_stale_temporaries(folder: str | os.PathLike) -> list[Path]:
     ----------
     folder
         A directory written by :func:`atomic_write` (nothing happens when it does not exist).
+    spare
+        Glob patterns of file names whose temporaries are left alone: files that writers without the lock write
+        into ``folder`` (a static shard's), whose temporary may belong to a live writer.
 
     Returns
     -------
@@ -90,7 +94,10 @@ def remove_stale_temporaries(folder: str | os.PathLike) -> list[Path]:
     except (FileNotFoundError, NotADirectoryError):
         return removed
     for entry in entries:
-        if _TEMPORARY.fullmatch(entry.name) and entry.is_file(follow_symlinks=False):
+        match = _TEMPORARY.fullmatch(entry.name)
+        if match is None or any(fnmatch.fnmatchcase(match.group(1), p) for p in spare):
+            continue
+        if entry.is_file(follow_symlinks=False):
             Path(entry.path).unlink(missing_ok=True)
             removed.append(Path(entry.path))
     return removed
@@ -239,7 +246,8 @@ class RunLock:
     it when the holding process exits, however it dies, so a killed run never leaves a stale lock. A ``.lock``
     that is a symbolic link, not a regular file, or a file with other hard links is refused (``OSError`` naming
     it): the lock writes its file, and must never write another one. Taking the lock removes the stale temporary
-    files of ``path`` and of its ``scratch`` subfolders (:func:`remove_stale_temporaries`).
+    files of ``path`` and of its ``scratch`` subfolders (:func:`remove_stale_temporaries`), but for the files
+    named by ``spare``.
     ``acquire`` never waits: a second writer gets :class:`RunLocked`, one line naming the holder's PID.
     The lock belongs to one open file, so two ``RunLock`` of the same directory exclude each other even
     within one process. Use as a context manager::
@@ -255,12 +263,17 @@ class RunLock:
         What the holder does, recorded beside its PID for the error a second writer gets.
     scratch
         Subfolders of ``path`` this holder writes as well (``agents`` of a run directory), cleaned with it.
+    spare
+        Glob patterns of files that others write into ``path`` without the lock (static shards beside an
+        evaluation): their temporaries are not removed.
     """
 
     FILE = ".lock"
 
-    def __init__(self, path: str | os.PathLike, what: str = "tcmdp", scratch: tuple[str, ...] = ()) -> None:
-        self.path, self.what, self.scratch = Path(path), what, scratch
+    def __init__(
+        self, path: str | os.PathLike, what: str = "tcmdp", scratch: tuple[str, ...] = (), spare: tuple[str, ...] = ()
+    ) -> None:
+        self.path, self.what, self.scratch, self.spare = Path(path), what, scratch, spare
         self._fd: int | None = None
 
     @property
@@ -289,7 +302,7 @@ class RunLock:
         os.pwrite(fd, f"{os.getpid()} {self.what}\n".encode(), 0)
         self._fd = fd
         for folder in (self.path, *(self.path / name for name in self.scratch)):
-            remove_stale_temporaries(folder)
+            remove_stale_temporaries(folder, self.spare)
         return self
 
     def release(self) -> None:

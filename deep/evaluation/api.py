@@ -332,7 +332,7 @@ def evaluate_run(
     dict
         ``{protocol: result}`` as :func:`evaluate_policy` returns it; a static shard gives ``{"chunk": path}``.
     """
-    from tcmdp.deep.evaluation.static import evaluate_static_chunk
+    from tcmdp.deep.evaluation.static import CHUNK_FILES, evaluate_static_chunk
 
     say = log or (lambda line: None)
     protocols = protocols_of(evaluation.protocol)
@@ -343,8 +343,10 @@ def evaluate_run(
     results: dict[str, dict] = {}
     chunk = evaluation.static_chunk
     # One evaluator per results folder at a time (training may go on beside it: it never writes eval/). A static
-    # chunk writes its own file: chunks of one run run side by side, each task locked by whoever schedules it.
-    with contextlib.nullcontext() if chunk is not None else RunLock(out, "tcmdp evaluate"):
+    # chunk writes its own file: chunks of one run run side by side, each task locked by whoever schedules it, and
+    # beside a locked evaluator, whose lock must leave their temporary files alone.
+    lock = RunLock(out, "tcmdp evaluate", spare=(CHUNK_FILES,))
+    with contextlib.nullcontext() if chunk is not None else lock:
         if "static" in protocols and chunk is not None:
             # One shard of the static grid (tcmdp sweep spreads them over workers); the full run merges them.
             path = evaluate_static_chunk(

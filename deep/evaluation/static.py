@@ -155,6 +155,9 @@ def _settings(grid_size: int, episodes: int, seed: int, max_episode_steps: int |
     }
 
 
+CHUNK_FILES = "static.chunk-*.json"  # the shards' files beside static.json, written without the eval/ lock
+
+
 def _chunk_path(out: Path, start: int) -> Path:
     return out.with_name(f"{out.stem}.chunk-{start}.json")
 

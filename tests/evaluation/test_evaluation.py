@@ -176,6 +176,19 @@ def eval_args(run_dir, protocol="all", step=None, **sizes):
     return Evaluation(run_dir=run_dir, protocol=protocol, step=step), ProtocolSizes(**(tiny | sizes))
 
 
+def test_an_evaluation_beside_a_static_shard_leaves_the_shards_temporary_file(tmp_path):
+    # A sweep runs static shards (no lock) beside the run's locked protocol: taking the lock must not remove the
+    # temporary file a live shard is about to rename (it did, and the shard failed with FileNotFoundError).
+    run = tiny_run(tmp_path / "run")
+    (run / "eval").mkdir(exist_ok=True)
+    shard = run / "eval" / ".static.chunk-2.json.abcd1234.tmp"
+    shard.write_text("a shard being written")
+    stale = run / "eval" / ".fixed.json.abcd1234.tmp"
+    stale.write_text("left by a killed write")
+    evaluate_run(*eval_args(run, protocol="fixed"), progress=False)
+    assert shard.exists() and not stale.exists() and (run / "eval" / "fixed.json").is_file()
+
+
 def test_evaluate_cli_writes_every_protocol_and_skips_finished_ones(tmp_path, capsys):
     run = tiny_run(tmp_path / "run")
     results = evaluate_run(*eval_args(run), progress=False)

@@ -147,6 +147,15 @@ def test_atomic_writes_leave_nothing_a_cleaner_would_miss(tmp_path):
     assert remove_stale_temporaries(tmp_path / "missing") == []
 
 
+def test_a_lock_spares_the_temporaries_of_files_others_write_without_it(tmp_path):
+    shard, stale = tmp_path / ".static.chunk-20.json.abcd1234.tmp", tmp_path / ".fixed.json.abcd1234.tmp"
+    shard.write_text("a shard being written")
+    stale.write_text("left by a killed write")
+    with RunLock(tmp_path, "tcmdp evaluate", spare=("static.chunk-*.json",)):
+        assert shard.exists() and not stale.exists()
+    assert remove_stale_temporaries(tmp_path) == [shard]  # without spare, every temporary is stale
+
+
 def test_train_resume_removes_what_a_killed_write_left(tmp_path):
     run = tmp_path / "run"
     trained(run, tiny_config(steps=200, checkpoint_every=100))
