@@ -154,6 +154,7 @@ def estimate(spec: SweepSpec, record: dict[str, Any], workers: int) -> Estimate:
             natures = nature_names(ev["natures"])
             tc = ev["adversary_steps"] / r["adversary_sps"] if "learned" in natures else 0.0
             episodes = ev["adversary_episodes"] * max(ev["adversary_start_grid"], 1) ** param_space(env).d
+            tc += len(natures) * episodes * ev["horizon"] / r["rollout_sps"]  # every nature plays the episodes
             if "planning" in natures:
                 candidates = len(fixed_candidates(param_space(env).d)) + ev["planning_samples"]
                 lookahead = episodes * ev["horizon"] * candidates * ev["planning_horizon"]

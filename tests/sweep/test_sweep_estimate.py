@@ -54,21 +54,21 @@ def test_the_planning_nature_costs_its_lookaheads_at_the_rollout_rate(record):
     both = estimate(spec(natures="learned,planning"), load_rates(record), workers=2).methods["TD3"].eval_s
     planning = estimate(spec(natures="planning"), load_rates(record), workers=2).methods["TD3"].eval_s
     # Pendulum (d = 2): 1 + 4 corners + 4 faces + 4 samples = 13 candidates, each a 10-step lookahead, at every
-    # step of 10 episodes of 200 steps: 260,000 steps at 2000/s = 130 s per run.
-    assert both - learned == pytest.approx(2 * 130.0)
+    # step of 10 episodes of 200 steps: 260,000 steps at 2000/s = 130 s per run, and 1 s to play the episodes.
+    assert both - learned == pytest.approx(2 * 131.0)
     assert planning - learned == pytest.approx(2 * (130.0 - 5.0))  # no adversary training (1000 steps at 200/s)
     # On a 3 x 3 start grid with 2 episodes at each point the planning nature plays 18 episodes, not 10.
     grid = spec(natures="planning", adversary_start_grid=3, adversary_episodes=2)
     on_grid = estimate(grid, load_rates(record), workers=2).methods["TD3"].eval_s
-    assert on_grid - planning == pytest.approx(2 * 130.0 * (18 - 10) / 10)
+    assert on_grid - planning == pytest.approx(2 * 131.0 * (18 - 10) / 10)
 
 
 def test_the_estimate_adds_up_every_task_of_the_spec(record):
     est = estimate(spec(), load_rates(record), workers=2)
     # A TD3 run: warm-up 100 / 1000 + learning 2000 / 100 + 1 s overhead. Its evaluations: a 4x4 grid x 2
     # episodes at 0.5 s in 2 shards of 8 points (8 s + 1 each) and their merge (1); 5 schedules x 3 episodes x
-    # 200 steps at 2000/s (1.5 + 1); 1000 adversary steps at 200/s (5 + 1).
-    evals = 2 * 9.0 + 1.0 + 2.5 + 6.0
+    # 200 steps at 2000/s (1.5 + 1); 1000 adversary steps at 200/s, then its 10 episodes of 200 steps (5 + 1 + 1).
+    evals = 2 * 9.0 + 1.0 + 2.5 + 7.0
     assert est.methods["TD3"].runs == 2
     assert est.methods["TD3"].train_s == pytest.approx(2 * 21.1)
     assert est.methods["TD3"].eval_s == pytest.approx(2 * evals)
