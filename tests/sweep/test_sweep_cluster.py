@@ -25,8 +25,10 @@ ray = pytest.importorskip("ray")
 cluster_utils = pytest.importorskip("ray.cluster_utils")
 pytestmark = pytest.mark.slow
 
-# Two runs of 1000 steps, a checkpoint every 200 (Pendulum-v1's episodes are 200 steps: every checkpoint falls
-# between episodes, so a run resumed from one continues exactly as the uninterrupted run).
+# Two runs of STEPS steps, a checkpoint every 200 (Pendulum-v1's episodes are 200 steps: every checkpoint falls
+# between episodes, so a run resumed from one continues exactly as the uninterrupted run). STEPS leaves a
+# training seconds to run after its first checkpoint, so that a node removed then dies mid-training even on a
+# fast machine (at 1000 steps a training on an idle AMD EPYC finished before its node was gone).
 SPEC = """
 envs = ["Pendulum-v1"]
 methods = ["TD3"]
@@ -45,9 +47,10 @@ horizon = 20
 fixed_episodes = 1
 """
 TRAIN = [f"train:Pendulum-v1/TD3/seed-{s}" for s in (0, 1)]
+STEPS = 3000
 
 
-def write_spec(tmp_path: Path, steps: int = 1000) -> Path:
+def write_spec(tmp_path: Path, steps: int = STEPS) -> Path:
     path = tmp_path / "spec.toml"
     path.write_text(SPEC.format(steps=steps))
     return path
@@ -120,7 +123,7 @@ def test_a_sweep_with_address_runs_tasks_on_both_nodes(uninterrupted):
     assert {t["state"] for t in tasks.values()} == {"done"}
     assert {tasks[t]["node"] for t in TRAIN} == {head, second}  # one training per node, side by side
     assert all(t["host"] and t["pid"] and t["ended"] > t["started"] for t in tasks.values())
-    assert [r["step"] for r in rows(out / "runs" / "Pendulum-v1/TD3/seed-0")] == list(range(100, 1001, 100))
+    assert [r["step"] for r in rows(out / "runs" / "Pendulum-v1/TD3/seed-0")] == list(range(100, STEPS + 1, 100))
 
 
 def driver_log(path: Path) -> str:
@@ -159,7 +162,7 @@ def test_a_killed_driver_started_again_redoes_nothing_finished(cluster, tmp_path
     """Only the head (1 CPU): the two trainings run one after the other, and the driver is killed while the
     second trains. Ray then stops the driver's workers; the training catches that as SIGTERM and checkpoints
     where it stands (between episodes or not), so its numbers are a resumed run's, not compared here."""
-    steps = 3000  # the second training runs for seconds after the first is recorded done, even on a busy machine
+    steps = STEPS  # the second training runs for seconds after the first is recorded done, even on a busy machine
     spec, out, log_path = write_spec(tmp_path, steps=steps), tmp_path / "sweep", tmp_path / "driver.log"
     with log_path.open("w") as log:
         driver = subprocess.Popen(sweep_cmd(spec, out, cluster.address), stdout=log, stderr=subprocess.STDOUT)
