@@ -115,9 +115,9 @@ class ProtocolSizes:
         )
         if isinstance(self.adversary_learning_starts, bool) or not isinstance(self.adversary_learning_starts, int):
             raise ValueError(f"adversary_learning_starts must be an integer, got {self.adversary_learning_starts!r}")
-        check_start_grid(self.adversary_start_grid, "adversary_start_grid")
         if self.adversary_learning_starts < 0:
             raise ValueError(f"adversary_learning_starts must be >= 0, got {self.adversary_learning_starts}")
+        check_start_grid(self.adversary_start_grid, "adversary_start_grid")
         # One spelling of each choice ("learned,planning"), so that equal choices give equal settings.
         object.__setattr__(self, "natures", ",".join(nature_names(self.natures)))
         try:

@@ -429,12 +429,17 @@ def evaluate_tc_worst(
     names = [*cfg.natures, *(n.name for n in natures)]
     if len(set(names)) != len(names):
         raise ValueError(f"natures must have distinct names, got {names}")
-    episodes = cfg.eval_episodes * cfg.start_grid ** param_space(env_name).d if cfg.start_grid else 0
-    if episodes > SCORE_SEED_OFFSET:
-        raise ValueError(
-            f"start_grid {cfg.start_grid} with eval_episodes {cfg.eval_episodes} plays {episodes} episodes, whose "
-            f"seeds would reach the held-out scoring's (seed + {SCORE_SEED_OFFSET}): at most {SCORE_SEED_OFFSET}"
-        )
+    space = param_space(env_name)
+    starts, first, n = None, cfg.seed + EVAL_SEED_OFFSET, cfg.eval_episodes
+    if cfg.start_grid:
+        # Episode e at grid point j has the static protocol's seed, seed + e * k^d + j (tcmdp.deep.envs.vector).
+        starts = np.tile(space.grid(cfg.start_grid), (cfg.eval_episodes, 1))
+        first, n = cfg.seed, len(starts)
+        if n > SCORE_SEED_OFFSET:
+            raise ValueError(
+                f"start_grid {cfg.start_grid} with eval_episodes {cfg.eval_episodes} plays {n} episodes, whose "
+                f"seeds would reach the held-out scoring's (seed + {SCORE_SEED_OFFSET}): at most {SCORE_SEED_OFFSET}"
+            )
     settings = {
         "steps": cfg.steps,
         "radius": cfg.radius,
@@ -471,16 +476,10 @@ def evaluate_tc_worst(
             }
         if "planning" in cfg.natures:
             players.append(PlanningNature(policy, cfg.planning))
-        env = make_env(env_name, nature="tc", variant=variant, psi0="uniform", ball=Ball(cfg.radius, units=cfg.units))
-        space = env.get_wrapper_attr("param_space")
         if "zero" in cfg.natures:
             players.append(ZeroNature(space.d))
         players += natures
-        starts, first, n = None, cfg.seed + EVAL_SEED_OFFSET, cfg.eval_episodes
-        if cfg.start_grid:
-            # Episode e at grid point j has the static protocol's seed, seed + e * k^d + j (tcmdp.deep.envs.vector).
-            starts = np.tile(space.grid(cfg.start_grid), (cfg.eval_episodes, 1))
-            first, n = cfg.seed, len(starts)
+        env = make_env(env_name, nature="tc", variant=variant, psi0="uniform", ball=Ball(cfg.radius, units=cfg.units))
         per: dict[str, dict] = {}
         for nature in players:
             returns = nature_episodes(env, policy, nature, first, n, starts)
