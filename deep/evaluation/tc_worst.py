@@ -101,6 +101,12 @@ def check_start_grid(value: object, field: str) -> None:
         raise ValueError(f"{field} must be 0 (psi_0 ~ U(Psi)) or a grid size >= 2, got {value!r}")
 
 
+def tc_episodes(eval_episodes: int, start_grid: int, d: int) -> int:
+    """How many episodes each nature plays: ``eval_episodes`` (uniform starts, ``start_grid = 0``) or
+    ``eval_episodes * k^d`` (``eval_episodes`` at each point of the start grid of size ``k`` in ``d`` dimensions)."""
+    return eval_episodes * start_grid**d if start_grid else eval_episodes
+
+
 def converged(scores: Sequence[float], window: int, tolerance: float) -> bool:
     """Whether a falling score has stopped falling: the last ``window`` scores beat the best before them by at
     most ``tolerance`` of its size.
@@ -434,7 +440,7 @@ def evaluate_tc_worst(
     if cfg.start_grid:
         # Episode e at grid point j has the static protocol's seed, seed + e * k^d + j (tcmdp.deep.envs.vector).
         starts = np.tile(space.grid(cfg.start_grid), (cfg.eval_episodes, 1))
-        first, n = cfg.seed, len(starts)
+        first, n = cfg.seed, tc_episodes(cfg.eval_episodes, cfg.start_grid, space.d)
         if n > SCORE_SEED_OFFSET:
             raise ValueError(
                 f"start_grid {cfg.start_grid} with eval_episodes {cfg.eval_episodes} plays {n} episodes, whose "

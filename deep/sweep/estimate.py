@@ -36,7 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from tcmdp.deep.evaluation.planning import fixed_candidates
-from tcmdp.deep.evaluation.tc_worst import nature_names
+from tcmdp.deep.evaluation.tc_worst import nature_names, tc_episodes
 from tcmdp.deep.sweep.spec import SweepSpec
 from tcmdp.env_registry import param_space
 
@@ -153,7 +153,7 @@ def estimate(spec: SweepSpec, record: dict[str, Any], workers: int) -> Estimate:
         if "tc-worst" in spec.protocols:
             natures = nature_names(ev["natures"])
             tc = ev["adversary_steps"] / r["adversary_sps"] if "learned" in natures else 0.0
-            episodes = ev["adversary_episodes"] * max(ev["adversary_start_grid"], 1) ** param_space(env).d
+            episodes = tc_episodes(ev["adversary_episodes"], ev["adversary_start_grid"], param_space(env).d)
             tc += len(natures) * episodes * ev["horizon"] / r["rollout_sps"]  # every nature plays the episodes
             if "planning" in natures:
                 candidates = len(fixed_candidates(param_space(env).d)) + ev["planning_samples"]
