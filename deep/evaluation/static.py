@@ -155,11 +155,11 @@ def _settings(grid_size: int, episodes: int, seed: int, max_episode_steps: int |
     }
 
 
-CHUNK_FILES = "static.chunk-*.json"  # the shards' files beside static.json, written without the eval/ lock
-
-
-def _chunk_path(out: Path, start: int) -> Path:
+def _chunk_path(out: Path, start: int | str) -> Path:
     return out.with_name(f"{out.stem}.chunk-{start}.json")
+
+
+CHUNK_FILES = _chunk_path(Path("static.json"), "*").name  # the shards' files, written without the eval/ lock
 
 
 def _chunk_returns(vec, policy, grid: np.ndarray, start: int, n_envs: int, episodes: int, seed: int, threads) -> list:
