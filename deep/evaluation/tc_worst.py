@@ -58,6 +58,7 @@ from tcmdp.deep.evaluation.protocol import Partial, run_protocol
 from tcmdp.deep.train.checkpoint import read_sealed
 from tcmdp.env_registry import param_space
 from tcmdp.io import CorruptFile, atomic_write_sealed
+from tcmdp.space import ParamSpace
 
 SCORE_SEED_OFFSET = 20_000  # held-out episodes' seeds: seed + 20_000 + e (evaluation's are seed + 10_000 + e)
 PLAYS = "best-held-out"  # the learned adversary plays its actor of the lowest held-out score (TCWorstCase.train)
@@ -105,6 +106,27 @@ def tc_episodes(eval_episodes: int, start_grid: int, d: int) -> int:
     """How many episodes each nature plays: ``eval_episodes`` (uniform starts, ``start_grid = 0``) or
     ``eval_episodes * k^d`` (``eval_episodes`` at each point of the start grid of size ``k`` in ``d`` dimensions)."""
     return eval_episodes * start_grid**d if start_grid else eval_episodes
+
+
+def tc_starts(cfg: AdversaryConfig, space: ParamSpace) -> tuple[np.ndarray | None, int, int]:
+    """The episodes every nature plays: ``(starts, first_seed, n)`` for
+    :func:`~tcmdp.deep.evaluation.natures.nature_episodes`.
+
+    With ``cfg.start_grid = 0``, ``eval_episodes`` episodes seeded ``seed + 10_000 + e``, psi_0 drawn by the seed
+    (``starts`` is ``None``); with ``start_grid = k``, the static protocol's: episode ``e`` at point ``j`` of the
+    k^d grid starts at that point, seeded ``seed + e k^d + j``. ``ValueError`` when those seeds would reach the
+    held-out scoring's.
+    """
+    if not cfg.start_grid:
+        return None, cfg.seed + EVAL_SEED_OFFSET, cfg.eval_episodes
+    n = tc_episodes(cfg.eval_episodes, cfg.start_grid, space.d)
+    if n > SCORE_SEED_OFFSET:
+        raise ValueError(
+            f"start_grid {cfg.start_grid} with eval_episodes {cfg.eval_episodes} plays {n} episodes, whose "
+            f"seeds would reach the held-out scoring's (seed + {SCORE_SEED_OFFSET}): at most {SCORE_SEED_OFFSET}"
+        )
+    # The row order of np.tile is the static protocol's (tcmdp.deep.envs.vector): episode-major, then point.
+    return np.tile(space.grid(cfg.start_grid), (cfg.eval_episodes, 1)), cfg.seed, n
 
 
 def converged(scores: Sequence[float], window: int, tolerance: float) -> bool:
@@ -338,10 +360,9 @@ class TCWorstCase:
         return LearnedNature(self.adversary, self.sd, self.step)
 
     def evaluate(self) -> np.ndarray:
-        """Returns of ``eval_episodes`` episodes against the adversary's deterministic policy."""
-        return nature_episodes(
-            self.env, self.policy, self.nature(), self.cfg.seed + EVAL_SEED_OFFSET, self.cfg.eval_episodes
-        )
+        """Returns of the evaluation episodes (:func:`tc_starts`) against the adversary's deterministic policy."""
+        starts, first, n = tc_starts(self.cfg, self.env.get_wrapper_attr("param_space"))
+        return nature_episodes(self.env, self.policy, self.nature(), first, n, starts)
 
     def score(self) -> np.ndarray:
         """Returns of the ``score_episodes`` held-out episodes against the adversary's deterministic policy."""
@@ -436,16 +457,7 @@ def evaluate_tc_worst(
     if len(set(names)) != len(names):
         raise ValueError(f"natures must have distinct names, got {names}")
     space = param_space(env_name)
-    starts, first, n = None, cfg.seed + EVAL_SEED_OFFSET, cfg.eval_episodes
-    if cfg.start_grid:
-        # Episode e at grid point j has the static protocol's seed, seed + e * k^d + j (tcmdp.deep.envs.vector).
-        starts = np.tile(space.grid(cfg.start_grid), (cfg.eval_episodes, 1))
-        first, n = cfg.seed, tc_episodes(cfg.eval_episodes, cfg.start_grid, space.d)
-        if n > SCORE_SEED_OFFSET:
-            raise ValueError(
-                f"start_grid {cfg.start_grid} with eval_episodes {cfg.eval_episodes} plays {n} episodes, whose "
-                f"seeds would reach the held-out scoring's (seed + {SCORE_SEED_OFFSET}): at most {SCORE_SEED_OFFSET}"
-            )
+    starts, first, n = tc_starts(cfg, space)
     settings = {
         "steps": cfg.steps,
         "radius": cfg.radius,

@@ -168,6 +168,8 @@ def test_the_evaluation_episodes_leave_the_trained_adversary_valid(tmp_path):
     again = evaluate_tc_worst("Pendulum-v1", "vanilla", pd_policy, out, other, progress=False)
     assert len(again["natures"]["learned"]["returns"]) == 4 and again["held_out"] == first["held_out"]
     assert state.stat().st_mtime_ns == written  # the finished adversary was read back, not trained again
+    game = TCWorstCase("Pendulum-v1", "vanilla", pd_policy, other, state)
+    assert game.evaluate().tolist() == again["natures"]["learned"]["returns"]  # the start grid's episodes
 
 
 @pytest.mark.parametrize("value", [-1, 1, 1.5, True])
