@@ -10,11 +10,13 @@ A run directory holds (docs/design.md#runs):
   rewritten atomically every ``checkpoint_every`` steps, at the end, and on SIGINT/SIGTERM;
   ``agents/agent-STEP.pt``: the agent alone at each checkpoint (for learning curves and evaluation).
 
-``Trainer(cfg, out, resume=True)`` continues from ``checkpoint.pt``: the counters, buffer, networks and RNGs are
-restored, metric rows written after the checkpoint are dropped, and a new episode starts (the episode in flight at
-the checkpoint is not restored; its transitions are in the buffer). A checkpoint taken between two episodes
-(Pendulum-v1's fixed 200-step episodes with ``checkpoint_every`` a multiple of 200, ``log_every`` dividing it)
-resumes into exactly the uninterrupted run: every episode's reset seed comes from the run's RNG. A NaN or
+``Trainer(cfg, out, resume=True)`` continues from ``checkpoint.pt``: the counters, buffer, networks, RNGs and the
+metrics window in progress are restored, metric rows written after the checkpoint are dropped, and the episode in
+flight is replayed: the checkpoint holds its reset seed, its psi_0 and every action sent to the env, and the env,
+reset alike and stepped with them, is back in the state it had (the agent neither acts nor learns during the
+replay). So a run resumed from any checkpoint, periodic or written on SIGTERM mid-episode, is the uninterrupted
+run on the same machine, every ``sps`` aside (a replay that ends in another observation, on another CPU's float
+path, warns and goes on from where it ended). A NaN or
 infinite loss or action stops the run with an error before the next checkpoint is written, so the checkpoint it
 names is the last good one (its checksum verified). The checkpoint records the run's config and its ``run_id``
 (from ``config.json``): a resume whose config disagrees with it (a hand-edited ``config.json``) is refused,
@@ -27,6 +29,7 @@ from __future__ import annotations
 import math
 import os
 import signal
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -83,15 +86,16 @@ class Trainer:
         self.step = self.updates = self.episodes = 0
         self._stop: int | None = None
         self._rollout: tuple | None = None  # (obs, info, return, length) of the episode in flight
+        self._episode: dict[str, Any] | None = None  # how to replay it: reset seed, psi_0, actions, last obs
         self.writer: Any = None
         self.loss_names = ["critic_loss", "actor_loss"] + (
             ["adv_critic_loss", "adv_actor_loss"] if spec.family == "rarl" else []
         )
         self.metrics_path = metrics_path(self.out, cfg.metrics)
         self._latest_good = True  # whether checkpoint.pt verified: only a good one may become checkpoint.prev.pt
+        self.window = MetricsWindow(self.info.space.d, self.step)
         if resume:
             self._load_checkpoint()
-        self.window = MetricsWindow(self.info.space.d, self.step)
 
     # --- the loop -----------------------------------------------------------------------------------------
     def run(self, callback: Callable[[Trainer, dict[str, Any]], None] | None = None, until: int | None = None) -> str:
@@ -114,8 +118,8 @@ class Trainer:
             obs, info, ep_return, ep_length = self._rollout or (None, None, 0.0, 0)
             while self.step < end and self._stop is None:
                 if obs is None:
-                    # Seeded from the run's RNG and only when the next episode begins, so a run resumed from a
-                    # checkpoint taken between episodes replays the uninterrupted run exactly.
+                    # Seeded from the run's RNG and only when the next episode begins, so a resumed run draws the
+                    # seeds the uninterrupted run draws.
                     obs, info = self._reset(seed=cfg.seed if self.step == 0 else int(self.rng.integers(2**31)))
                     ep_return, ep_length = 0.0, 0
                 u = info["u"]
@@ -126,6 +130,10 @@ class Trainer:
                     if not (np.isfinite(a).all() and (x is None or np.isfinite(x).all())):
                         self._stop_non_finite(f"non-finite action at step {self.step}: the networks hold NaN/inf")
                 next_obs, reward, terminated, truncated, info = env.step((a, x) if agent.adversarial else a)
+                self._episode["a"].append(a)
+                if agent.adversarial:
+                    self._episode["x"].append(x)
+                self._episode["obs"] = next_obs
                 x = no_x if x is None else x
                 buffer.add(obs, a, x, reward, terminated, info["psi_prev"], info["psi"], next_obs)
                 self.window.observe(u, info["u"], x if agent.adversarial else None)
@@ -138,7 +146,7 @@ class Trainer:
                 if terminated or truncated:
                     self._episode_end(ep_return, ep_length)
                     agent.end_episode(ep_length)
-                    obs = None
+                    obs, self._episode = None, None
                 else:
                     obs = next_obs
                 if self.step % 100 == 0:
@@ -174,7 +182,46 @@ class Trainer:
 
     def _reset(self, seed: int | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         psi = self.agent.episode_psi(self.step, self.cfg.steps)
+        self._episode = {"seed": seed, "psi": psi, "a": [], "x": [], "obs": None}
         return self.env.reset(seed=seed, options=None if psi is None else {"psi": psi})
+
+    def _episode_state(self) -> dict[str, Any] | None:
+        """The episode in flight as the checkpoint keeps it (tensors, loadable with ``weights_only=True``)."""
+        ep = self._episode
+        if ep is None or not ep["a"]:
+            return None
+        return {
+            "seed": ep["seed"],
+            "psi": None if ep["psi"] is None else torch.from_numpy(np.array(ep["psi"])),
+            "a": torch.from_numpy(np.stack(ep["a"])),
+            "x": torch.from_numpy(np.stack(ep["x"])) if ep["x"] else None,
+            "obs": torch.from_numpy(np.array(ep["obs"])),
+        }
+
+    def _replay(self, ep: dict[str, Any]) -> tuple:
+        """Bring the env back into the episode in flight of a checkpoint: reset it with the episode's seed and
+        psi_0, step it with the recorded actions; returns the loop's ``(obs, info, return, length)``."""
+        psi = None if ep["psi"] is None else ep["psi"].numpy()
+        self._episode = {"seed": ep["seed"], "psi": psi, "a": [], "x": [], "obs": None}
+        obs, info = self.env.reset(seed=ep["seed"], options=None if psi is None else {"psi": psi})
+        ep_return, length = 0.0, 0
+        for i, a in enumerate(ep["a"].numpy()):
+            x = None if ep["x"] is None else ep["x"][i].numpy()
+            obs, reward, _, _, info = self.env.step((a, x) if self.agent.adversarial else a)
+            self._episode["a"].append(a)
+            if x is not None:
+                self._episode["x"].append(x)
+            ep_return += reward
+            length += 1
+        self._episode["obs"] = obs
+        if not np.array_equal(obs, ep["obs"].numpy()):
+            warnings.warn(
+                f"{self.out}: the episode in flight at step {self.step} replayed to another observation than the "
+                "checkpoint's (another CPU's float path?); the run goes on from the replayed one",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+        return obs, info, ep_return, length
 
     def _open(self) -> None:
         """The first writes of this trainer: a resumed run's config (``steps`` may have been extended) and its
@@ -243,6 +290,8 @@ class Trainer:
             "numpy_rng": self.rng.bit_generator.state,
             "torch_rng": torch.get_rng_state(),
             "cuda_rng": torch.cuda.get_rng_state_all() if self.device.type == "cuda" else None,
+            "window": self.window.state_dict(),
+            "episode": self._episode_state(),
         }
         path = write_checkpoint(self.out, state, keep_previous=self._latest_good)
         self._latest_good = True
@@ -258,6 +307,12 @@ class Trainer:
         torch.set_rng_state(state["torch_rng"])
         if state["cuda_rng"] is not None:
             torch.cuda.set_rng_state_all(state["cuda_rng"])
+        # Checkpoints written before these were kept start a new window and a new episode.
+        self.window = MetricsWindow(self.info.space.d, self.step)
+        if state.get("window") is not None:
+            self.window.load_state_dict(state["window"])
+        if state.get("episode") is not None:
+            self._rollout = self._replay(state["episode"])
 
 
 def check_same_config(cfg: TrainConfig, saved: dict[str, Any] | None, out: Path) -> None:

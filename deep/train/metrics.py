@@ -219,6 +219,31 @@ class MetricsWindow:
         self.u_sum, self.u_sq, self.du_max = np.zeros(d), np.zeros(d), 0.0
         self.x_abs, self.n = 0.0, 0
 
+    def state_dict(self) -> dict[str, Any]:
+        """The window's statistics so far, for a checkpoint taken inside it (torch-loadable with
+        ``weights_only=True``: numbers, lists and tensors)."""
+        return {
+            "elapsed": time.perf_counter() - self.t0,
+            "step0": self.step0,
+            "returns": [float(r) for r in self.returns],  # an env's reward may be a numpy scalar
+            "lengths": [int(n) for n in self.lengths],
+            "loss_sum": dict(self.loss_sum),
+            "loss_n": dict(self.loss_n),
+            "u_sum": self.u_sum.tolist(),
+            "u_sq": self.u_sq.tolist(),
+            "du_max": float(self.du_max),
+            "x_abs": float(self.x_abs),
+            "n": int(self.n),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Continue the window of :meth:`state_dict` (its SPS counts the time before the checkpoint too)."""
+        self.t0, self.step0 = time.perf_counter() - state["elapsed"], state["step0"]
+        self.returns, self.lengths = list(state["returns"]), list(state["lengths"])
+        self.loss_sum, self.loss_n = dict(state["loss_sum"]), dict(state["loss_n"])
+        self.u_sum, self.u_sq = np.array(state["u_sum"]), np.array(state["u_sq"])
+        self.du_max, self.x_abs, self.n = state["du_max"], state["x_abs"], state["n"]
+
     def add_losses(self, losses: dict[str, Any]) -> None:
         """Add one gradient step's losses."""
         for name, value in losses.items():

@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 
 import pytest
 import torch
@@ -15,6 +16,7 @@ from agents_helpers import tiny_config, train
 
 from tcmdp.cli import main as cli_main
 from tcmdp.deep.train import NonFiniteLoss, Trainer, prepare_run_dir
+from tcmdp.deep.train.checkpoint import write_checkpoint
 
 
 def _params(trainer) -> list[torch.Tensor]:
@@ -34,8 +36,25 @@ def test_same_seed_same_run_on_cpu(tmp_path):
     assert strip[0] == strip[1] != strip[2]
 
 
+def _rows(path) -> list[dict]:
+    """A run's metric rows without ``sps`` (a rate of wall time)."""
+    return [{k: v for k, v in json.loads(line).items() if k != "sps"} for line in path.read_text().splitlines()]
+
+
+def _same_run(ours: Trainer, theirs: Trainer) -> None:
+    """Every transition, every network, target and optimiser moment, and every metric row but ``sps``."""
+    assert (ours.step, ours.buffer.size, ours.updates) == (theirs.step, theirs.buffer.size, theirs.updates)
+    assert ours.episodes == theirs.episodes
+    assert torch.equal(ours.buffer.storage, theirs.buffer.storage)
+    a, b = _tensors(ours.agent.state_dict()), _tensors(theirs.agent.state_dict())
+    assert len(a) == len(b) > 10 and all(torch.equal(x, y) for x, y in zip(a, b))
+    assert _rows(ours.out / "metrics.jsonl") == _rows(theirs.out / "metrics.jsonl")
+
+
 @pytest.mark.floatpath
-def test_stopped_and_resumed_run_matches_uninterrupted(tmp_path):
+def test_a_run_stopped_mid_episode_resumes_into_the_uninterrupted_run(tmp_path):
+    # Pendulum-v1 episodes last 200 steps: the checkpoint the signal writes at step 250 falls mid-episode, and
+    # the resume replays that episode's first 50 steps.
     cfg = tiny_config(method="Stacked-TC-M2TD3", steps=400, checkpoint_every=100, log_every=50, metrics="jsonl")
     whole = train(cfg, tmp_path / "whole")
 
@@ -45,16 +64,60 @@ def test_stopped_and_resumed_run_matches_uninterrupted(tmp_path):
 
     cut = Trainer(cfg, prepare_run_dir(tmp_path / "cut", cfg), progress=False)
     assert cut.run(callback=stop_at_250) == "interrupted"
-    assert torch.load(tmp_path / "cut" / "checkpoint.pt", weights_only=True)["step"] == 250
+    state = torch.load(tmp_path / "cut" / "checkpoint.pt", weights_only=True)
+    assert state["step"] == 250 and state["episode"]["a"].shape == (50, 1)
     resumed = Trainer(cfg, tmp_path / "cut", resume=True, progress=False)
     assert resumed.step == 250 and resumed.buffer.size == 250
     assert resumed.run() == "done"
-    assert (resumed.step, resumed.buffer.size, resumed.updates) == (whole.step, whole.buffer.size, whole.updates)
-    steps = [json.loads(line)["step"] for line in (tmp_path / "cut" / "metrics.jsonl").read_text().splitlines()]
+    _same_run(resumed, whole)
+    steps = [row["step"] for row in _rows(tmp_path / "cut" / "metrics.jsonl")]
     assert steps == list(range(50, 401, 50))  # no duplicated rows around the interruption
-    # The transitions before the cut are the uninterrupted run's, bit for bit; after it a new episode began.
-    assert torch.equal(resumed.buffer.storage[:250], whole.buffer.storage[:250])
-    assert not torch.equal(resumed.buffer.storage[250:], whole.buffer.storage[250:])
+
+
+class _StopAt:
+    """Stops a trainer after env step ``step``, between two metric rows (as a signal may)."""
+
+    def __init__(self, trainer: Trainer, step: int) -> None:
+        self.trainer, self.step, self.add = trainer, step, trainer.buffer.add
+        trainer.buffer.add = self
+
+    def __call__(self, *args) -> None:
+        self.add(*args)
+        if self.trainer.step + 1 == self.step:  # add comes before the step counter moves
+            self.trainer.stop(signal.SIGTERM)
+
+
+@pytest.mark.floatpath
+@pytest.mark.parametrize("method", ["TC-RARL", "M2TD3"])
+def test_a_mujoco_run_stopped_between_rows_and_mid_episode_resumes_exactly(tmp_path, method):
+    # Hopper-v5 falls after tens of steps: its episodes have every length, and a stop at step 173 is inside
+    # one of them and inside the logging window of steps 101-200.
+    cfg = tiny_config("Hopper-v5", method, steps=300, checkpoint_every=150, log_every=100, metrics="jsonl")
+    whole = train(cfg, tmp_path / "whole")
+    cut = Trainer(cfg, prepare_run_dir(tmp_path / "cut", cfg), progress=False)
+    _StopAt(cut, 173)
+    assert cut.run() == "interrupted"
+    state = torch.load(tmp_path / "cut" / "checkpoint.pt", weights_only=True)
+    assert state["step"] == 173 and state["episode"] is not None and state["window"]["n"] == 73
+    resumed = Trainer(cfg, tmp_path / "cut", resume=True, progress=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the replay ends in the checkpoint's observation
+        assert resumed.run() == "done"
+    _same_run(resumed, whole)
+
+
+def test_a_replay_that_ends_elsewhere_warns_and_goes_on(tmp_path):
+    cfg = tiny_config(steps=300, checkpoint_every=150, log_every=100, metrics="jsonl")
+    cut = Trainer(cfg, prepare_run_dir(tmp_path / "cut", cfg), progress=False)
+    _StopAt(cut, 120)
+    assert cut.run() == "interrupted"
+    path = tmp_path / "cut" / "checkpoint.pt"
+    state = torch.load(path, weights_only=True)
+    state["episode"]["obs"] += 1.0  # as if the checkpoint's env had stepped along another float path
+    write_checkpoint(tmp_path / "cut", state, keep_previous=False)
+    with pytest.warns(RuntimeWarning, match="episode in flight at step 120 replayed to another observation"):
+        resumed = Trainer(cfg, tmp_path / "cut", resume=True, progress=False)
+    assert resumed.run() == "done" and resumed.step == 300
 
 
 def _tensors(state) -> list[torch.Tensor]:

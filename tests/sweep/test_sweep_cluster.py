@@ -161,7 +161,7 @@ def test_a_lost_node_costs_no_number(cluster, uninterrupted, tmp_path):
 def test_a_killed_driver_started_again_redoes_nothing_finished(cluster, tmp_path):
     """Only the head (1 CPU): the two trainings run one after the other, and the driver is killed while the
     second trains. Ray then stops the driver's workers; the training catches that as SIGTERM and checkpoints
-    where it stands (between episodes or not), so its numbers are a resumed run's, not compared here."""
+    where it stands (inside an episode as a rule), and the driver started again finishes it."""
     steps = STEPS  # the second training runs for seconds after the first is recorded done, even on a busy machine
     spec, out, log_path = write_spec(tmp_path, steps=steps), tmp_path / "sweep", tmp_path / "driver.log"
     with log_path.open("w") as log:

@@ -198,10 +198,12 @@ def test_a_training_stopped_by_sigterm_is_submitted_again_and_resumes(tmp_path, 
     assert status == 0
     state = json.loads((out / "sweep.json").read_text())["tasks"][task]
     assert (state["state"], state["attempts"], state["preempted"]) == ("done", 2, 1)
-    # The checkpoint the signal wrote falls mid-episode, so the resumed run is not the uninterrupted one step for
-    # step; it continues from that checkpoint, every metrics row once.
+    # The checkpoint the signal wrote falls mid-episode; the resume replays that episode into the uninterrupted run,
+    # every metrics row once.
+    one_by_one(spec, tmp_path / "by-hand")
     rows = _rows(out / "runs" / "Pendulum-v1/TD3/seed-4")
     assert [r["step"] for r in rows] == list(range(100, 801, 100))
+    assert rows == _rows(tmp_path / "by-hand" / "Pendulum-v1/TD3/seed-4")
     assert (out / "runs" / "Pendulum-v1/TD3/seed-4" / "eval" / "fixed.json").is_file()
 
 
