@@ -70,7 +70,9 @@ def make_dir(path: str | os.PathLike) -> Path:
 _TEMPORARY = re.compile(r"\.(.+)\.[a-z0-9_]{8}\.tmp")
 
 
-def remove_stale_temporaries(folder: str | os.PathLike, spare: tuple[str, ...] = ()) -> list[Path]:
+def remove_stale_temporaries(
+    folder: str | os.PathLike, spare: tuple[str, ...] = (), only: tuple[str, ...] | None = None
+) -> list[Path]:
     """Remove the temporary files that :func:`atomic_write` left in ``folder`` when its process was killed between
     writing and renaming. Call it only while holding the folder's :class:`RunLock`: a live writer's temporary file
     looks the same.
@@ -82,6 +84,9 @@ def remove_stale_temporaries(folder: str | os.PathLike, spare: tuple[str, ...] =
     spare
         Glob patterns of file names whose temporaries are left alone: files that writers without the lock write
         into ``folder`` (a static shard's), whose temporary may belong to a live writer.
+    only
+        Glob patterns of file names: when given, only their temporaries are removed (those of static shards once
+        their results are merged).
 
     Returns
     -------
@@ -96,6 +101,8 @@ def remove_stale_temporaries(folder: str | os.PathLike, spare: tuple[str, ...] =
     for entry in entries:
         match = _TEMPORARY.fullmatch(entry.name)
         if match is None or any(fnmatch.fnmatchcase(match.group(1), p) for p in spare):
+            continue
+        if only is not None and not any(fnmatch.fnmatchcase(match.group(1), p) for p in only):
             continue
         if entry.is_file(follow_symlinks=False):
             Path(entry.path).unlink(missing_ok=True)

@@ -23,7 +23,7 @@ from tcmdp.deep.envs import make_vector_env
 from tcmdp.deep.envs.vector import evaluate_psis
 from tcmdp.deep.evaluation.protocol import Partial, finished, positive, run_protocol
 from tcmdp.env_registry import param_space
-from tcmdp.io import atomic_write_json
+from tcmdp.io import atomic_write_json, remove_stale_temporaries
 
 
 @contextlib.contextmanager
@@ -103,6 +103,8 @@ def evaluate_static(
     result = run_protocol("static", out, settings, compute, chunk_settings)
     for start in chunks:
         _chunk_path(out, start).unlink(missing_ok=True)
+    # A killed shard's temporary, which the eval/ lock spares (it may be a live shard's): every shard is merged.
+    remove_stale_temporaries(out.parent, only=(_chunk_path(out, "*").name,))
     return result
 
 

@@ -187,6 +187,11 @@ def test_an_evaluation_beside_a_static_shard_leaves_the_shards_temporary_file(tm
     stale.write_text("left by a killed write")
     evaluate_run(*eval_args(run, protocol="fixed"), progress=False)
     assert shard.exists() and not stale.exists() and (run / "eval" / "fixed.json").is_file()
+    # Once the static protocol has merged its shards, no shard is live: their temporaries go, the others stay.
+    other = run / "eval" / ".tc_worst.json.abcd1234.tmp"
+    other.write_text("a live write beside the merge")
+    evaluate_static("Pendulum-v1", "vanilla", pd_policy, run / "eval" / "static.json", 2, 1, 2, progress=False)
+    assert not shard.exists() and other.exists() and (run / "eval" / "static.json").is_file()
 
 
 def test_evaluate_cli_writes_every_protocol_and_skips_finished_ones(tmp_path, capsys):
