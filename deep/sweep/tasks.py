@@ -15,14 +15,18 @@ import json
 import os
 import socket
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from tcmdp.io import RunLock, RunLocked, atomic_write_json
 
-# How long a retried training waits for its run directory's lock: the attempt it replaces may still hold it, a
-# worker of a lost node dying, or (on NFS) a dead client's lock that the server keeps until its lease ends.
+# How long a retried task waits for the lock of its run directory (a training) or of its eval/ (an evaluation):
+# the attempt it replaces may still hold it, a worker of a lost node dying, or (on NFS) a dead client's lock that
+# the server keeps until its lease ends.
 RETRY_LOCK_WAIT_S = 180.0
+
+T = TypeVar("T")
 
 
 class OutNotWritable(RuntimeError):
@@ -120,11 +124,16 @@ def train(out: str, task_id: str, run_key: str, config: dict[str, Any]) -> dict[
 def lock_run(run_dir: Path, wait: float) -> RunLock:
     """The training lock of ``run_dir``, taken; if another holder has it, tried again each second for ``wait``
     seconds, then :class:`~tcmdp.io.RunLocked` naming the holder."""
-    lock = RunLock(run_dir, "tcmdp sweep train", scratch=("agents",))
+    return when_unlocked(RunLock(run_dir, "tcmdp sweep train", scratch=("agents",)).acquire, wait)
+
+
+def when_unlocked(fn: Callable[[], T], wait: float) -> T:
+    """``fn()``, called again each second while it raises :class:`~tcmdp.io.RunLocked`, for ``wait`` seconds;
+    then that error."""
     deadline = time.monotonic() + wait
     while True:
         try:
-            return lock.acquire()
+            return fn()
         except RunLocked:
             if time.monotonic() >= deadline:
                 raise
@@ -176,7 +185,10 @@ def evaluate(
     record = begin(out_dir, task_id)
     _one_thread()
     evaluation = Evaluation(run_dir=out_dir / "runs" / run_key, protocol=protocol, device=device, static_chunk=chunk)
-    result = evaluate_run(evaluation, ProtocolSizes(**sizes), progress=False)[protocol]
+    # A retry waits for the eval/ lock as a retried training waits for its run's; evaluate_run takes the lock
+    # before any work, so a refused call has done none.
+    wait = RETRY_LOCK_WAIT_S if record["attempt"] > 1 else 0.0
+    result = when_unlocked(lambda: evaluate_run(evaluation, ProtocolSizes(**sizes), progress=False), wait)[protocol]
     end(out_dir, task_id, record)
     keys = ("worst", "average", "mean", "std", "chunk")
     return {k: result[k] for k in keys if k in result}

@@ -4,6 +4,7 @@ answer, and how the driver settles a preempted or failed task."""
 
 from __future__ import annotations
 
+import json
 import socket
 import threading
 import time
@@ -249,4 +250,24 @@ def test_a_retried_training_waits_for_the_lock_of_the_attempt_it_replaces(tmp_pa
     t0 = time.monotonic()
     assert tasks.train(str(tmp_path), "train:x", run, config) == {"steps": 200}
     assert time.monotonic() - t0 >= 1.5 and tasks.read_record(tmp_path, "train:x")["attempt"] == 2
+    releaser.join()
+
+
+def test_a_retried_evaluation_waits_for_the_eval_lock_of_the_attempt_it_replaces(tmp_path, monkeypatch):
+    """As a training's retry waits for its run's lock, an evaluation's retry waits for the run's eval/ lock."""
+    monkeypatch.setattr(tasks, "RETRY_LOCK_WAIT_S", 30.0)
+    run = "Pendulum-v1/TD3/seed-0"
+    config = {"env": "Pendulum-v1", "method": "TD3", "seed": 0, "steps": 200, "td3": {"learning_starts": 100}}
+    tasks.train(str(tmp_path), "train:x", run, config)
+    sizes = {"fixed_episodes": 1, "horizon": 20}
+    held = RunLock(tmp_path / "runs" / run / "eval", "the attempt of a lost node").acquire()
+    with pytest.raises(RunLocked, match="the attempt of a lost node"):
+        tasks.evaluate(str(tmp_path), "fixed:x", run, "fixed", sizes, "cpu", None)
+    assert not (tmp_path / "runs" / run / "eval" / "fixed.json").exists()
+    releaser = threading.Timer(1.5, held.release)
+    releaser.start()
+    t0 = time.monotonic()
+    tasks.evaluate(str(tmp_path), "fixed:x", run, "fixed", sizes, "cpu", None)
+    assert time.monotonic() - t0 >= 1.5 and tasks.read_record(tmp_path, "fixed:x")["attempt"] == 2
+    assert json.loads((tmp_path / "runs" / run / "eval" / "fixed.json").read_text())["protocol"] == "fixed"
     releaser.join()
