@@ -5,13 +5,13 @@ chunk of ``n_envs`` points, then a merge into ``eval/static.json``); the report 
 The driver keeps at most as many tasks in flight as the cluster has slots (1 CPU, or ``gpus_per_run`` of a
 GPU, per task) and hands a free slot to an evaluation before a new training, so trained runs are evaluated
 as they come. Before the first task, a probe task on every node checks that the node shares ``--out`` with the
-driver (:func:`check_nodes_share_out`). A task whose worker dies (a lost node included) is retried by Ray
-(``max_retries``), on any node, and resumes from its files; a training stopped by SIGTERM (``ray stop``, Slurm,
-a spot preemption) checkpoints and raises :class:`~tcmdp.deep.sweep.tasks.Preempted`, and the driver submits it
-again (at most ``max_retries`` times), resuming from that checkpoint. A task that raises anything else (a run
-directory of another config, a NaN loss) is not retried: it is reported in ``sweep.json`` and on the console,
-the others go on, and the sweep's
-exit code says whether everything finished.
+driver (:func:`check_nodes_share_out`), and every task checks it too (a node may join later). A task whose
+worker dies (a lost node included) is retried by Ray (``max_retries``), on any node, and resumes from its files;
+a training stopped by SIGTERM (``ray stop``, Slurm, a spot preemption) checkpoints and raises
+:class:`~tcmdp.deep.sweep.tasks.Preempted`, and the driver submits it again (at most ``max_retries`` times),
+resuming from that checkpoint. A task that raises anything else (a run directory of another config, a NaN loss)
+is not retried: it is reported in ``sweep.json`` and on the console, the others go on, and the sweep's exit code
+says whether everything finished.
 """
 
 from __future__ import annotations
@@ -260,15 +260,29 @@ class Sweep:
         return steps
 
     def run(self) -> bool:
-        """Run every task not yet done; returns whether all are done. Ray must be initialised."""
+        """Run every task not yet done; returns whether all are done. Ray must be initialised.
+
+        The invocation's :func:`~tcmdp.deep.sweep.tasks.share_mark` stays in ``--out`` while it runs: every task
+        checks it sees it, so a node that joins after the probe with a disk of its own there fails at once."""
+        import uuid
+
+        if all(t.state == "done" for t in self.tasks):
+            return True
+        token = uuid.uuid4().hex
+        mark = tasks.share_mark(self.out, token)
+        mark.parent.mkdir(parents=True, exist_ok=True)
+        mark.write_text(token)
+        try:
+            return self._run(token)
+        finally:
+            mark.unlink(missing_ok=True)
+
+    def _run(self, token: str) -> bool:
         import ray
         from tqdm import tqdm
 
-        pending = [t for t in self.tasks if t.state != "done"]
-        if not pending:
-            return True
         needs = {"GPU": self.options.gpus_per_run} if self.options.gpus_per_run else {"CPU": 1}
-        self.nodes = {n["node"]: n["host"] for n in check_nodes_share_out(self.out, needs)}
+        self.nodes = {n["node"]: n["host"] for n in check_nodes_share_out(self.out, needs, token=token)}
         train_fn = ray.remote(tasks.train)
         eval_fn = ray.remote(tasks.evaluate)
         resources = {"num_cpus": 1, "max_retries": self.options.max_retries, "retry_exceptions": False}
@@ -302,11 +316,11 @@ class Sweep:
                 for task in chosen[: max(0, self._slots() - len(in_flight))]:
                     out = str(self.out)
                     if task.kind == "train":
-                        ref = train_fn.options(**resources).remote(out, task.id, task.run.key, task.run.config)
+                        ref = train_fn.options(**resources).remote(out, task.id, task.run.key, task.run.config, token)
                     else:
                         protocol = "static" if task.kind == "static-chunk" else task.kind
                         ref = eval_fn.options(**resources).remote(
-                            out, task.id, task.run.key, protocol, sizes, self.options.device, task.chunk
+                            out, task.id, task.run.key, protocol, sizes, self.options.device, task.chunk, token
                         )
                     task.state, task.submitted = "running", time.time()
                     in_flight[ref] = task
@@ -405,14 +419,17 @@ def check_out_writable(out: Path) -> None:
 PROBE_TIMEOUT_S = 120.0  # a node's first worker process starts in seconds, more on a loaded machine
 
 
-def check_nodes_share_out(out: Path, needs: dict[str, float], timeout: float = PROBE_TIMEOUT_S) -> list[dict]:
+def check_nodes_share_out(
+    out: Path, needs: dict[str, float], timeout: float = PROBE_TIMEOUT_S, token: str | None = None
+) -> list[dict]:
     """Run :func:`~tcmdp.deep.sweep.tasks.probe` on every live node that can take a sweep task (``needs``: the
     resources of one, ``{"CPU": 1}`` or ``{"GPU": 0.25}``) and check that each shares ``out`` with the driver.
 
     The probe needs no CPU (it runs beside busy tasks) and is pinned to its node
-    (``NodeAffinitySchedulingStrategy``). A node that joins the cluster later is not probed; its tasks still
-    fail at once, naming its host, if it cannot write ``out``; one that leaves (dies) before its probe runs is
-    left out with a warning (the cluster may list a lost node as alive for some seconds).
+    (``NodeAffinitySchedulingStrategy``). A node that joins the cluster later is not probed; its tasks fail at
+    once, naming its host, if it cannot write ``out`` or (given the driver's ``token``, whose
+    :func:`~tcmdp.deep.sweep.tasks.share_mark` it leaves in place) does not see that mark; one that leaves (dies)
+    before its probe runs is left out with a warning (the cluster may list a lost node as alive for some seconds).
 
     Returns
     -------
@@ -432,10 +449,12 @@ def check_nodes_share_out(out: Path, needs: dict[str, float], timeout: float = P
     from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
     nodes = [n for n in ray.nodes() if n["Alive"] and all(n["Resources"].get(k, 0) >= v for k, v in needs.items())]
-    token = uuid.uuid4().hex
-    folder = out / ".probe"
-    folder.mkdir(parents=True, exist_ok=True)
-    (folder / token).write_text(token)
+    own = token is None
+    if own:
+        token = uuid.uuid4().hex
+        tasks.share_mark(out, token).parent.mkdir(parents=True, exist_ok=True)
+        tasks.share_mark(out, token).write_text(token)
+    folder = tasks.share_mark(out, token).parent
     probe = ray.remote(num_cpus=0, max_retries=0)(tasks.probe)
     refs = {}
     for node in nodes:
@@ -467,8 +486,10 @@ def check_nodes_share_out(out: Path, needs: dict[str, float], timeout: float = P
             else:
                 answers.append(answer)
     finally:
-        for path in folder.glob(f"{token}*"):
+        for path in folder.glob(f"{token}.*"):  # the nodes' answers
             path.unlink(missing_ok=True)
+        if own:
+            tasks.share_mark(out, token).unlink(missing_ok=True)
     if problems:
         raise ValueError(
             f"--out {out} is not shared by every node of the cluster; it must be a directory on a filesystem every "

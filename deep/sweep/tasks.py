@@ -33,6 +33,11 @@ class OutNotWritable(RuntimeError):
     """The worker cannot write the sweep's ``--out`` directory."""
 
 
+class OutNotShared(RuntimeError):
+    """The worker's ``--out`` is another directory than the driver's: a node with a disk of its own at that path
+    (one that joined the cluster after the driver probed every node)."""
+
+
 class Preempted(RuntimeError):
     """The training was stopped by a signal (SIGTERM from ``ray stop``, Slurm or a spot preemption; SIGINT) and
     checkpointed: the driver submits the task again, and it resumes from that checkpoint."""
@@ -67,10 +72,31 @@ def where() -> dict[str, Any]:
     }
 
 
-def begin(out: Path, task_id: str) -> dict[str, Any]:
+def share_mark(out: str | Path, token: str) -> Path:
+    """The file ``DIR/.probe/TOKEN`` (its text the token) that the driver writes for a sweep's invocation: a
+    worker that reads it shares ``--out`` with the driver."""
+    return Path(out) / ".probe" / token
+
+
+def sees_mark(out: str | Path, token: str) -> bool:
+    """Whether this worker sees the driver's :func:`share_mark` of ``token``."""
+    try:
+        return share_mark(out, token).read_text() == token
+    except OSError:
+        return False
+
+
+def begin(out: Path, task_id: str, token: str | None = None) -> dict[str, Any]:
     """Start an attempt: bump the task's record (:func:`where` it runs, attempt number, start time), proving this
     worker can write ``out``. Raises :class:`OutNotWritable` (which says ``--out`` must be on a shared filesystem)
-    otherwise."""
+    otherwise, and, with the ``token`` of the driver's invocation, :class:`OutNotShared` before writing anything
+    if this worker does not see its :func:`share_mark` (its ``out`` is another disk's)."""
+    if token is not None and not sees_mark(out, token):
+        raise OutNotShared(
+            f"worker on host {socket.gethostname()} does not see the file {share_mark(out, token)} the driver "
+            f"wrote: its --out {out} is another directory than the driver's; --out must be a directory on a "
+            "filesystem every worker sees"
+        )
     record = {
         "task": task_id,
         **where(),
@@ -102,14 +128,14 @@ def _one_thread() -> None:
     torch.set_num_threads(1)
 
 
-def train(out: str, task_id: str, run_key: str, config: dict[str, Any]) -> dict[str, Any]:
+def train(out: str, task_id: str, run_key: str, config: dict[str, Any], token: str | None = None) -> dict[str, Any]:
     """Train the run ``DIR/runs/RUN_KEY`` to its config's steps, resuming from its checkpoint if it has one;
     a trained run (its ``done.json`` records this config) is left as it is. Returns ``{"steps": ...}``, the env
-    steps this attempt took."""
+    steps this attempt took. ``token``: the driver's invocation (:func:`begin`)."""
     from tcmdp.deep.train import TrainConfig
 
     out_dir = Path(out)
-    record = begin(out_dir, task_id)
+    record = begin(out_dir, task_id, token)
     _one_thread()
     cfg = TrainConfig(**config)
     run_dir = out_dir / "runs" / run_key
@@ -174,15 +200,22 @@ def _train(out_dir: Path, task_id: str, record: dict[str, Any], cfg: Any, run_di
 
 
 def evaluate(
-    out: str, task_id: str, run_key: str, protocol: str, sizes: dict[str, Any], device: str, chunk: int | None
+    out: str,
+    task_id: str,
+    run_key: str,
+    protocol: str,
+    sizes: dict[str, Any],
+    device: str,
+    chunk: int | None,
+    token: str | None = None,
 ) -> dict[str, Any]:
     """Evaluate ``DIR/runs/RUN_KEY`` under ``protocol`` with the sweep's evaluation ``sizes`` (``ProtocolSizes``
     fields), as ``tcmdp evaluate`` would (for a shard, its ``--static-chunk CHUNK``). Returns the protocol's
-    headline numbers."""
+    headline numbers. ``token``: the driver's invocation (:func:`begin`)."""
     from tcmdp.deep.evaluation.api import Evaluation, ProtocolSizes, evaluate_run
 
     out_dir = Path(out)
-    record = begin(out_dir, task_id)
+    record = begin(out_dir, task_id, token)
     _one_thread()
     evaluation = Evaluation(run_dir=out_dir / "runs" / run_key, protocol=protocol, device=device, static_chunk=chunk)
     # A retry waits for the eval/ lock as a retried training waits for its run's; evaluate_run takes the lock
@@ -205,13 +238,9 @@ def probe(out: str, token: str) -> dict[str, Any]:
         :func:`where` this ran, and ``error``: ``None``, or why the node cannot share ``--out``.
     """
     here = where()
-    folder = Path(out) / ".probe"
-    try:
-        seen = (folder / token).read_text() == token
-    except OSError:
-        seen = False
-    if not seen:
-        return {**here, "error": f"does not see the file {folder / token} the driver wrote there"}
+    folder = share_mark(out, token).parent
+    if not sees_mark(out, token):
+        return {**here, "error": f"does not see the file {share_mark(out, token)} the driver wrote there"}
     try:
         atomic_write_json(folder / f"{token}.{here['node']}", here)
     except OSError as exc:

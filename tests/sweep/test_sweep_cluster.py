@@ -219,15 +219,13 @@ def test_two_tasks_share_a_logical_gpu(cluster, tmp_path):
     assert {read_record(out, t)["cuda_visible_devices"] for t in TRAIN} == {"0"}  # as Ray sets it
 
 
-def test_a_node_that_does_not_share_out_stops_the_sweep_before_anything_runs(cluster, tmp_path):
+def node_with_its_own_disk(cluster, shared: Path) -> subprocess.Popen:
+    """A node of 1 CPU whose processes see an empty disk of their own mounted at ``shared`` (skips the test
+    without mount namespaces)."""
     if shutil.which("unshare") is None or subprocess.run(["unshare", "-rm", "true"]).returncode != 0:
         pytest.skip("needs mount namespaces (unshare -rm) to give one node a disk of its own")
-    shared = tmp_path / "shared"
-    out = shared / "sweep"
-    shared.mkdir()
-    # A node whose processes see an empty disk of their own mounted at the driver's --out.
     ray_start = f"{sys.executable} -c 'from ray.scripts.scripts import main; main()' start"
-    node = subprocess.Popen(
+    return subprocess.Popen(
         [
             "unshare",
             "-rm",
@@ -240,6 +238,13 @@ def test_a_node_that_does_not_share_out_stops_the_sweep_before_anything_runs(clu
         stderr=subprocess.DEVNULL,
         start_new_session=True,
     )
+
+
+def test_a_node_that_does_not_share_out_stops_the_sweep_before_anything_runs(cluster, tmp_path):
+    shared = tmp_path / "shared"
+    out = shared / "sweep"
+    shared.mkdir()
+    node = node_with_its_own_disk(cluster, shared)
     try:
         ray.init(address=cluster.address, log_to_driver=False)
         try:
@@ -256,3 +261,34 @@ def test_a_node_that_does_not_share_out_stops_the_sweep_before_anything_runs(clu
     assert len(lines) == 1 and f"does not see the file {out / '.probe'}/" in lines[0], done.stderr
     assert node_of(cluster) not in lines[0]  # the other node, not the head, named by its id and host
     assert not (out / "runs").exists() and not list((out / ".probe").iterdir())
+
+
+def test_a_node_that_joins_later_with_its_own_disk_fails_its_task_at_once(cluster, tmp_path):
+    """The probe saw only the head; a node that joins afterwards, a disk of its own at --out, gets the second
+    training (the head is busy with the first), which refuses to run there instead of writing that disk."""
+    shared = tmp_path / "shared"
+    out, log_path = shared / "sweep", tmp_path / "driver.log"
+    shared.mkdir()
+    with log_path.open("w") as log:
+        driver = subprocess.Popen(sweep_cmd(write_spec(tmp_path), out, cluster.address), stdout=log, stderr=log)
+        node = None
+        try:
+            wait_for(lambda: any(read_record(out, t).get("step", 0) >= 100 for t in TRAIN), "the first training")
+            node = node_with_its_own_disk(cluster, shared)
+
+            def failed():
+                state = tasks_of(out) if (out / "sweep.json").is_file() else {}
+                return [t for t in TRAIN if state.get(t, {}).get("state") == "failed"]
+
+            lost = wait_for(failed, "the late node's task to fail", timeout=180, every=0.5)
+        finally:
+            driver.terminate()
+            driver.wait(timeout=60)
+            if node is not None:
+                os.killpg(node.pid, signal.SIGTERM)
+                node.wait(timeout=60)
+    error = tasks_of(out)[lost[0]]["error"]
+    assert error.startswith("OutNotShared: worker on host "), driver_log(log_path)
+    assert f"does not see the file {out / '.probe'}/" in error and "is another directory than the driver's" in error
+    assert not read_record(out, lost[0])  # it raised before writing its record
+    assert not list((out / ".probe").iterdir())  # the driver's mark went with it
