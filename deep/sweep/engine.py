@@ -172,18 +172,25 @@ class Sweep:
         self.nodes: dict[str, str] = {}  # node id -> host of the nodes that passed the probe
         # Every invocation that ran tasks into this folder: its command, commit, start and wall time.
         self.invocations: list[dict[str, Any]] = []
+        # The saved states of the spec's tasks this invocation leaves out (other waves, --seeds/--grids), kept.
+        self.other_tasks: dict[str, dict[str, Any]] = {}
         self._restore()
         self._last_write = 0.0
 
     # --- state ----------------------------------------------------------------------------------------------
     def _restore(self) -> None:
-        """Take over what an earlier invocation finished (same fingerprint, output still there)."""
+        """Take over what an earlier invocation finished (same fingerprint, output still there), and keep the
+        saved states of the same spec's tasks this invocation does not run (another wave's), so that a study
+        swept wave by wave keeps every wave's record (its wall times are the study's cost)."""
         path = self.out / STATE_FILE
         if not path.is_file():
             return
         saved = read_json(path, "remove it: the sweep then reruns its tasks, reusing finished runs and results")
         self.invocations = list(saved.get("invocations", []))
+        same_spec = saved.get("spec") == self.spec.name
         saved = saved.get("tasks", {})
+        if same_spec:
+            self.other_tasks = {k: v for k, v in saved.items() if k not in self.by_id}
         for task in self.tasks:
             old = saved.get(task.id)
             if old and old["state"] == "done" and old["fingerprint"] == task.fingerprint:
@@ -236,7 +243,7 @@ class Sweep:
             "counts": self.counts(),
             "nodes": self.nodes,
             "invocations": self.invocations,
-            "tasks": {t.id: t.as_json() for t in self.tasks},
+            "tasks": {**self.other_tasks, **{t.id: t.as_json() for t in self.tasks}},
         }
         atomic_write_json(self.out / STATE_FILE, state)
 

@@ -243,6 +243,27 @@ def test_address_joins_a_cluster_started_with_ray_start(tmp_path):
         head.wait(timeout=60)
 
 
+def test_a_study_swept_wave_by_wave_keeps_every_waves_record(tmp_path, local_ray, capsys):
+    # --seeds 0, then --seeds 1: sweep.json keeps the first wave's tasks as they were (their wall times are the
+    # study's cost), and the whole spec afterwards finds every task finished.
+    spec = tiny_spec(tmp_path, methods='["TD3"]', protocols='["fixed"]')
+    out = tmp_path / "sweep"
+
+    def tasks_of():
+        return json.loads((out / "sweep.json").read_text())["tasks"]
+
+    assert cli_main(["sweep", str(spec), "--out", str(out), "--no-progress", "--seeds", "0"]) == 0
+    first = tasks_of()
+    assert sorted(first) == ["fixed:Pendulum-v1/TD3/seed-0", "train:Pendulum-v1/TD3/seed-0"]
+    assert cli_main(["sweep", str(spec), "--out", str(out), "--no-progress", "--seeds", "1"]) == 0
+    both = tasks_of()
+    assert sorted(both) == sorted([*first, "fixed:Pendulum-v1/TD3/seed-1", "train:Pendulum-v1/TD3/seed-1"])
+    assert {k: both[k] for k in first} == first
+    capsys.readouterr()
+    assert cli_main(["sweep", str(spec), "--out", str(out), "--no-progress"]) == 0
+    assert "nothing to do, all 4 tasks" in capsys.readouterr().out and tasks_of() == both
+
+
 def test_an_archived_study_is_extended_not_restarted(tmp_path, local_ray, capsys):
     # A finished sweep kept as an archive (archive_runs: its runs' small files, the agents cut to their actors; no
     # checkpoints, adversary state, TensorBoard logs or sweep.json). Sweeping a spec with one more seed into it
