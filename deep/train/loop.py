@@ -14,9 +14,11 @@ A run directory holds (docs/design.md#runs):
 metrics window in progress are restored, metric rows written after the checkpoint are dropped, and the episode in
 flight is replayed: the checkpoint holds its reset seed, its psi_0 and every action sent to the env, and the env,
 reset alike and stepped with them, is back in the state it had (the agent neither acts nor learns during the
-replay). So a run resumed from any checkpoint, periodic or written on SIGTERM mid-episode, is the uninterrupted
-run on the same machine, every ``sps`` aside (a replay that ends in another observation, on another CPU's float
-path, warns and goes on from where it ended). A NaN or
+replay). So on the CPU of the same machine, with the config unchanged, a run resumed from any checkpoint, periodic
+or written on SIGTERM mid-episode, is the uninterrupted run, every ``sps`` aside. A replay that ends in another
+observation (another CPU's float path) warns and goes on from where it ended; one whose episode ends before its
+recorded actions do warns and starts a new episode. (A run resumed with more ``steps`` is the shorter run trained
+on, which is the longer run only for methods without a schedule over the run's steps, docs/sweep.md.) A NaN or
 infinite loss or action stops the run with an error before the next checkpoint is written, so the checkpoint it
 names is the last good one (its checksum verified). The checkpoint records the run's config and its ``run_id``
 (from ``config.json``): a resume whose config disagrees with it (a hand-edited ``config.json``) is refused,
@@ -205,23 +207,30 @@ class Trainer:
         self._episode = {"seed": ep["seed"], "psi": psi, "a": [], "x": [], "obs": None}
         obs, info = self.env.reset(seed=ep["seed"], options=None if psi is None else {"psi": psi})
         ep_return, length = 0.0, 0
-        for i, a in enumerate(ep["a"].numpy()):
+        actions = ep["a"].numpy()
+        for i, a in enumerate(actions):
             x = None if ep["x"] is None else ep["x"][i].numpy()
-            obs, reward, _, _, info = self.env.step((a, x) if self.agent.adversarial else a)
+            obs, reward, terminated, truncated, info = self.env.step((a, x) if self.agent.adversarial else a)
             self._episode["a"].append(a)
             if x is not None:
                 self._episode["x"].append(x)
             ep_return += reward
             length += 1
+            if (terminated or truncated) and i + 1 < len(actions):
+                self._episode = None
+                self._warn_replay(f"ended after {length} of its {len(actions)} steps; a new episode starts")
+                return None, None, 0.0, 0
         self._episode["obs"] = obs
         if not np.array_equal(obs, ep["obs"].numpy()):
-            warnings.warn(
-                f"{self.out}: the episode in flight at step {self.step} replayed to another observation than the "
-                "checkpoint's (another CPU's float path?); the run goes on from the replayed one",
-                RuntimeWarning,
-                stacklevel=3,
-            )
+            self._warn_replay("replayed to another observation than the checkpoint's; the run goes on from it")
         return obs, info, ep_return, length
+
+    def _warn_replay(self, what: str) -> None:
+        warnings.warn(
+            f"{self.out}: the episode in flight at step {self.step} {what} (another CPU's float path?)",
+            RuntimeWarning,
+            stacklevel=4,
+        )
 
     def _open(self) -> None:
         """The first writes of this trainer: a resumed run's config (``steps`` may have been extended) and its

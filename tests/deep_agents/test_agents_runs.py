@@ -99,9 +99,9 @@ def test_a_mujoco_run_stopped_between_rows_and_mid_episode_resumes_exactly(tmp_p
     assert cut.run() == "interrupted"
     state = torch.load(tmp_path / "cut" / "checkpoint.pt", weights_only=True)
     assert state["step"] == 173 and state["episode"] is not None and state["window"]["n"] == 73
-    resumed = Trainer(cfg, tmp_path / "cut", resume=True, progress=False)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # the replay ends in the checkpoint's observation
+        resumed = Trainer(cfg, tmp_path / "cut", resume=True, progress=False)
         assert resumed.run() == "done"
     _same_run(resumed, whole)
 
@@ -116,6 +116,12 @@ def test_a_replay_that_ends_elsewhere_warns_and_goes_on(tmp_path):
     state["episode"]["obs"] += 1.0  # as if the checkpoint's env had stepped along another float path
     write_checkpoint(tmp_path / "cut", state, keep_previous=False)
     with pytest.warns(RuntimeWarning, match="episode in flight at step 120 replayed to another observation"):
+        resumed = Trainer(cfg, tmp_path / "cut", resume=True, progress=False)
+    assert resumed.run() == "done" and resumed.step == 300
+    # An episode that ends before its recorded actions do (Pendulum-v1's 200-step limit, 250 actions here).
+    state["episode"]["a"] = state["episode"]["a"][:1].repeat(250, 1)
+    write_checkpoint(tmp_path / "cut", state, keep_previous=False)
+    with pytest.warns(RuntimeWarning, match="step 120 ended after 200 of its 250 steps; a new episode starts"):
         resumed = Trainer(cfg, tmp_path / "cut", resume=True, progress=False)
     assert resumed.run() == "done" and resumed.step == 300
 
