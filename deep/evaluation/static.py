@@ -103,7 +103,9 @@ def evaluate_static(
     result = run_protocol("static", out, settings, compute, chunk_settings)
     for start in chunks:
         _chunk_path(out, start).unlink(missing_ok=True)
-    # A killed shard's temporary, which the eval/ lock spares (it may be a live shard's): every shard is merged.
+    # A killed shard's temporary, which the eval/ lock spares since it may be a live shard's. A sweep merges after
+    # every shard task has ended; a shard run by hand beside this merge, whose points the merge computed itself,
+    # would lose its temporary and fail.
     remove_stale_temporaries(out.parent, only=(_chunk_path(out, "*").name,))
     return result
 

@@ -116,8 +116,9 @@ def _run(spec, out: Path, options: Options, command: SweepCommand, write_reports
         print(f"  {task.state}: {task.id}: {task.error}")
     if failed:
         print(f"tcmdp sweep: {len(failed)} of {len(sweep.tasks)} tasks did not finish; rerun the same command to retry")
-        return 1
-    return status
+    if sweep.halted is not None:
+        print(f"tcmdp sweep: error: {sweep.halted}", file=sys.stderr)
+    return 1 if failed or sweep.halted is not None else status
 
 
 def _report(sweep: Sweep, write_reports) -> int:

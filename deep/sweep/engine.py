@@ -172,6 +172,8 @@ class Sweep:
         self.nodes: dict[str, str] = {}  # node id -> host of the nodes that passed the probe
         # Every invocation that ran tasks into this folder: its command, commit, start and wall time.
         self.invocations: list[dict[str, Any]] = []
+        # Why no new task is started (a node that does not share --out took one); None while all is well.
+        self.halted: str | None = None
         # The saved states of the spec's tasks this invocation leaves out (other waves, --seeds/--grids), kept.
         self.other_tasks: dict[str, dict[str, Any]] = {}
         self._restore()
@@ -270,7 +272,10 @@ class Sweep:
         """Run every task not yet done; returns whether all are done. Ray must be initialised.
 
         The invocation's :func:`~tcmdp.deep.sweep.tasks.share_mark` stays in ``--out`` while it runs: every task
-        checks it sees it, so a node that joins after the probe with a disk of its own there fails at once."""
+        checks it sees it, so a node that joins after the probe with a disk of its own there refuses its task at
+        once; the task goes back to pending and the sweep starts no new task (:attr:`halted` says why), since Ray
+        would keep sending tasks to that node. Marks an earlier driver left (killed) are removed: one driver at a
+        time holds ``--out``."""
         import uuid
 
         if all(t.state == "done" for t in self.tasks):
@@ -278,6 +283,8 @@ class Sweep:
         token = uuid.uuid4().hex
         mark = tasks.share_mark(self.out, token)
         mark.parent.mkdir(parents=True, exist_ok=True)
+        for stale in mark.parent.iterdir():
+            stale.unlink(missing_ok=True)
         mark.write_text(token)
         try:
             return self._run(token)
@@ -320,7 +327,7 @@ class Sweep:
                             continue
                         locked.add(task.run.key)
                     chosen.append(task)
-                for task in chosen[: max(0, self._slots() - len(in_flight))]:
+                for task in [] if self.halted else chosen[: max(0, self._slots() - len(in_flight))]:
                     out = str(self.out)
                     if task.kind == "train":
                         ref = train_fn.options(**resources).remote(out, task.id, task.run.key, task.run.config, token)
@@ -388,7 +395,8 @@ class Sweep:
     def settle(self, task: Task, error: Exception | None) -> None:
         """Record how an attempt of ``task`` ended: ``error`` is ``None`` (done), the ``RayTaskError`` of an
         exception the task raised (failed, but a :class:`~tcmdp.deep.sweep.tasks.Preempted` training goes back
-        to ``pending`` while it has been preempted at most ``max_retries`` times), or another ``RayError`` (its
+        to ``pending`` while it has been preempted at most ``max_retries`` times, and one refused by a node that
+        does not share ``--out`` goes back to ``pending`` and halts the sweep), or another ``RayError`` (its
         worker died more often than Ray's own ``max_retries``: failed)."""
         import ray
 
@@ -398,6 +406,14 @@ class Sweep:
         if isinstance(error, ray.exceptions.RayTaskError):  # the task raised: its own fault, unless preempted
             cause = error.cause if getattr(error, "cause", None) is not None else error
             task.state, task.error = "failed", f"{type(cause).__name__}: {cause}"
+            if isinstance(cause, tasks.OutNotShared):  # the node's fault, not the task's: it runs again later
+                task.state = "pending"
+                self.halted = self.halted or (
+                    f"{cause}; no new task was started: take that node out of the cluster or mount --out there, "
+                    "then run the same command again"
+                )
+                logging.getLogger("tcmdp.sweep").error("task %s: %s", task.id, task.error)
+                return
             if isinstance(cause, tasks.Preempted):
                 if task.preempted < self.options.max_retries:
                     task.preempted += 1

@@ -78,12 +78,16 @@ def share_mark(out: str | Path, token: str) -> Path:
     return Path(out) / ".probe" / token
 
 
-def sees_mark(out: str | Path, token: str) -> bool:
-    """Whether this worker sees the driver's :func:`share_mark` of ``token``."""
+def mark_problem(out: str | Path, token: str) -> str | None:
+    """``None`` when this worker reads the driver's :func:`share_mark` of ``token``; otherwise what is wrong."""
+    path = share_mark(out, token)
     try:
-        return share_mark(out, token).read_text() == token
-    except OSError:
-        return False
+        text = path.read_text()
+    except FileNotFoundError:
+        return f"does not see the file {path} the driver wrote"
+    except OSError as exc:
+        return f"cannot read the file {path} the driver wrote ({exc.strerror or exc})"
+    return None if text == token else f"reads other contents in the file {path} than the driver wrote"
 
 
 def begin(out: Path, task_id: str, token: str | None = None) -> dict[str, Any]:
@@ -91,11 +95,11 @@ def begin(out: Path, task_id: str, token: str | None = None) -> dict[str, Any]:
     worker can write ``out``. Raises :class:`OutNotWritable` (which says ``--out`` must be on a shared filesystem)
     otherwise, and, with the ``token`` of the driver's invocation, :class:`OutNotShared` before writing anything
     if this worker does not see its :func:`share_mark` (its ``out`` is another disk's)."""
-    if token is not None and not sees_mark(out, token):
+    problem = None if token is None else mark_problem(out, token)
+    if problem is not None:
         raise OutNotShared(
-            f"worker on host {socket.gethostname()} does not see the file {share_mark(out, token)} the driver "
-            f"wrote: its --out {out} is another directory than the driver's; --out must be a directory on a "
-            "filesystem every worker sees"
+            f"worker on host {socket.gethostname()} {problem}: its --out {out} is not the driver's; --out must be a "
+            "directory on a filesystem every worker sees"
         )
     record = {
         "task": task_id,
@@ -239,8 +243,9 @@ def probe(out: str, token: str) -> dict[str, Any]:
     """
     here = where()
     folder = share_mark(out, token).parent
-    if not sees_mark(out, token):
-        return {**here, "error": f"does not see the file {share_mark(out, token)} the driver wrote there"}
+    problem = mark_problem(out, token)
+    if problem is not None:
+        return {**here, "error": f"{problem} there"}
     try:
         atomic_write_json(folder / f"{token}.{here['node']}", here)
     except OSError as exc:

@@ -263,32 +263,35 @@ def test_a_node_that_does_not_share_out_stops_the_sweep_before_anything_runs(clu
     assert not (out / "runs").exists() and not list((out / ".probe").iterdir())
 
 
-def test_a_node_that_joins_later_with_its_own_disk_fails_its_task_at_once(cluster, tmp_path):
+def test_a_node_that_joins_later_with_its_own_disk_halts_the_sweep(cluster, tmp_path):
     """The probe saw only the head; a node that joins afterwards, a disk of its own at --out, gets the second
-    training (the head is busy with the first), which refuses to run there instead of writing that disk."""
+    training (the head is busy with the first), which refuses to run there instead of writing that disk. The
+    sweep then starts no new task (Ray would keep sending that node tasks), finishes the first and says why."""
     shared = tmp_path / "shared"
-    out, log_path = shared / "sweep", tmp_path / "driver.log"
+    out = shared / "sweep"
     shared.mkdir()
-    with log_path.open("w") as log:
-        driver = subprocess.Popen(sweep_cmd(write_spec(tmp_path), out, cluster.address), stdout=log, stderr=log)
-        node = None
-        try:
-            wait_for(lambda: any(read_record(out, t).get("step", 0) >= 100 for t in TRAIN), "the first training")
-            node = node_with_its_own_disk(cluster, shared)
-
-            def failed():
-                state = tasks_of(out) if (out / "sweep.json").is_file() else {}
-                return [t for t in TRAIN if state.get(t, {}).get("state") == "failed"]
-
-            lost = wait_for(failed, "the late node's task to fail", timeout=180, every=0.5)
-        finally:
-            driver.terminate()
-            driver.wait(timeout=60)
-            if node is not None:
-                os.killpg(node.pid, signal.SIGTERM)
-                node.wait(timeout=60)
-    error = tasks_of(out)[lost[0]]["error"]
-    assert error.startswith("OutNotShared: worker on host "), driver_log(log_path)
-    assert f"does not see the file {out / '.probe'}/" in error and "is another directory than the driver's" in error
+    driver = subprocess.Popen(
+        sweep_cmd(write_spec(tmp_path), out, cluster.address), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    node = None
+    try:
+        wait_for(lambda: any(read_record(out, t).get("step", 0) >= 100 for t in TRAIN), "the first training")
+        node = node_with_its_own_disk(cluster, shared)
+        stdout, stderr = driver.communicate(timeout=300)
+    finally:
+        if driver.poll() is None:
+            driver.kill()
+        if node is not None:
+            os.killpg(node.pid, signal.SIGTERM)
+            node.wait(timeout=60)
+    assert driver.returncode == 1, stdout + stderr
+    state = tasks_of(out)
+    lost = [t for t in TRAIN if state[t]["state"] == "pending"]
+    assert len(lost) == 1 and state[next(t for t in TRAIN if t not in lost)]["state"] == "done", state
+    error = state[lost[0]]["error"]
+    assert error.startswith("OutNotShared: worker on host "), error
+    assert f"does not see the file {out / '.probe'}/" in error and "its --out " in error
     assert not read_record(out, lost[0])  # it raised before writing its record
+    assert "no new task was started: take that node out of the cluster" in stderr.splitlines()[-1]
+    assert {t["state"] for k, t in state.items() if k not in TRAIN} == {"pending"}  # no evaluation started
     assert not list((out / ".probe").iterdir())  # the driver's mark went with it
