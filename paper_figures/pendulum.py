@@ -493,7 +493,8 @@ def archive_sweep(sweep_dir: Path, out: Path, args: argparse.Namespace) -> dict:
     """Archive the finished runs of ``sweep_dir`` into ``out/runs`` (:mod:`tcmdp.deep.sweep.archive`) and write
     ``out/run.json``: the sweep's command, commit and wall time, its worker-seconds, the runs of each report,
     the bridge's settings and the warnings; returns that record."""
-    from tcmdp.deep.sweep.archive import archive_runs
+    from tcmdp.deep.sweep.archive import archive_runs, archive_state
+    from tcmdp.deep.sweep.engine import count_tasks
 
     state = sweep_dir / "sweep.json"
     if not state.is_file():
@@ -513,6 +514,7 @@ def archive_sweep(sweep_dir: Path, out: Path, args: argparse.Namespace) -> dict:
     invocations = [
         {**i, "command": portable_command(i.get("command"), sweep_dir)} for i in sweep.get("invocations") or []
     ]
+    archive_state({**sweep, "invocations": invocations}, trained, out)
     walls = [i["wall_s"] for i in invocations if i.get("wall_s") is not None]
     record = {
         "command": args.command or (invocations[-1]["command"] if invocations else None),
@@ -523,7 +525,7 @@ def archive_sweep(sweep_dir: Path, out: Path, args: argparse.Namespace) -> dict:
         "invocations": invocations,
         "worker_seconds": worker_s,
         "cost": cost,
-        "tasks": sweep["counts"],
+        "tasks": count_tasks(sweep["tasks"].values()),  # every wave's
         "runs": main_runs,
         "reports": report_runs(trained),
         "bridge": args.bridge,

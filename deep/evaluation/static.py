@@ -79,7 +79,7 @@ def evaluate_static(
                 key = str(start)
                 points = grid[start : start + n_envs]
                 if key not in partial.done:
-                    shard = finished(_chunk_path(out, start), chunk_settings)  # computed by evaluate_static_chunk
+                    shard = finished(chunk_path(out, start), chunk_settings)  # computed by evaluate_static_chunk
                     if shard is not None:
                         partial.save(key, shard["returns"])
                     else:
@@ -102,11 +102,11 @@ def evaluate_static(
     # Chunks are keyed by their first point, so a partial file belongs to one n_envs.
     result = run_protocol("static", out, settings, compute, chunk_settings)
     for start in chunks:
-        _chunk_path(out, start).unlink(missing_ok=True)
+        chunk_path(out, start).unlink(missing_ok=True)
     # A killed shard's temporary, which the eval/ lock spares since it may be a live shard's. A sweep merges after
     # every shard task has ended; a shard run by hand beside this merge, whose points the merge computed itself,
     # would lose its temporary and fail.
-    remove_stale_temporaries(out.parent, only=(_chunk_path(out, "*").name,))
+    remove_stale_temporaries(out.parent, only=(chunk_path(out, "*").name,))
     return result
 
 
@@ -135,7 +135,7 @@ def evaluate_static_chunk(
     n_envs = min(n_envs, len(grid))
     if not (isinstance(start, int) and 0 <= start < len(grid) and start % n_envs == 0):
         raise ValueError(f"start must be a multiple of n_envs={n_envs} in [0, {len(grid)}), got {start!r}")
-    path = _chunk_path(out, start)
+    path = chunk_path(out, start)
     settings = _settings(grid_size, episodes, seed, max_episode_steps, agent)
     if finished(out, settings) is not None:
         return out  # already merged
@@ -159,11 +159,12 @@ def _settings(grid_size: int, episodes: int, seed: int, max_episode_steps: int |
     }
 
 
-def _chunk_path(out: Path, start: int | str) -> Path:
+def chunk_path(out: Path, start: int | str) -> Path:
+    """The file of the static shard from grid point ``start`` beside the result file ``out``."""
     return out.with_name(f"{out.stem}.chunk-{start}.json")
 
 
-CHUNK_FILES = _chunk_path(Path("static.json"), "*").name  # the shards' files, written without the eval/ lock
+CHUNK_FILES = chunk_path(Path("static.json"), "*").name  # the shards' files, written without the eval/ lock
 
 
 def _chunk_returns(vec, policy, grid: np.ndarray, start: int, n_envs: int, episodes: int, seed: int, threads) -> list:

@@ -11,7 +11,8 @@ gives the size).
 Sweeping a spec into an archive (``tcmdp sweep SPEC --out ARCHIVE``) treats its runs as finished: their trainings
 are recorded done (``done.json``), their results name the archived agent (the actor file reports the hash of the
 agent file it was cut from), so only runs the archive lacks train and evaluate, and no archived file is
-rewritten.
+rewritten. The archive's ``sweep.json`` (:func:`archive_state`) keeps the archived tasks' records, so a sweep
+folder made of the archive's ``runs/`` and that file extends the study without running them again.
 """
 
 from __future__ import annotations
@@ -19,11 +20,12 @@ from __future__ import annotations
 import json
 from collections.abc import Iterable
 from pathlib import Path
+from typing import Any
 
 from tcmdp.deep.sweep.engine import RESULT_FILE
 from tcmdp.deep.train.checkpoint import AGENTS, agent_digest, agent_file, write_actor_file
 from tcmdp.deep.train.rundir import DONE
-from tcmdp.io import atomic_write, file_sha256
+from tcmdp.io import atomic_write, atomic_write_json, file_sha256
 
 SMALL_FILES = ("config.json", DONE, "metrics.csv", "metrics.jsonl")
 
@@ -91,6 +93,26 @@ def archive_runs(runs: Iterable[str], sweep_dir: str | Path, archive: str | Path
     for key in runs:
         written += archive_run(sweep_dir / "runs" / key, archive / "runs" / key)
     return written
+
+
+def archive_state(state: dict[str, Any], runs: Iterable[str], archive: str | Path) -> Path:
+    """Write ``ARCHIVE/sweep.json``: the spec's name, the invocations of ``state`` (a sweep's ``sweep.json``, its
+    commands already portable) and the states of the tasks of ``runs``; not the sweep's absolute ``out`` or
+    its nodes. A sweep into a folder that holds the archive's ``runs/`` and this file takes those tasks over as
+    finished (same settings, outputs there), wall times and all, instead of running them again as no-ops, so
+    the cost of an extended study still counts every wave.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
+    keys = set(runs)
+    tasks = {k: t for k, t in state.get("tasks", {}).items() if t.get("run") in keys}
+    kept = {"spec": state.get("spec"), "invocations": state.get("invocations", []), "tasks": tasks}
+    path = Path(archive) / "sweep.json"
+    atomic_write_json(path, kept)
+    return path
 
 
 def archived_result(path: Path) -> bytes:

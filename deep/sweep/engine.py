@@ -24,7 +24,7 @@ import logging
 import os
 import socket
 import time
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -136,17 +136,34 @@ def build_tasks(spec: SweepSpec, out: Path, device: str) -> list[Task]:
     return result
 
 
+def count_tasks(tasks: Iterable[dict[str, Any]]) -> dict[str, int]:
+    """Runs trained and protocols evaluated (a static grid's shards aside), tasks running, failed and blocked, of
+    task states as ``sweep.json`` keeps them."""
+    tasks = list(tasks)
+    trains = [t for t in tasks if t.get("kind") == "train"]
+    evals = [t for t in tasks if t.get("kind") not in ("train", "static-chunk")]
+    return {
+        "runs": len(trains),
+        "trained": sum(t.get("state") == "done" for t in trains),
+        "protocols": len(evals),
+        "evaluated": sum(t.get("state") == "done" for t in evals),
+        "running": sum(t.get("state") == "running" for t in tasks),
+        "failed": sum(t.get("state") == "failed" for t in tasks),
+        "blocked": sum(t.get("state") == "blocked" for t in tasks),
+    }
+
+
 def output_exists(task: Task, out: Path) -> bool:
     """Whether the file a finished task leaves behind is there (a restart redoes a task whose output was lost)."""
+    from tcmdp.deep.evaluation.static import chunk_path
     from tcmdp.deep.train.rundir import DONE
 
     run_dir = out / "runs" / task.run.key
     if task.kind == "train":
         return (run_dir / DONE).is_file()
     if task.kind == "static-chunk":
-        return (run_dir / "eval" / f"static.chunk-{task.chunk}.json").is_file() or (
-            run_dir / "eval" / "static.json"
-        ).is_file()
+        static = run_dir / "eval" / RESULT_FILE["static"]
+        return chunk_path(static, task.chunk).is_file() or static.is_file()
     return (run_dir / "eval" / RESULT_FILE[task.kind]).is_file()
 
 
@@ -220,17 +237,7 @@ class Sweep:
             self.write_state(force=True)
 
     def counts(self) -> dict[str, int]:
-        trains = [t for t in self.tasks if t.kind == "train"]
-        evals = [t for t in self.tasks if t.kind not in ("train", "static-chunk")]
-        return {
-            "runs": len(trains),
-            "trained": sum(t.state == "done" for t in trains),
-            "protocols": len(evals),
-            "evaluated": sum(t.state == "done" for t in evals),
-            "running": sum(t.state == "running" for t in self.tasks),
-            "failed": sum(t.state == "failed" for t in self.tasks),
-            "blocked": sum(t.state == "blocked" for t in self.tasks),
-        }
+        return count_tasks(t.as_json() for t in self.tasks)
 
     def write_state(self, force: bool = False) -> None:
         """``DIR/sweep.json``, atomically; at most once a second unless ``force``."""

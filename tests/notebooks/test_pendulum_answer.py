@@ -192,6 +192,11 @@ def test_answer_from_a_sweep(sweep, tmp_path):
     assert json.loads((again / "run.json").read_text())["wall_seconds"] == 105.5  # the invocations' sum
     assert all("=" not in r for r in record["runs"]) and len(record["runs"]) == 12  # the ablation run is not main
     assert record["warnings"] == ["not trained, left out: Pendulum-v1/RARL/seed-0"]
+    # The archive keeps the archived runs' task records (a sweep into it takes them over) and the invocations.
+    kept = json.loads((out / "sweep.json").read_text())
+    assert {t["run"] for t in kept["tasks"].values()} == set(record["runs"])
+    assert kept["invocations"] == record["invocations"] and "out" not in kept
+    assert record["tasks"]["runs"] == record["tasks"]["trained"] == 12  # counted over sweep.json's tasks
     assert (out / "report" / "tables.md").is_file() and (out / "answer.png").stat().st_size > 1000
     # The report is built from the archive the answer wrote beside it: the runs' small files, agents cut.
     assert json.loads((out / "report" / "summary.json").read_text())["runs"][0].startswith("../runs/Pendulum-v1/")

@@ -20,7 +20,7 @@ import torch
 
 from tcmdp.cli import main as cli_main
 from tcmdp.deep.evaluation.api import Evaluation, ProtocolSizes, evaluate_run
-from tcmdp.deep.sweep.archive import archive_runs
+from tcmdp.deep.sweep.archive import archive_runs, archive_state
 from tcmdp.deep.sweep.spec import spec_from_toml
 from tcmdp.deep.sweep.tasks import read_record
 from tcmdp.deep.train import TrainConfig, Trainer, prepare_run_dir
@@ -303,3 +303,25 @@ def test_an_archived_study_is_extended_not_restarted(tmp_path, local_ray, capsys
     assert (out / "runs" / "Pendulum-v1" / "TD3" / "seed-1" / "eval" / "tc_worst.json").is_file()
     invocations = json.loads((out / "sweep.json").read_text())["invocations"]
     assert [i["command"].split()[2] for i in invocations] == [str(more)]  # the archive kept no sweep.json
+
+
+def test_an_archive_with_its_sweep_state_is_extended_without_rerunning_its_tasks(tmp_path, local_ray, capsys):
+    # archive_state keeps the archived runs' task records: a sweep into the archive takes them over as finished
+    # (their wall times, the study's cost, included) instead of running them again as no-ops.
+    first = tiny_spec(tmp_path, "first", seeds="[0]", methods='["TD3"]', protocols='["static", "fixed"]')
+    sweep_dir, out = tmp_path / "sweep", tmp_path / "study"
+    assert cli_main(["sweep", str(first), "--out", str(sweep_dir), "--no-progress"]) == 0
+    key = "Pendulum-v1/TD3/seed-0"
+    archive_runs([key], sweep_dir, out)
+    state = json.loads((sweep_dir / "sweep.json").read_text())
+    path = archive_state(state, [key], out)
+    kept = json.loads(path.read_text())
+    assert set(kept) == {"spec", "invocations", "tasks"} and kept["invocations"] == state["invocations"]
+    assert kept["tasks"] == state["tasks"] and len(kept["tasks"]) == 5  # train, 2 shards, merge, fixed
+    more = tiny_spec(tmp_path, "more", seeds="[0, 1]", methods='["TD3"]', protocols='["static", "fixed"]')
+    capsys.readouterr()
+    assert cli_main(["sweep", str(more), "--out", str(out), "--no-progress"]) == 0
+    assert "5 tasks to run (5 finished before)" in capsys.readouterr().out
+    after = json.loads((out / "sweep.json").read_text())
+    assert {k: after["tasks"][k] for k in kept["tasks"]} == kept["tasks"]
+    assert len(after["invocations"]) == 2
