@@ -207,7 +207,8 @@ def test_two_tasks_share_a_logical_gpu(cluster, tmp_path):
         options = Options(device="cuda", gpus_per_run=0.5, progress=False)
         options.device = "cpu"  # no CUDA here: the tasks get half the logical GPU each and train on the CPU
         out = tmp_path / "sweep"
-        assert Sweep(spec_from_toml(write_spec(tmp_path, steps=600)), out, options).run()
+        # STEPS, not fewer: on a loaded machine a short training ended before the second worker had started.
+        assert Sweep(spec_from_toml(write_spec(tmp_path)), out, options).run()
     finally:
         ray.shutdown()
         cluster.remove_node(gpu_node)
