@@ -271,8 +271,10 @@ def test_a_node_that_joins_later_with_its_own_disk_halts_the_sweep(cluster, tmp_
     shared = tmp_path / "shared"
     out = shared / "sweep"
     shared.mkdir()
+    # Three times STEPS: the first training must outlast the late node's start, on an idle machine too.
+    spec = write_spec(tmp_path, steps=3 * STEPS)
     driver = subprocess.Popen(
-        sweep_cmd(write_spec(tmp_path), out, cluster.address), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        sweep_cmd(spec, out, cluster.address), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
     node = None
     try:
