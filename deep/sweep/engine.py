@@ -288,11 +288,10 @@ class Sweep:
         if all(t.state == "done" for t in self.tasks):
             return True
         token = uuid.uuid4().hex
-        mark = tasks.share_mark(self.out, token)
-        mark.parent.mkdir(parents=True, exist_ok=True)
-        for stale in mark.parent.iterdir():
+        probes = tasks.share_mark(self.out, token).parent
+        for stale in probes.iterdir() if probes.is_dir() else ():
             stale.unlink(missing_ok=True)
-        mark.write_text(token)
+        mark = tasks.write_share_mark(self.out, token)
         try:
             return self._run(token)
         finally:
@@ -482,8 +481,7 @@ def check_nodes_share_out(
     own = token is None
     if own:
         token = uuid.uuid4().hex
-        tasks.share_mark(out, token).parent.mkdir(parents=True, exist_ok=True)
-        tasks.share_mark(out, token).write_text(token)
+        tasks.write_share_mark(out, token)
     folder = tasks.share_mark(out, token).parent
     probe = ray.remote(num_cpus=0, max_retries=0)(tasks.probe)
     refs = {}

@@ -78,6 +78,14 @@ def share_mark(out: str | Path, token: str) -> Path:
     return Path(out) / ".probe" / token
 
 
+def write_share_mark(out: str | Path, token: str) -> Path:
+    """Write the driver's :func:`share_mark` of ``token``; returns its path."""
+    path = share_mark(out, token)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(token)
+    return path
+
+
 def mark_problem(out: str | Path, token: str) -> str | None:
     """``None`` when this worker reads the driver's :func:`share_mark` of ``token``; otherwise what is wrong."""
     path = share_mark(out, token)
