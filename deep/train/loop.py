@@ -122,7 +122,8 @@ class Trainer:
                 if obs is None:
                     # Seeded from the run's RNG and only when the next episode begins, so a resumed run draws the
                     # seeds the uninterrupted run draws.
-                    obs, info = self._reset(seed=cfg.seed if self.step == 0 else int(self.rng.integers(2**31)))
+                    seed = cfg.seed if self.step == 0 else int(self.rng.integers(2**31))
+                    obs, info = self._begin_episode(seed, agent.episode_psi(self.step, cfg.steps))
                     ep_return, ep_length = 0.0, 0
                 u = info["u"]
                 if self.step < learning_starts:
@@ -132,10 +133,7 @@ class Trainer:
                     if not (np.isfinite(a).all() and (x is None or np.isfinite(x).all())):
                         self._stop_non_finite(f"non-finite action at step {self.step}: the networks hold NaN/inf")
                 next_obs, reward, terminated, truncated, info = env.step((a, x) if agent.adversarial else a)
-                self._episode["a"].append(a)
-                if agent.adversarial:
-                    self._episode["x"].append(x)
-                self._episode["obs"] = next_obs
+                self._record(a, x, next_obs)
                 x = no_x if x is None else x
                 buffer.add(obs, a, x, reward, terminated, info["psi_prev"], info["psi"], next_obs)
                 self.window.observe(u, info["u"], x if agent.adversarial else None)
@@ -182,10 +180,18 @@ class Trainer:
     def _on_signal(self, signum: int, frame: Any) -> None:
         self.stop(signum)
 
-    def _reset(self, seed: int | None = None) -> tuple[np.ndarray, dict[str, Any]]:
-        psi = self.agent.episode_psi(self.step, self.cfg.steps)
+    def _begin_episode(self, seed: int | None, psi: np.ndarray | None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset the env with ``seed`` and psi_0 and start the record of the episode in flight; the loop and the
+        replay of a checkpoint both begin an episode here, so the record they keep is one."""
         self._episode = {"seed": seed, "psi": psi, "a": [], "x": [], "obs": None}
         return self.env.reset(seed=seed, options=None if psi is None else {"psi": psi})
+
+    def _record(self, a: np.ndarray, x: np.ndarray | None, obs: np.ndarray) -> None:
+        """Append one step to the record of the episode in flight (the actions a resume replays)."""
+        self._episode["a"].append(a)
+        if self.agent.adversarial:
+            self._episode["x"].append(x)
+        self._episode["obs"] = obs
 
     def _episode_state(self) -> dict[str, Any] | None:
         """The episode in flight as the checkpoint keeps it (tensors, loadable with ``weights_only=True``)."""
@@ -204,23 +210,19 @@ class Trainer:
         """Bring the env back into the episode in flight of a checkpoint: reset it with the episode's seed and
         psi_0, step it with the recorded actions; returns the loop's ``(obs, info, return, length)``."""
         psi = None if ep["psi"] is None else ep["psi"].numpy()
-        self._episode = {"seed": ep["seed"], "psi": psi, "a": [], "x": [], "obs": None}
-        obs, info = self.env.reset(seed=ep["seed"], options=None if psi is None else {"psi": psi})
+        obs, info = self._begin_episode(ep["seed"], psi)
         ep_return, length = 0.0, 0
         actions = ep["a"].numpy()
         for i, a in enumerate(actions):
             x = None if ep["x"] is None else ep["x"][i].numpy()
             obs, reward, terminated, truncated, info = self.env.step((a, x) if self.agent.adversarial else a)
-            self._episode["a"].append(a)
-            if x is not None:
-                self._episode["x"].append(x)
+            self._record(a, x, obs)
             ep_return += reward
             length += 1
             if (terminated or truncated) and i + 1 < len(actions):
                 self._episode = None
                 self._warn_replay(f"ended after {length} of its {len(actions)} steps; a new episode starts")
                 return None, None, 0.0, 0
-        self._episode["obs"] = obs
         if not np.array_equal(obs, ep["obs"].numpy()):
             self._warn_replay("replayed to another observation than the checkpoint's; the run goes on from it")
         return obs, info, ep_return, length
