@@ -17,7 +17,9 @@ reward. Writes ``bridge.csv``, ``bridge.md``, ``bridge.json`` and ``bridge.png``
 
 ``--radii 0,0.1,0.2`` restricts the radii (a nature with a large ball is the slow part: each backup takes a
 minimum over every psi it reaches); ``--workers N`` solves N runs side by side as Ray tasks. Each run's rows are
-kept in ``DIR/agents/`` as soon as they are solved, so a killed bridge started again redoes only what was left.
+kept in ``DIR/agents/`` as soon as they are solved, with the run's name and its agent's id, so a killed bridge
+started again redoes only what was left, and a folder given another's ``agents/`` solves only the agents that
+folder has not.
 """
 
 from __future__ import annotations
@@ -172,9 +174,21 @@ def _run_rows(mdp, run_dir: str, references, tol: float, root: str) -> list[dict
     return agent_rows(mdp, name, pi, references, run_about(Path(run_dir), mdp), tol)
 
 
-def run_cache_path(out: Path, run_dir: Path) -> Path:
-    """Where a run's results are kept under ``out``: ``out/agents/<hash of its resolved path>.json``."""
-    return out / "agents" / (hashlib.sha1(str(Path(run_dir).resolve()).encode()).hexdigest()[:16] + ".json")
+def run_cache_path(out: Path, name: str, agent: str) -> Path:
+    """Where the results of the run named ``name`` (its :func:`~tcmdp.io.portable_path`) for the agent ``agent``
+    (:func:`agent_id`) are kept under ``out``: ``out/agents/<hash of both>.json``. Named, not located, so that the
+    kept results of an archive moved to another folder or machine are still found; the agent is in the hash so
+    that two runs outside the naming folder with the same last parts of their paths keep a file each."""
+    return out / "agents" / (hashlib.sha1(f"{name}\0{agent}".encode()).hexdigest()[:16] + ".json")
+
+
+def agent_id(run_dir: Path) -> str:
+    """The id ``FILE:SHA256[:16]`` of a run's latest agent, as ``tcmdp evaluate`` records it: the same for the
+    run and for its archived copy (cut to the actor), another for an agent trained again."""
+    from tcmdp.deep.train.checkpoint import agent_digest, agent_file
+
+    path = agent_file(run_dir, None)
+    return f"{path.name}:{agent_digest(path)[:16]}"
 
 
 def runs_rows(
@@ -191,17 +205,19 @@ def runs_rows(
     """:func:`bridge_rows` for run directories, one Ray task per run on ``workers`` CPUs (serial for 1), each
     run named by its path relative to ``root`` (default: the current directory).
 
-    Each run's rows are written to ``out/agents/`` as soon as they are computed (atomically, with the settings),
-    so a killed bridge started again redoes only the runs it had not finished.
+    Each run's rows are written to ``out/agents/`` as soon as they are computed (atomically, with the settings,
+    the run's name and its agent's id), so a killed bridge started again redoes only the runs it had not
+    finished; rows kept for the same name, agent and settings are read, wherever they were solved.
     """
     root = str(Path.cwd() if root is None else root)
     for run in run_dirs:  # refuse bad input before any solve
         run_about(run, mdp)
-    todo, rows = [], {}
+    todo, rows, ids = [], {}, {}
     for run in run_dirs:
-        cache = run_cache_path(out, run)
+        name, ids[str(run)] = portable_path(run, root), agent_id(Path(run))
+        cache = run_cache_path(out, name, ids[str(run)])
         kept = json.loads(cache.read_text()) if cache.is_file() else {}
-        if kept.get("settings") == settings:
+        if (kept.get("settings"), kept.get("run"), kept.get("agent")) == (settings, name, ids[str(run)]):
             rows[str(run)] = kept["rows"]
         else:
             todo.append(str(run))
@@ -209,8 +225,9 @@ def runs_rows(
 
     def keep(run: str, result: list[dict[str, Any]]) -> None:
         rows[run] = result
-        kept = {"settings": settings, "run": portable_path(run, root), "rows": result}
-        atomic_write_json(run_cache_path(out, Path(run)), kept)
+        name = portable_path(run, root)
+        kept = {"settings": settings, "run": name, "agent": ids[run], "rows": result}
+        atomic_write_json(run_cache_path(out, name, ids[run]), kept)
         bar.update()
 
     if todo:

@@ -38,7 +38,7 @@ the ball (``moves_scored_per_step``), no simulator step.
 ``python -m paper_figures.exact_nature RUN_DIR... --radius L --units normalized --episodes N --out DIR`` plays
 each trained agent's protocol evaluation episodes (seeds ``seed + 10000 + e``) against the exact nature and
 against nature's ``x = 0`` and writes one JSON per run under ``DIR/agents/`` (skipped when already there with
-the same settings).
+the same settings, run name and agent).
 """
 
 from __future__ import annotations
@@ -53,14 +53,14 @@ import gymnasium as gym
 import numpy as np
 
 from paper_figures.analysis import agent_tabular_policy, to_gym_return
-from paper_figures.bridge import run_about, run_cache_path
+from paper_figures.bridge import agent_id, run_about, run_cache_path
 from paper_figures.pendulum import mean_ci
 from tcmdp import Ball
 from tcmdp.ball import DEFAULT_RADIUS, DEFAULT_UNITS, UNITS
 from tcmdp.deep.envs import make_env
 from tcmdp.deep.evaluation.natures import ZeroNature, nature_episodes
 from tcmdp.deep.evaluation.tc_worst import EVAL_SEED_OFFSET
-from tcmdp.io import atomic_write_json, file_sha256, portable_path, read_json
+from tcmdp.io import atomic_write_json, portable_path, read_json
 from tcmdp.theory import PendulumConfig, PsiNeighbourhood, make_pendulum, start_value, worst_case_oracle
 from tcmdp.theory.mdp import ParametricMDP
 from tcmdp.theory.models.pendulum import pendulum_step
@@ -311,10 +311,10 @@ def run_result(
     from tcmdp.deep.evaluation.policy import rowwise_policy
     from tcmdp.deep.train.checkpoint import load_run_agent
 
-    agent, agent_id = load_run_agent(run_dir)
+    agent, loaded = load_run_agent(run_dir)
     nature = ExactNature(mdp, ball, agent_tabular_policy(agent, mdp, str(run_dir)), horizon, tol)
     played = exact_episodes(rowwise_policy(agent.core.actor), agent.method.variant, nature, episodes, seed)
-    return {"agent": agent_id, **played}
+    return {"agent": loaded, **played}
 
 
 def evaluate_runs(
@@ -329,20 +329,19 @@ def evaluate_runs(
     tol: float = 1e-6,
 ) -> list[dict[str, Any]]:
     """:func:`run_result` for each run directory, one JSON per run in ``out/agents/`` written atomically as soon as
-    it is done; a run whose JSON is there with the same ``settings`` and the same agent file is read, not redone."""
-    from tcmdp.deep.train.checkpoint import agent_file
-
+    it is done; a run whose JSON is there with the same ``settings``, name and agent
+    (:func:`~paper_figures.bridge.agent_id`) is read, not redone."""
     check_resolved(mdp, ball)
     abouts = [run_about(Path(run), mdp) for run in run_dirs]  # refuse bad input before any solve
     results = []
     for run, about in zip(run_dirs, abouts):
-        path = run_cache_path(out, Path(run))
-        latest = agent_file(run, None)
+        name, agent = portable_path(run, Path.cwd()), agent_id(Path(run))
+        path = run_cache_path(out, name, agent)
         kept = read_json(path, "read the kept result") if path.is_file() else {}
-        if kept.get("settings") == settings and kept.get("agent") == f"{latest.name}:{file_sha256(latest)[:16]}":
+        if (kept.get("settings"), kept.get("run"), kept.get("agent")) == (settings, name, agent):
             results.append(kept)
             continue
-        result = {"settings": settings, "run": portable_path(run, Path.cwd()), **about}
+        result = {"settings": settings, "run": name, **about}
         result |= run_result(Path(run), mdp, ball, episodes, seed, horizon, tol)
         atomic_write_json(path, result)
         results.append(result)

@@ -102,6 +102,40 @@ def test_bridge_on_a_tiny_trained_run(tmp_path, mdp, one_torch_thread):
     assert exc.value.code == 2
 
 
+@pytest.mark.slow
+def test_kept_rows_follow_the_run_to_another_folder_and_an_archived_copy(tmp_path, mdp, one_torch_thread, monkeypatch):
+    import shutil
+
+    from tcmdp.deep.train.checkpoint import agent_file, write_actor_file
+
+    trained = analysis.train_pendulum_agent("TD3", 300, tmp_path / "trained", radius=0.5, learning_starts=150)
+    small = {"n_theta": 5, "n_thdot": 5, "n_torque": 3, "n_psi": 3, "tol": 1e-4}
+    here, there = tmp_path / "here", tmp_path / "there"
+    shutil.copytree(trained, here / "runs" / "TD3")
+    made = bridge.run_bridge([here / "runs" / "TD3"], here / "bridge", progress=False, root=here, **small)
+    # The same run archived elsewhere, cut to its actor (as the Pendulum-v1 archive keeps it), with the kept rows.
+    shutil.copytree(trained, there / "runs" / "TD3", ignore=shutil.ignore_patterns("agent-*.pt"))
+    latest = agent_file(trained, None)
+    write_actor_file(latest, there / "runs" / "TD3" / "agents" / latest.name)
+    shutil.copytree(here / "bridge" / "agents", there / "bridge" / "agents")
+
+    def solved(*args):
+        raise AssertionError("solved again")
+
+    monkeypatch.setattr(bridge, "_run_rows", solved)
+    again = bridge.run_bridge([there / "runs" / "TD3"], there / "bridge", progress=False, root=there, **small)
+    for a, b in zip(made, again, strict=True):
+        if a.suffix in (".csv", ".md", ".json"):
+            assert a.read_text() == b.read_text(), a.name
+    # Rows kept for another name or another agent are not this run's: solved again.
+    with pytest.raises(AssertionError, match="solved again"):
+        bridge.run_bridge([there / "runs" / "TD3"], there / "bridge", progress=False, root=tmp_path, **small)
+    (cache,) = (there / "bridge" / "agents").iterdir()
+    cache.write_text(json.dumps({**json.loads(cache.read_text()), "agent": "agent-000000300.pt:0123456789abcdef"}))
+    with pytest.raises(AssertionError, match="solved again"):
+        bridge.run_bridge([there / "runs" / "TD3"], there / "bridge", progress=False, root=there, **small)
+
+
 def test_summary_groups_seeds_by_method_and_training_radius():
     def row(method, seed, L, J, trained=None):
         return {

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -178,16 +179,22 @@ def test_it_refuses_an_env_with_another_ball_or_episode_length(mdp, pi):
 
 
 def test_evaluate_runs_keeps_one_json_per_run_and_skips_what_is_done(tmp_path, mdp, monkeypatch):
+    import torch
+
+    from tcmdp.io import atomic_write_sealed, portable_path
+
+    def write_agent(weight: float) -> None:
+        atomic_write_sealed(run / "agents" / "agent-000000100.pt", lambda f: torch.save({"w": torch.tensor(weight)}, f))
+
     run = tmp_path / "run"
     (run / "agents").mkdir(parents=True)
     (run / "config.json").write_text(json.dumps({"env": "Pendulum-v1", "method": "TD3", "seed": 0}))
-    (run / "agents" / "agent-000000100.pt").write_bytes(b"weights")
+    write_agent(1.0)
     calls = []
 
     def played(run_dir, *args):
         calls.append(run_dir)
-        agent = run_dir / "agents" / "agent-000000100.pt"
-        return {"agent": f"{agent.name}:{exact_nature.file_sha256(agent)[:16]}", "exact": {"mean": -1.0}}
+        return {"agent": bridge.agent_id(run_dir), "exact": {"mean": -1.0}}
 
     monkeypatch.setattr(exact_nature, "run_result", played)
     out, ball = tmp_path / "out", Ball(STEP)
@@ -196,14 +203,14 @@ def test_evaluate_runs_keeps_one_json_per_run_and_skips_what_is_done(tmp_path, m
         return exact_nature.evaluate_runs([run], mdp, ball, 2, out, settings)
 
     first = evaluate(episodes=2)
-    kept = json.loads(bridge.run_cache_path(out, run).read_text())
+    kept = json.loads(bridge.run_cache_path(out, portable_path(run, Path.cwd()), bridge.agent_id(run)).read_text())
     assert kept == first[0] and kept["method"] == "TD3" and kept["settings"] == {"episodes": 2}
     assert evaluate(episodes=2) == first and len(calls) == 1  # done with the same settings: read back
     evaluate(episodes=3)
     assert len(calls) == 2  # other settings: redone
-    (run / "agents" / "agent-000000100.pt").write_bytes(b"retrained")
+    write_agent(2.0)
     evaluate(episodes=3)
-    assert len(calls) == 3  # another agent file: redone
+    assert len(calls) == 3  # another agent: redone
     with pytest.raises(ValueError, match="cannot resolve"):
         exact_nature.evaluate_runs([run], mdp, Ball(0.3), 2, out, {})
 
@@ -219,7 +226,8 @@ def test_the_cli_on_a_tiny_trained_run(tmp_path):
     grid = ["--n-theta", "11", "--n-thdot", "11", "--n-torque", "5", "--n-psi", "5"]
     args = [str(run), "--out", str(tmp_path / "out"), "--radius", str(STEP), "--episodes", "3", *grid]
     assert exact_nature.main(args) == 0
-    result = json.loads(bridge.run_cache_path(tmp_path / "out", run).read_text())
+    (kept,) = (tmp_path / "out" / "agents").iterdir()
+    result = json.loads(kept.read_text())
     assert len(result["exact"]["returns"]) == len(result["zero"]["returns"]) == 3
     assert result["agent"].startswith("agent-") and result["cost"]["solve_seconds"] > 0
     assert result["settings"]["radius"] == STEP and result["settings"]["units"] == "normalized"
