@@ -26,6 +26,8 @@ actors) and builds from that archive alone, under ``DIR``:
 
 ``python -m paper_figures.pendulum --rebuild DIR --out NEW --check`` rebuilds all of it from ``DIR/runs`` and
 ``DIR/run.json`` into ``NEW`` (the bridge solved again) and compares every file with ``DIR``'s, byte for byte.
+The bridge's rows are kept per agent in ``bridge/agents/`` (named by the run, checked against its agent), so a
+study extended by more seeds and archived again with ``--reuse-bridge DIR`` solves only the new agents.
 
 Raw returns are compared, not the paper's normalised score: on Pendulum-v1 the normalisation's denominator
 ``|v_M2TD3 - v_TD3|`` can be small against the seeds' spread (the report flags it), and a difference of raw
@@ -469,6 +471,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="also the exact bridge of every non-stacked agent, with these settings (e.g. '{\"n_psi\": 11}'; "
         "the defaults of python -m paper_figures.bridge otherwise), recorded in run.json",
     )
+    parser.add_argument(
+        "--reuse-bridge",
+        type=Path,
+        default=None,
+        metavar="ARCHIVE",
+        help="with a sweep directory: start from the bridge rows ARCHIVE kept (its bridge/agents/), so that only "
+        "the agents it does not hold (by run name, agent and settings) are solved",
+    )
     parser.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True)
     args = parser.parse_args(argv)
     sources = [x for x in (args.sweep, args.scores, args.rebuild) if x is not None]
@@ -476,6 +486,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.exit(2, "pendulum: error: give one of a sweep directory, --scores ANSWER_JSON or --rebuild DIR\n")
     if args.check and args.rebuild is None:
         parser.exit(2, "pendulum: error: --check goes with --rebuild\n")
+    if args.reuse_bridge is not None and (args.sweep is None or args.bridge is None):
+        parser.exit(2, "pendulum: error: --reuse-bridge goes with a sweep directory and --bridge\n")
     try:
         if args.scores is not None:
             saved = read_json(args.scores, "give the answer.json of an earlier run")
@@ -484,6 +496,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             made = rebuild(args.rebuild, args.out, args.progress)
             return _check(args.rebuild, args.out, made) if args.check else _print(made)
         archive_sweep(args.sweep, args.out, args)
+        if args.reuse_bridge is not None:
+            reuse_bridge(args.reuse_bridge, args.out)
         return _print([*rebuild(args.out, args.out, args.progress), args.out / "run.json"])
     except ValueError as exc:
         parser.exit(2, f"pendulum: error: {exc}\n")
@@ -533,6 +547,22 @@ def archive_sweep(sweep_dir: Path, out: Path, args: argparse.Namespace) -> dict:
     }
     atomic_write_json(out / "run.json", record)
     return record
+
+
+def reuse_bridge(archive: Path, out: Path) -> list[Path]:
+    """Copy the bridge rows kept in ``archive/bridge/agents/`` into ``out/bridge/agents/``, over any file of the
+    same name (the same run name and agent: rows of other settings). The bridge reads a kept file only for the
+    same run name, agent and settings (:func:`paper_figures.bridge.runs_rows`), so the rows of agents trained
+    since, or of other settings, are solved. Returns the files copied; ``ValueError`` when ``archive`` kept
+    none."""
+    files = sorted((Path(archive) / "bridge" / "agents").glob("*.json"))
+    if not files:
+        raise ValueError(f"--reuse-bridge: {str(archive)!r} has no bridge/agents/*.json (archive it with --bridge)")
+    dest = Path(out) / "bridge" / "agents"
+    dest.mkdir(parents=True, exist_ok=True)
+    for path in files:
+        shutil.copyfile(path, dest / path.name)
+    return [dest / path.name for path in files]
 
 
 def portable_command(command: str | None, sweep_dir: Path) -> str | None:

@@ -277,6 +277,34 @@ def test_a_slice_of_real_runs_rebuilds_with_its_bridge_byte_for_byte(tmp_path, c
         and (again / "bridge" / "bridge.csv").read_bytes() == (first / "bridge" / "bridge.csv").read_bytes()
     )
     assert len(list((again / "bridge" / "agents").iterdir())) == 2  # solved again, not read from the archive
+    # Archived again with the rows the first archive kept: none solved, the same bridge.
+    from paper_figures import bridge as exact_bridge
+
+    def solved(*args):
+        raise AssertionError("solved again")
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(exact_bridge, "_run_rows", solved)
+        third = tmp_path / "third"
+        args = [str(sweep), "--out", str(third), "--bridge", bridge, "--reuse-bridge", str(first), "--no-progress"]
+        assert pendulum.main(args) == 0
+    assert (third / "bridge" / "bridge.csv").read_bytes() == (first / "bridge" / "bridge.csv").read_bytes()
+
+
+def test_reusing_a_bridge_needs_an_archive_that_kept_one(sweep, tmp_path, capsys):
+    bridge = ["--bridge", '{"n_psi": 3}']
+    with pytest.raises(SystemExit) as exc:
+        pendulum.main([str(sweep), "--out", str(tmp_path / "out"), *bridge, "--reuse-bridge", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and f"{str(tmp_path)!r} has no bridge/agents/*.json" in err
+    for args in (
+        ["--rebuild", str(sweep), "--out", str(tmp_path / "x"), *bridge, "--reuse-bridge", str(sweep)],
+        [str(sweep), "--out", str(tmp_path / "y"), "--reuse-bridge", str(sweep)],  # no bridge to reuse it for
+    ):
+        with pytest.raises(SystemExit) as exc:
+            pendulum.main(args)
+        err = capsys.readouterr().err
+        assert exc.value.code == 2 and "--reuse-bridge goes with a sweep directory and --bridge" in err
 
 
 def test_an_unknown_bridge_setting_is_named(sweep, tmp_path, capsys):
