@@ -163,15 +163,19 @@ def run_about(run_dir: Path, mdp: ParametricMDP) -> dict[str, Any]:
 
 
 def _run_rows(mdp, run_dir: str, references, tol: float, root: str) -> list[dict[str, Any]]:
-    """A run's rows: its actor tabularised on ``mdp`` (torch on one thread: one task per core), then solved; the
-    run is named relative to ``root``."""
+    """A run's rows: its actor tabularised on ``mdp``, then solved, torch and the BLAS on one thread (one task
+    per core); the run is named relative to ``root``."""
     import torch
+    from threadpoolctl import threadpool_limits
 
     torch.set_num_threads(1)
-    pi, _ = deep_tabular_policy(Path(run_dir), mdp)
-    # Named relative to a directory: the tables are committed, and must not hold a machine's paths.
-    name = portable_path(run_dir, root)
-    return agent_rows(mdp, name, pi, references, run_about(Path(run_dir), mdp), tol)
+    # Ray starts its workers with OMP_NUM_THREADS=1; a BLAS on every core sums in another order, and the rows
+    # solved here would differ from a worker's in the last digits (the archive's check compares bytes).
+    with threadpool_limits(limits=1, user_api="blas"):
+        pi, _ = deep_tabular_policy(Path(run_dir), mdp)
+        # Named relative to a directory: the tables are committed, and must not hold a machine's paths.
+        name = portable_path(run_dir, root)
+        return agent_rows(mdp, name, pi, references, run_about(Path(run_dir), mdp), tol)
 
 
 def run_cache_path(out: Path, name: str, agent: str) -> Path:

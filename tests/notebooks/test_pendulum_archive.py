@@ -122,3 +122,24 @@ def test_the_kept_bridge_rows_are_the_committed_bridges_for_the_archived_agents(
         assert record["run"] == name, name
         assert record["settings"] == bridge["settings"], name
         assert record["rows"] == [r for r in bridge["rows"] if r["agent"] == name], name
+
+
+def test_an_agent_solved_in_this_process_has_a_ray_workers_rows_to_the_bit():
+    # Ray's workers run the BLAS on one thread (OMP_NUM_THREADS=1); the serial path must sum in the same order,
+    # or rows solved with --workers 1 break the archive's byte-for-byte check.
+    import ray
+
+    from paper_figures.bridge import _run_rows, exact_references
+    from tcmdp.theory import PendulumConfig, make_pendulum
+
+    settings = json.loads((RESULTS / "bridge" / "bridge.json").read_text())["settings"]
+    mdp = make_pendulum(PendulumConfig(**{k: settings[k] for k in ("n_theta", "n_thdot", "n_torque", "n_psi")}))
+    run, tol = str(RESULTS / "runs" / "Pendulum-v1" / "TD3" / "seed-5"), settings["tol"]
+    references = exact_references(mdp, [0.0, 0.1], tol, progress=False)
+    here = _run_rows(mdp, run, references, tol, str(RESULTS))
+    ray.init(address="local", num_cpus=1, include_dashboard=False, log_to_driver=False)
+    try:
+        there = ray.get(ray.remote(num_cpus=1)(_run_rows).remote(mdp, run, references, tol, str(RESULTS)))
+    finally:
+        ray.shutdown()
+    assert here == there
