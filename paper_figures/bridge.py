@@ -187,12 +187,13 @@ def run_cache_path(out: Path, name: str, agent: str) -> Path:
 
 
 def agent_id(run_dir: Path) -> str:
-    """The id ``FILE:SHA256[:16]`` of a run's latest agent, as ``tcmdp evaluate`` records it: the same for the
-    run and for its archived copy (cut to the actor), another for an agent trained again."""
-    from tcmdp.deep.train.checkpoint import agent_digest, agent_file
+    """The id ``FILE:SHA256[:16]`` of a run's latest agent (:func:`tcmdp.deep.train.checkpoint.agent_id`, as
+    ``tcmdp evaluate`` records it): the same for the run and for its archived copy (cut to the actor), another
+    for an agent trained again."""
+    from tcmdp.deep.train.checkpoint import agent_file
+    from tcmdp.deep.train.checkpoint import agent_id as file_agent_id
 
-    path = agent_file(run_dir, None)
-    return f"{path.name}:{agent_digest(path)[:16]}"
+    return file_agent_id(agent_file(run_dir, None))
 
 
 def runs_rows(

@@ -417,6 +417,7 @@ def _run_policy(evaluation: Evaluation, say: Callable[[str], None]) -> tuple[Pol
     """(policy, env name, variant, results folder, agent id) of the run directory ``evaluation.run_dir``."""
     from tcmdp.deep.evaluation.policy import rowwise_policy
     from tcmdp.deep.train.checkpoint import agent_file as find_agent_file
+    from tcmdp.deep.train.checkpoint import agent_id as file_agent_id
     from tcmdp.deep.train.checkpoint import load_agent_file
     from tcmdp.deep.train.config import TrainConfig
 
@@ -437,7 +438,7 @@ def _run_policy(evaluation: Evaluation, say: Callable[[str], None]) -> tuple[Pol
     # and writes newer agent files.
     agent, env, sha256 = load_agent_file(run_dir, agent_file, evaluation.device)
     env.close()
-    agent_id = f"{agent_file.name}:{sha256[:16]}"
+    agent_id = file_agent_id(agent_file, sha256)
     say(f"evaluating {agent_file} (training step {agent_step(agent_id)}, sha256 {sha256[:16]})")
     # Rows equal one-observation forwards bit for bit, so results do not depend on the batching.
     policy = rowwise_policy(agent.core.actor, evaluation.device)

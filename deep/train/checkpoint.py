@@ -287,7 +287,26 @@ def load_run_agent(run_dir: str | os.PathLike, step: int | None = None, device: 
     path = agent_file(run_dir, step)
     agent, env, sha256 = load_agent_file(run_dir, path, device)
     env.close()
-    return agent, f"{path.name}:{sha256[:16]}"
+    return agent, agent_id(path, sha256)
+
+
+def agent_id(path: str | os.PathLike, sha256: str | None = None) -> str:
+    """The id ``FILE:SHA256[:16]`` that results record for the agent file ``path``.
+
+    Parameters
+    ----------
+    path
+        An agent file (``agents/agent-STEP.pt``) or an actor file cut from one.
+    sha256
+        The digest of the bytes the weights came from, when they were already read; default
+        :func:`agent_digest` of ``path`` (for an actor file, that of the agent file it was cut from).
+
+    Returns
+    -------
+    str
+        The file's name and the first 16 hex digits of its digest.
+    """
+    return f"{Path(path).name}:{(agent_digest(path) if sha256 is None else sha256)[:16]}"
 
 
 def load_agent_file(run_dir: str | os.PathLike, path: Path, device: str = "cpu") -> tuple[Agent, Any, str]:
