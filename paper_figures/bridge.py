@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -186,6 +185,15 @@ def run_cache_path(out: Path, name: str, agent: str) -> Path:
     return out / "agents" / (hashlib.sha1(f"{name}\0{agent}".encode()).hexdigest()[:16] + ".json")
 
 
+def read_kept(out: Path, name: str, agent: str, settings: dict[str, Any]) -> dict[str, Any] | None:
+    """The results kept under ``out`` (:func:`run_cache_path`) for the run named ``name`` and the agent
+    ``agent``, when they were computed with ``settings``; ``None`` otherwise (nothing kept, or another run, agent
+    or settings)."""
+    path = run_cache_path(out, name, agent)
+    kept = read_json(path, "delete it to compute the run again") if path.is_file() else {}
+    return kept if (kept.get("settings"), kept.get("run"), kept.get("agent")) == (settings, name, agent) else None
+
+
 def agent_id(run_dir: Path) -> str:
     """The id ``FILE:SHA256[:16]`` of a run's latest agent (:func:`tcmdp.deep.train.checkpoint.agent_id`, as
     ``tcmdp evaluate`` records it): the same for the run and for its archived copy (cut to the actor), another
@@ -217,12 +225,11 @@ def runs_rows(
     root = str(Path.cwd() if root is None else root)
     for run in run_dirs:  # refuse bad input before any solve
         run_about(run, mdp)
-    todo, rows, ids = [], {}, {}
+    todo, rows, keys = [], {}, {}
     for run in run_dirs:
-        name, ids[str(run)] = portable_path(run, root), agent_id(Path(run))
-        cache = run_cache_path(out, name, ids[str(run)])
-        kept = json.loads(cache.read_text()) if cache.is_file() else {}
-        if (kept.get("settings"), kept.get("run"), kept.get("agent")) == (settings, name, ids[str(run)]):
+        keys[str(run)] = name, agent = portable_path(run, root), agent_id(Path(run))
+        kept = read_kept(out, name, agent, settings)
+        if kept is not None:
             rows[str(run)] = kept["rows"]
         else:
             todo.append(str(run))
@@ -230,9 +237,9 @@ def runs_rows(
 
     def keep(run: str, result: list[dict[str, Any]]) -> None:
         rows[run] = result
-        name = portable_path(run, root)
-        kept = {"settings": settings, "run": name, "agent": ids[run], "rows": result}
-        atomic_write_json(run_cache_path(out, name, ids[run]), kept)
+        name, agent = keys[run]
+        kept = {"settings": settings, "run": name, "agent": agent, "rows": result}
+        atomic_write_json(run_cache_path(out, name, agent), kept)
         bar.update()
 
     if todo:

@@ -53,14 +53,14 @@ import gymnasium as gym
 import numpy as np
 
 from paper_figures.analysis import agent_tabular_policy, to_gym_return
-from paper_figures.bridge import agent_id, run_about, run_cache_path
+from paper_figures.bridge import agent_id, read_kept, run_about, run_cache_path
 from paper_figures.pendulum import mean_ci
 from tcmdp import Ball
 from tcmdp.ball import DEFAULT_RADIUS, DEFAULT_UNITS, UNITS
 from tcmdp.deep.envs import make_env
 from tcmdp.deep.evaluation.natures import ZeroNature, nature_episodes
 from tcmdp.deep.evaluation.tc_worst import EVAL_SEED_OFFSET
-from tcmdp.io import atomic_write_json, portable_path, read_json
+from tcmdp.io import atomic_write_json, portable_path
 from tcmdp.theory import PendulumConfig, PsiNeighbourhood, make_pendulum, start_value, worst_case_oracle
 from tcmdp.theory.mdp import ParametricMDP
 from tcmdp.theory.models.pendulum import pendulum_step
@@ -336,14 +336,13 @@ def evaluate_runs(
     results = []
     for run, about in zip(run_dirs, abouts):
         name, agent = portable_path(run, Path.cwd()), agent_id(Path(run))
-        path = run_cache_path(out, name, agent)
-        kept = read_json(path, "read the kept result") if path.is_file() else {}
-        if (kept.get("settings"), kept.get("run"), kept.get("agent")) == (settings, name, agent):
+        kept = read_kept(out, name, agent, settings)
+        if kept is not None:
             results.append(kept)
             continue
         result = {"settings": settings, "run": name, **about}
         result |= run_result(Path(run), mdp, ball, episodes, seed, horizon, tol)
-        atomic_write_json(path, result)
+        atomic_write_json(run_cache_path(out, name, agent), result)
         results.append(result)
     return results
 
