@@ -90,13 +90,36 @@ def trained_radius(run_dir: Path, mdp: ParametricMDP) -> float | None:
     return radius
 
 
+def one_blas_thread() -> Any:
+    """A context in which numpy's BLAS runs on one thread, as in a Ray worker (Ray starts them with
+    ``OMP_NUM_THREADS=1``): a BLAS on every core sums in another order, and values solved to ``tol`` differ in
+    their last digits with the number of cores (the archive's check compares bytes)."""
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits=1, user_api="blas")
+
+
 def exact_references(mdp: ParametricMDP, radii: Sequence[float], tol: float, progress: bool = True):
-    """The radius-free exact psi-rectangular optimum and the exact TC optimum at each radius (start values)."""
-    psi_rect = start_value(mdp, solve(PsiRect(mdp), tol=tol).v)
-    optimum = {}
-    for L in tqdm(radii, desc="TC optimum", unit="L", disable=not progress):
-        optimum[L] = start_value(mdp, solve(TC(mdp, Ball(L)), tol=tol).v)
+    """The radius-free exact psi-rectangular optimum and the exact TC optimum at each radius (start values),
+    solved on one BLAS thread (:func:`one_blas_thread`)."""
+    with one_blas_thread():
+        psi_rect = start_value(mdp, solve(PsiRect(mdp), tol=tol).v)
+        optimum = {}
+        for L in tqdm(radii, desc="TC optimum", unit="L", disable=not progress):
+            optimum[L] = start_value(mdp, solve(TC(mdp, Ball(L)), tol=tol).v)
     return psi_rect, optimum
+
+
+def reference_columns(mdp: ParametricMDP, L: float, references: tuple[float, dict[float, float]]) -> dict[str, float]:
+    """A row's columns that do not depend on its agent: the exact TC optimum at ``L`` and the psi-rectangular
+    optimum of ``references`` (:func:`exact_references`), in the model's units and as gymnasium returns."""
+    psi_rect, optimum = references
+    return {
+        "tc_optimum_J": optimum[L],
+        "psi_rect_J": psi_rect,
+        "tc_optimum_gym": to_gym_return(mdp, optimum[L]),
+        "psi_rect_gym": to_gym_return(mdp, psi_rect),
+    }
 
 
 def agent_rows(
@@ -109,22 +132,22 @@ def agent_rows(
 ) -> list[dict[str, Any]]:
     """One policy's rows, one per radius of ``references`` (from :func:`exact_references`): its exact TC worst
     case ``min over nature of J(pi)`` beside the exact optima, and its exact static worst and mean values."""
-    psi_rect, optimum = references
     static = policy_value(mdp, pi) @ mdp.start
     rows = []
-    for L, best in optimum.items():
+    for L in references[1]:
         agent = start_value(mdp, worst_case_oracle(mdp, Ball(L), pi, tol=tol).v)
+        best = reference_columns(mdp, L, references)
         rows.append(
             {
                 "agent": name,
                 **(about or {}),
                 "L": L,
                 "agent_J": agent,
-                "tc_optimum_J": best,
-                "psi_rect_J": psi_rect,
+                "tc_optimum_J": best["tc_optimum_J"],
+                "psi_rect_J": best["psi_rect_J"],
                 "agent_gym": to_gym_return(mdp, agent),
-                "tc_optimum_gym": to_gym_return(mdp, best),
-                "psi_rect_gym": to_gym_return(mdp, psi_rect),
+                "tc_optimum_gym": best["tc_optimum_gym"],
+                "psi_rect_gym": best["psi_rect_gym"],
                 "static_worst_J": float(static.min()),
                 "static_mean_J": float(static.mean()),
             }
@@ -165,12 +188,9 @@ def _run_rows(mdp, run_dir: str, references, tol: float, root: str) -> list[dict
     """A run's rows: its actor tabularised on ``mdp``, then solved, torch and the BLAS on one thread (one task
     per core); the run is named relative to ``root``."""
     import torch
-    from threadpoolctl import threadpool_limits
 
     torch.set_num_threads(1)
-    # Ray starts its workers with OMP_NUM_THREADS=1; a BLAS on every core sums in another order, and the rows
-    # solved here would differ from a worker's in the last digits (the archive's check compares bytes).
-    with threadpool_limits(limits=1, user_api="blas"):
+    with one_blas_thread():
         pi, _ = deep_tabular_policy(Path(run_dir), mdp)
         # Named relative to a directory: the tables are committed, and must not hold a machine's paths.
         name = portable_path(run_dir, root)
@@ -220,33 +240,40 @@ def runs_rows(
 
     Each run's rows are written to ``out/agents/`` as soon as they are computed (atomically, with the settings,
     the run's name and its agent's id), so a killed bridge started again redoes only the runs it had not
-    finished; rows kept for the same name, agent and settings are read, wherever they were solved.
+    finished; rows kept for the same name, agent and settings are read, wherever they were solved, with this
+    bridge's exact optima (:func:`exact_references`, solved again each time) in place of the ones kept.
     """
     root = str(Path.cwd() if root is None else root)
     for run in run_dirs:  # refuse bad input before any solve
         run_about(run, mdp)
+    # Solved again each time (seconds), so that every row, kept or new, holds the same optima.
+    references = exact_references(mdp, radii, tol, progress)
     todo, rows, keys = [], {}, {}
-    for run in run_dirs:
-        keys[str(run)] = name, agent = portable_path(run, root), agent_id(Path(run))
-        kept = read_kept(out, name, agent, settings)
-        if kept is not None:
-            rows[str(run)] = kept["rows"]
-        else:
-            todo.append(str(run))
-    bar = tqdm(total=len(run_dirs), initial=len(rows), desc="agents' TC worst case", unit="agent", disable=not progress)
 
     def keep(run: str, result: list[dict[str, Any]]) -> None:
         rows[run] = result
         name, agent = keys[run]
         kept = {"settings": settings, "run": name, "agent": agent, "rows": result}
         atomic_write_json(run_cache_path(out, name, agent), kept)
-        bar.update()
 
+    for run in run_dirs:
+        keys[str(run)] = name, agent = portable_path(run, root), agent_id(Path(run))
+        kept = read_kept(out, name, agent, settings)
+        if kept is None:
+            todo.append(str(run))
+            continue
+        # Rows kept from a bridge whose optima were solved elsewhere (another BLAS thread count, or another
+        # CPU) take this bridge's: the agent's own values do not depend on them.
+        current = [row | reference_columns(mdp, row["L"], references) for row in kept["rows"]]
+        if current != kept["rows"]:
+            keep(str(run), current)
+        rows[str(run)] = current
+    bar = tqdm(total=len(run_dirs), initial=len(rows), desc="agents' TC worst case", unit="agent", disable=not progress)
     if todo:
-        references = exact_references(mdp, radii, tol, progress)
         if workers <= 1:
             for run in todo:
                 keep(run, _run_rows(mdp, run, references, tol, root))
+                bar.update()
         else:
             import ray
 
@@ -259,6 +286,7 @@ def runs_rows(
                 while pending:
                     done, _ = ray.wait(list(pending), num_returns=1)
                     keep(pending.pop(done[0]), ray.get(done[0]))
+                    bar.update()
             finally:
                 ray.shutdown()
     bar.close()

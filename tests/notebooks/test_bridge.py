@@ -89,6 +89,17 @@ def test_bridge_on_a_tiny_trained_run(tmp_path, mdp, one_torch_thread):
     (cache,) = (out / "agents").iterdir()
     before = cache.stat().st_mtime_ns
     assert bridge.main([*args, "--tol", "1e-4"]) == 0 and cache.stat().st_mtime_ns == before
+    # Kept rows whose optima were solved elsewhere take this bridge's, and are kept so; the agent's own stay.
+    stale = json.loads(cache.read_text())
+    for row in stale["rows"]:
+        row["tc_optimum_J"], row["psi_rect_J"], row["agent_J"] = row["tc_optimum_J"] + 0.5, -1.0, row["agent_J"] - 0.25
+    cache.write_text(json.dumps(stale))
+    assert bridge.main([*args, "--tol", "1e-4"]) == 0
+    patched = list(csv.DictReader((out / "bridge.csv").open()))
+    for key in ("tc_optimum_J", "psi_rect_J", "tc_optimum_gym", "psi_rect_gym"):
+        assert [r[key] for r in patched] == [r[key] for r in rows], key
+    assert [float(r["agent_J"]) for r in patched] == pytest.approx([float(r["agent_J"]) - 0.25 for r in rows], abs=2e-3)
+    assert json.loads(cache.read_text())["rows"] == json.loads((out / "bridge.json").read_text())["rows"]
     assert bridge.main([*args, "--tol", "1e-4", "--radii", "0.5,0", "--workers", "2"]) == 0
     again = {float(r["L"]): r for r in csv.DictReader((out / "bridge.csv").open())}
     assert sorted(again) == [0.0, 0.5]

@@ -125,8 +125,9 @@ def test_the_kept_bridge_rows_are_the_committed_bridges_for_the_archived_agents(
 
 
 def test_an_agent_solved_in_this_process_has_a_ray_workers_rows_to_the_bit():
-    # Ray's workers run the BLAS on one thread (OMP_NUM_THREADS=1); the serial path must sum in the same order,
-    # or rows solved with --workers 1 break the archive's byte-for-byte check.
+    # Ray's workers run the BLAS on one thread (OMP_NUM_THREADS=1); the serial path and the optima solved in the
+    # calling process must sum in the same order, or the archive's byte-for-byte check fails on a machine with
+    # another number of cores.
     import ray
 
     from paper_figures.bridge import _run_rows, exact_references
@@ -140,6 +141,8 @@ def test_an_agent_solved_in_this_process_has_a_ray_workers_rows_to_the_bit():
     ray.init(address="local", num_cpus=1, include_dashboard=False, log_to_driver=False)
     try:
         there = ray.get(ray.remote(num_cpus=1)(_run_rows).remote(mdp, run, references, tol, str(RESULTS)))
+        optima = ray.get(ray.remote(num_cpus=1)(exact_references).remote(mdp, [0.0, 0.1], tol, False))
     finally:
         ray.shutdown()
     assert here == there
+    assert references == optima
