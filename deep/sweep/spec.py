@@ -329,6 +329,9 @@ class SweepSpec:
     grids: tuple[Grid, ...]
     eval: dict[str, Any] = field(default_factory=dict)
     protocols: tuple[str, ...] = PROTOCOLS
+    # The whole spec's grids when this one is cut from it (restricted): they name the runs, so that a run two
+    # grids share keeps the directory the whole spec gives it when the grid that names it is cut.
+    naming: tuple[Grid, ...] = ()
 
     def __post_init__(self) -> None:
         problems = eval_problems(self.eval, self.protocols)
@@ -350,18 +353,25 @@ class SweepSpec:
 
     def runs(self) -> list[SweepRun]:
         """Every distinct run, in grid order (a config that two grids share is listed once, first name)."""
+
+        def identity(config: dict[str, Any]) -> str:
+            return repr(sorted((k, repr(v)) for k, v in {**config, "td3": sorted(config["td3"].items())}.items()))
+
+        keys: dict[str, str] = {}  # a config's directory: named by the first grid of the whole spec that has it
+        for grid in self.naming or self.grids:
+            for config, labels in grid.configs():
+                parts = [config["env"], config["method"], *(f"{k}={v}" for k, v in labels), f"seed-{config['seed']}"]
+                keys.setdefault(identity(config), "/".join(parts))
         seen: dict[str, SweepRun] = {}
         out: list[SweepRun] = []
         for grid in self.grids:
             for config, labels in grid.configs():
-                td3 = config["td3"]
-                ident = repr(sorted((k, repr(v)) for k, v in {**config, "td3": sorted(td3.items())}.items()))
+                ident = identity(config)
                 if ident in seen:
                     run = seen[ident]
                     out.append(dataclasses.replace(run, grid=grid.name, labels=labels))
                     continue
-                parts = [config["env"], config["method"], *(f"{k}={v}" for k, v in labels), f"seed-{config['seed']}"]
-                run = SweepRun("/".join(parts), config, grid.name, labels)
+                run = SweepRun(keys[ident], config, grid.name, labels)
                 seen[ident] = run
                 out.append(run)
         return out
@@ -402,7 +412,7 @@ class SweepSpec:
             raise ValueError(f"--seeds {seeds!r} --grids {grids!r} leave no run of spec {self.name!r}")
         names = {g.name for g in kept}  # a grid whose report's grid is cut reports alone
         kept = [g if g.report in names or g.report is None else dataclasses.replace(g, report=None) for g in kept]
-        return dataclasses.replace(self, grids=tuple(kept))
+        return dataclasses.replace(self, grids=tuple(kept), naming=self.naming or self.grids)
 
     def unique_runs(self) -> list[SweepRun]:
         """:meth:`runs` with each run directory once."""

@@ -12,6 +12,7 @@ import torch
 from tcmdp.deep.agents import TD3Config
 from tcmdp.deep.sweep import PRESETS, Grid, SweepSpec, spec_from_toml
 from tcmdp.deep.sweep.engine import build_tasks
+from tcmdp.deep.sweep.presets import TC_ABLATION
 from tcmdp.deep.sweep.tasks import OutNotWritable, begin, read_record
 from tcmdp.deep.train import TrainConfig, Trainer, prepare_run_dir
 
@@ -215,6 +216,18 @@ def test_a_bad_wave_names_what_is_wrong(seeds, grids, message):
     with pytest.raises(ValueError) as info:
         PRESETS["pendulum"].restricted(seeds, grids)
     assert message in str(info.value)
+
+
+def test_a_grid_swept_alone_keeps_the_directories_of_the_runs_it_shares():
+    # The radius ablation's first radius is the main grid's run: swept without the main grid, it must still be
+    # that run (found finished), not a second training under radius=... .
+    whole = PRESETS["pendulum"]
+    every = {r.key for r in whole.unique_runs()}
+    alone = whole.restricted("0", "radius-ablation").unique_runs()
+    assert len(alone) == 12 and {r.key for r in alone} <= every
+    shared = [r.key for r in alone if "radius=" not in r.key]
+    assert sorted(shared) == [f"Pendulum-v1/{m}/seed-0" for m in sorted(TC_ABLATION)]
+    assert all(r.grid == "radius-ablation" for r in alone)
 
 
 def test_a_wave_keeps_a_grid_only_with_its_seeds():
