@@ -24,7 +24,9 @@ REFERENCES = ("TD3", "M2TD3")
 
 
 def report_dir(sweep: Sweep, grid: str) -> Path:
-    first = sweep.spec.grids[0].name
+    """Where the report of ``grid`` goes: ``report/`` for the whole spec's first grid (a wave that cuts it still
+    writes the others beside it), ``report-GRID/`` for the others."""
+    first = (sweep.spec.naming or sweep.spec.grids)[0].name
     return sweep.out / ("report" if grid == first else f"report-{grid}")
 
 

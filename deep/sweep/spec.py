@@ -352,16 +352,21 @@ class SweepSpec:
         return {**eval_defaults(), **self.eval}
 
     def runs(self) -> list[SweepRun]:
-        """Every distinct run, in grid order (a config that two grids share is listed once, first name)."""
+        """Every run of every grid, in grid order: a config that two grids share is listed under each, with the
+        directory the first grid of the whole spec that has it gives it (:attr:`naming`)."""
 
         def identity(config: dict[str, Any]) -> str:
             return repr(sorted((k, repr(v)) for k, v in {**config, "td3": sorted(config["td3"].items())}.items()))
 
+        def directory(config: dict[str, Any], labels: tuple) -> str:
+            return "/".join(
+                [config["env"], config["method"], *(f"{k}={v}" for k, v in labels), f"seed-{config['seed']}"]
+            )
+
         keys: dict[str, str] = {}  # a config's directory: named by the first grid of the whole spec that has it
         for grid in self.naming or self.grids:
             for config, labels in grid.configs():
-                parts = [config["env"], config["method"], *(f"{k}={v}" for k, v in labels), f"seed-{config['seed']}"]
-                keys.setdefault(identity(config), "/".join(parts))
+                keys.setdefault(identity(config), directory(config, labels))
         seen: dict[str, SweepRun] = {}
         out: list[SweepRun] = []
         for grid in self.grids:
@@ -371,7 +376,8 @@ class SweepSpec:
                     run = seen[ident]
                     out.append(dataclasses.replace(run, grid=grid.name, labels=labels))
                     continue
-                run = SweepRun(keys[ident], config, grid.name, labels)
+                # A grid changed after the cut names its own new configs.
+                run = SweepRun(keys.get(ident) or directory(config, labels), config, grid.name, labels)
                 seen[ident] = run
                 out.append(run)
         return out

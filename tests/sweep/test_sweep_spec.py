@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import signal
+import types
 
 import pytest
 import torch
@@ -12,6 +13,7 @@ import torch
 from tcmdp.deep.agents import TD3Config
 from tcmdp.deep.sweep import PRESETS, Grid, SweepSpec, spec_from_toml
 from tcmdp.deep.sweep.engine import build_tasks
+from tcmdp.deep.sweep.grid_reports import report_dir
 from tcmdp.deep.sweep.presets import TC_ABLATION
 from tcmdp.deep.sweep.tasks import OutNotWritable, begin, read_record
 from tcmdp.deep.train import TrainConfig, Trainer, prepare_run_dir
@@ -218,7 +220,7 @@ def test_a_bad_wave_names_what_is_wrong(seeds, grids, message):
     assert message in str(info.value)
 
 
-def test_a_grid_swept_alone_keeps_the_directories_of_the_runs_it_shares():
+def test_a_grid_swept_alone_keeps_the_directories_of_the_runs_it_shares(tmp_path):
     # The radius ablation's first radius is the main grid's run: swept without the main grid, it must still be
     # that run (found finished), not a second training under radius=... .
     whole = PRESETS["pendulum"]
@@ -228,6 +230,10 @@ def test_a_grid_swept_alone_keeps_the_directories_of_the_runs_it_shares():
     shared = [r.key for r in alone if "radius=" not in r.key]
     assert sorted(shared) == [f"Pendulum-v1/{m}/seed-0" for m in sorted(TC_ABLATION)]
     assert all(r.grid == "radius-ablation" for r in alone)
+    # Its report goes beside the main one, not over it.
+    wave = types.SimpleNamespace(spec=whole.restricted("0", "radius-ablation"), out=tmp_path)
+    assert report_dir(wave, "radius-ablation") == tmp_path / "report-radius-ablation"
+    assert report_dir(types.SimpleNamespace(spec=whole, out=tmp_path), "main") == tmp_path / "report"
 
 
 def test_a_wave_keeps_a_grid_only_with_its_seeds():
