@@ -193,6 +193,8 @@ class Sweep:
         self.halted: str | None = None
         # The saved states of the spec's tasks this invocation leaves out (other waves, --seeds/--grids), kept.
         self.other_tasks: dict[str, dict[str, Any]] = {}
+        # perf_counter() at the start of the invocation under way (see invocation()), None between invocations.
+        self._open_invocation: float | None = None
         self._restore()
         self._last_write = 0.0
 
@@ -221,20 +223,22 @@ class Sweep:
     @contextlib.contextmanager
     def invocation(self, command: str | None) -> Iterator[None]:
         """Record, around the work it encloses, an invocation that runs tasks: ``command`` (its command line), the
-        commit of this tcmdp, its start and, once it ends however it ends, its wall time (written at once)."""
+        commit of this tcmdp, its start and its wall time, kept current at every state write and written at once
+        when it ends. A driver killed without unwinding (SIGKILL, or Ray's core worker exiting at once when its
+        raylet is stopped with it) keeps the wall time of its last write, at most about a second short."""
         import datetime
 
         from tcmdp.io import git_commit
 
         started = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
         record = {"command": command, **git_commit(Path(__file__).resolve().parents[2]), "started": started}
-        self.invocations.append({**record, "wall_s": None})
-        t0 = time.perf_counter()
+        self.invocations.append({**record, "wall_s": 0.0})
+        self._open_invocation = time.perf_counter()
         try:
             yield
         finally:
-            self.invocations[-1]["wall_s"] = time.perf_counter() - t0
             self.write_state(force=True)
+            self._open_invocation = None
 
     def counts(self) -> dict[str, int]:
         return count_tasks(t.as_json() for t in self.tasks)
@@ -245,6 +249,8 @@ class Sweep:
         if not force and now - self._last_write < 1.0:
             return
         self._last_write = now
+        if self._open_invocation is not None:
+            self.invocations[-1]["wall_s"] = time.perf_counter() - self._open_invocation
         state = {
             "spec": self.spec.name,
             "out": str(self.out),

@@ -271,3 +271,21 @@ def test_a_retried_evaluation_waits_for_the_eval_lock_of_the_attempt_it_replaces
     assert time.monotonic() - t0 >= 1.5 and tasks.read_record(tmp_path, "fixed:x")["attempt"] == 2
     assert json.loads((tmp_path / "runs" / run / "eval" / "fixed.json").read_text())["protocol"] == "fixed"
     releaser.join()
+
+
+def test_an_invocation_killed_without_unwinding_keeps_the_wall_time_of_its_last_state_write(tmp_path):
+    """A driver that dies at once (SIGKILL, or Ray's core worker exiting with its raylet) runs no ``finally``:
+    the wall time on disk is the one its last state write put there, never a missing one."""
+    spec = SweepSpec("s", (Grid("main", ("Pendulum-v1",), ("TD3",), (0,), {"steps": 300}, {"learning_starts": 100}),))
+    sweep = Sweep(spec, tmp_path, Options())
+    on_disk = lambda: json.loads((tmp_path / "sweep.json").read_text())["invocations"]  # noqa: E731
+    with sweep.invocation("tcmdp sweep s --out x"):
+        time.sleep(0.05)
+        sweep.write_state(force=True)
+        (killed,) = on_disk()  # read as the driver is killed here
+        assert killed["command"] == "tcmdp sweep s --out x" and killed["wall_s"] >= 0.05
+        time.sleep(0.05)
+    (ended,) = on_disk()
+    assert ended["wall_s"] >= killed["wall_s"] + 0.05
+    sweep.write_state(force=True)  # a write after the invocation leaves its wall time alone
+    assert on_disk() == [ended]
