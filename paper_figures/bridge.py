@@ -295,18 +295,24 @@ def runs_rows(
 
 def plot_bridge(rows: list[dict[str, Any]], title: str = "Pendulum-v1: exact TC worst case of the trained agents"):
     """Per method (and training radius): the mean over seeds of the agents' exact TC worst case against L, the
-    seeds' range shaded, with the exact TC optimum and the psi-rect value."""
+    seeds' range shaded, with the exact TC optimum and the psi-rect value. A method trained at several radii (a
+    radius ablation) keeps one colour, its smallest radius drawn solid and the larger ones dashed, then dotted."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     summary = summarise(rows)
+    method_of = {_label(r): str(r.get("method", r["agent"])) for r in rows}
+    trained = {_label(r): r.get("trained_L") or 0.0 for r in rows}
+    colours = {m: f"C{i % 10}" for i, m in enumerate(dict.fromkeys(method_of[r["method"]] for r in summary))}
     fig, ax = plt.subplots(figsize=(8, 5))
     for label in dict.fromkeys(r["method"] for r in summary):
         mine = sorted((r for r in summary if r["method"] == label), key=lambda r: r["L"])
         L = [r["L"] for r in mine]
-        (line,) = ax.plot(L, [r["agent_J_mean"] for r in mine], marker="o", ms=3, label=label)
+        radii = sorted({t for other, t in trained.items() if method_of[other] == method_of[label]})
+        style = {"color": colours[method_of[label]], "ls": ("-", "--", ":", "-.")[min(radii.index(trained[label]), 3)]}
+        (line,) = ax.plot(L, [r["agent_J_mean"] for r in mine], marker="o", ms=3, label=label, **style)
         if mine[0]["seeds"] > 1:
             lows, highs = [r["agent_J_min"] for r in mine], [r["agent_J_max"] for r in mine]
             ax.fill_between(L, lows, highs, color=line.get_color(), alpha=0.12)

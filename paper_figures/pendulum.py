@@ -17,8 +17,8 @@ actors) and builds from that archive alone, under ``DIR``:
 - ``report/`` (the main runs) and ``report-FIELD-ablation/`` (the runs of a swept field, with the main TD3 and
   M2TD3 runs as references): Markdown and LaTeX tables with the paper's normalised scores and their IQM, figures;
 - with ``--bridge SETTINGS``, ``bridge/``: the exact bridge (:mod:`paper_figures.bridge`) of every agent that has
-  a tabular policy (all but the stacked ones) at every radius the psi grid resolves, with the psi-rectangular
-  value;
+  a tabular policy (all but the stacked ones; an ablation's agents, trained at another radius, in rows of their
+  own) at every radius the psi grid resolves, with the psi-rectangular value;
 - ``run.json``: the command, the commit and the wall time of the sweep (from the invocations ``sweep.json``
   records, or ``--command``, ``--commit``, ``--wall-seconds``), every invocation, its worker-seconds (summed
   from ``sweep.json``), the study's cost per method (training from each run's metrics, evaluation from
@@ -634,18 +634,28 @@ def rebuild(archive: Path, out: Path, progress: bool = True, bridge: bool = True
         made += [out / name / f for f in ("tables.md", "tables.tex", "summary.json")]
         made += [out / name / f for f in summary["figures"]]
     if bridge and record.get("bridge") is not None:
-        made += _bridge(runs, record["reports"]["report"], out / "bridge", record["bridge"], progress)
+        made += _bridge(runs, bridged_runs(record), out / "bridge", record["bridge"], progress)
     return made
 
 
-def _bridge(runs: Path, keys: Sequence[str], out: Path, options: dict, progress: bool) -> list[Path]:
-    """The exact bridge (:func:`paper_figures.bridge.run_bridge`, ``options`` over its defaults) of every
-    archived run whose agent has a tabular policy (not a stacked one), runs named inside the archive."""
-    from paper_figures.bridge import run_bridge
+def bridged_runs(record: dict[str, Any]) -> list[str]:
+    """The archived runs the bridge solves: those of every report of ``record`` (``run.json``), the main ones
+    first, then each ablation's own (trained at another radius: rows of their own), once each, but the stacked
+    ones, whose agents have no tabular policy."""
     from tcmdp.deep.methods import METHODS
 
-    dirs = [runs / k for k in keys if METHODS[k.split("/")[1]].variant != "stacked"]
-    return run_bridge(dirs, out, progress, root=runs.parent, **options)
+    keys = dict.fromkeys(
+        k for name in sorted(record["reports"], key=lambda n: n != "report") for k in record["reports"][name]
+    )
+    return [k for k in keys if METHODS[k.split("/")[1]].variant != "stacked"]
+
+
+def _bridge(runs: Path, keys: Sequence[str], out: Path, options: dict, progress: bool) -> list[Path]:
+    """The exact bridge (:func:`paper_figures.bridge.run_bridge`, ``options`` over its defaults) of the archived
+    runs ``keys``, named inside the archive."""
+    from paper_figures.bridge import run_bridge
+
+    return run_bridge([runs / k for k in keys], out, progress, root=runs.parent, **options)
 
 
 def _check(archive: Path, out: Path, made: list[Path]) -> int:

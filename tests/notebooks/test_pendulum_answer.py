@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 
 import numpy as np
@@ -248,27 +249,35 @@ def test_the_answer_rebuilds_from_its_archive_byte_for_byte(sweep, tmp_path, cap
 
 @pytest.mark.slow
 def test_a_slice_of_real_runs_rebuilds_with_its_bridge_byte_for_byte(tmp_path, capsys):
-    # Two tiny trained and evaluated runs as a sweep leaves them, the answer with the exact bridge on a small
-    # grid, then the rebuild from the archive alone into another folder: every file the same bytes.
+    # Three tiny trained and evaluated runs as a sweep leaves them (one of a radius ablation), the answer with the
+    # exact bridge on a small grid, then the rebuild from the archive alone into another folder: every file the
+    # same bytes.
     sweep, sizes = tmp_path / "sweep", ProtocolSizes(**TINY_SIZES)
     tasks = {}
     torch.set_num_threads(1)
-    for method in ("TD3", "TC-RARL"):
-        key = f"Pendulum-v1/{method}/seed-0"
+    ablation = "Pendulum-v1/TC-RARL/radius=0.5/seed-0"
+    for key in ("Pendulum-v1/TD3/seed-0", "Pendulum-v1/TC-RARL/seed-0", ablation):
+        method, radius = key.split("/")[1], {"radius": 0.5} if key == ablation else {}
         td3 = TD3Config(learning_starts=100, batch_size=16, hidden=16)
-        cfg = TrainConfig(env="Pendulum-v1", method=method, steps=200, checkpoint_every=200, log_every=100, td3=td3)
+        cfg = TrainConfig(
+            env="Pendulum-v1", method=method, steps=200, checkpoint_every=200, log_every=100, td3=td3, **radius
+        )
         run = prepare_run_dir(sweep / "runs" / key, cfg)
         assert Trainer(cfg, run, progress=False).run() == "done"
         mark_done(run, cfg)
         evaluate_run(Evaluation(run_dir=run), sizes, progress=False)
         tasks[f"train:{key}"] = {"run": key, "kind": "train", "state": "done", "wall_s": 1.0}
-    atomic_write_json(sweep / "sweep.json", {"tasks": tasks, "counts": {"runs": 2}, "invocations": []})
+    atomic_write_json(sweep / "sweep.json", {"tasks": tasks, "counts": {"runs": 3}, "invocations": []})
     first, again = tmp_path / "answer", tmp_path / "again"
     bridge = json.dumps({"n_theta": 5, "n_thdot": 5, "n_torque": 3, "n_psi": 3, "tol": 1e-4})
     assert pendulum.main([str(sweep), "--out", str(first), "--bridge", bridge, "--no-progress"]) == 0
     rows = json.loads((first / "bridge" / "bridge.json").read_text())["rows"]
-    assert {(r["method"], r["L"]) for r in rows} == {(m, L) for m in ("TD3", "TC-RARL") for L in (0.0, 0.5, 1.0)}
-    assert rows[0]["agent"] == "runs/Pendulum-v1/TC-RARL/seed-0"  # named inside the archive
+    # Every agent at every radius, the ablation's beside the main ones (after them), named inside the archive.
+    agents = ["runs/Pendulum-v1/TC-RARL/seed-0", "runs/Pendulum-v1/TD3/seed-0", f"runs/{ablation}"]
+    assert [(r["agent"], r["L"]) for r in rows] == [(a, L) for a in agents for L in (0.0, 0.5, 1.0)]
+    assert {r["method"] for r in rows} == {"TD3", "TC-RARL"} and rows[-1]["trained_L"] == 0.5
+    labels = {r["method"] for r in csv.DictReader((first / "bridge" / "summary.csv").open())}
+    assert len(labels) == 3 and "TC-RARL (trained L=0.5)" in labels  # the ablation's agent is a row of its own
     capsys.readouterr()
     assert pendulum.main(["--rebuild", str(first), "--out", str(again), "--check", "--no-progress"]) == 0
     out = capsys.readouterr().out
@@ -276,7 +285,7 @@ def test_a_slice_of_real_runs_rebuilds_with_its_bridge_byte_for_byte(tmp_path, c
         "differs" not in out
         and (again / "bridge" / "bridge.csv").read_bytes() == (first / "bridge" / "bridge.csv").read_bytes()
     )
-    assert len(list((again / "bridge" / "agents").iterdir())) == 2  # solved again, not read from the archive
+    assert len(list((again / "bridge" / "agents").iterdir())) == 3  # solved again, not read from the archive
     # Archived again with the rows the first archive kept: none solved, the same bridge.
     from paper_figures import bridge as exact_bridge
 
