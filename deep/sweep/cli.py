@@ -91,9 +91,12 @@ def _sweep_lock(out: Path, name: str) -> RunLock:
 def _run(spec, out: Path, options: Options, command: SweepCommand, write_reports, command_line=None) -> int:
     """Run every task not yet done, then the reports; the exit code. ``command_line`` is recorded in
     ``sweep.json`` with the commit and the wall time of this invocation."""
+    from tcmdp.deep.sweep.grid_reports import report_dirs
+
     sweep = Sweep(spec, out, options)
     todo = [t for t in sweep.tasks if t.state != "done"]
-    reports_done = (out / "report" / "summary.json").is_file()
+    # Every grid's report, not the first's alone: a wave cut to other grids writes report-GRID/ only.
+    reports_done = all((d / "summary.json").is_file() for d in report_dirs(sweep))
     if not todo and reports_done:
         print(f"tcmdp sweep: nothing to do, all {len(sweep.tasks)} tasks of {spec.name!r} finished ({out})")
         return 0

@@ -30,6 +30,14 @@ def report_dir(sweep: Sweep, grid: str) -> Path:
     return sweep.out / ("report" if grid == first else f"report-{grid}")
 
 
+def report_dirs(sweep: Sweep) -> list[Path]:
+    """The report folders :func:`write_reports` writes once every task of ``sweep`` is done: one per grid that
+    has a report of its own (none without protocols)."""
+    if not sweep.spec.protocols:
+        return []
+    return [report_dir(sweep, g.name) for g in sweep.spec.grids if g.report is None]
+
+
 def _flat(config: dict) -> dict:
     td3 = {f"td3.{k}": v for k, v in (config.get("td3") or {}).items()}
     return {**{k: v for k, v in config.items() if k not in ("td3", "device")}, **td3}

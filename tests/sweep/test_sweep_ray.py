@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -246,7 +247,12 @@ def test_address_joins_a_cluster_started_with_ray_start(tmp_path):
 def test_a_study_swept_wave_by_wave_keeps_every_waves_record(tmp_path, local_ray, capsys):
     # --seeds 0, then --seeds 1: sweep.json keeps the first wave's tasks as they were (their wall times are the
     # study's cost), and the whole spec afterwards finds every task finished.
-    spec = tiny_spec(tmp_path, methods='["TD3"]', protocols='["fixed"]')
+    spec = tiny_spec(
+        tmp_path,
+        methods='["TD3"]',
+        protocols='["fixed"]',
+        extra='[[grid]]\nname = "more"\nmethods = ["DR"]\nseeds = [0]\n',
+    )
     out = tmp_path / "sweep"
 
     def tasks_of():
@@ -254,14 +260,19 @@ def test_a_study_swept_wave_by_wave_keeps_every_waves_record(tmp_path, local_ray
 
     assert cli_main(["sweep", str(spec), "--out", str(out), "--no-progress", "--seeds", "0"]) == 0
     first = tasks_of()
-    assert sorted(first) == ["fixed:Pendulum-v1/TD3/seed-0", "train:Pendulum-v1/TD3/seed-0"]
+    runs = ["Pendulum-v1/DR/seed-0", "Pendulum-v1/TD3/seed-0"]
+    assert sorted(first) == [f"{kind}:{run}" for kind in ("fixed", "train") for run in runs]
     assert cli_main(["sweep", str(spec), "--out", str(out), "--no-progress", "--seeds", "1"]) == 0
     both = tasks_of()
     assert sorted(both) == sorted([*first, "fixed:Pendulum-v1/TD3/seed-1", "train:Pendulum-v1/TD3/seed-1"])
     assert {k: both[k] for k in first} == first
     capsys.readouterr()
     assert cli_main(["sweep", str(spec), "--out", str(out), "--no-progress"]) == 0
-    assert "nothing to do, all 4 tasks" in capsys.readouterr().out and tasks_of() == both
+    assert "nothing to do, all 6 tasks" in capsys.readouterr().out and tasks_of() == both
+    # Every task done but one grid's report missing: the reports are written again, not "nothing to do".
+    shutil.rmtree(out / "report-more")
+    assert cli_main(["sweep", str(spec), "--out", str(out), "--no-progress", "--grids", "more"]) == 0
+    assert "nothing to do" not in capsys.readouterr().out and (out / "report-more" / "summary.json").is_file()
 
 
 def test_an_archived_study_is_extended_not_restarted(tmp_path, local_ray, capsys):
