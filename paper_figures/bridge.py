@@ -165,12 +165,14 @@ def bridge_rows(
 ) -> list[dict[str, Any]]:
     """One row per (policy, radius): the policy's exact TC worst case next to the exact TC optimum and the exact
     psi-rectangular optimum (module docstring). ``policies``: name -> tabular policy on ``mdp`` (``(S,)``,
-    ``(S, A)``, ``(G, S)`` or ``(G, S, A)``); ``about``: name -> extra columns (method, seed, trained_L)."""
+    ``(S, A)``, ``(G, S)`` or ``(G, S, A)``); ``about``: name -> extra columns (method, seed, trained_L). Solved
+    on one BLAS thread (:func:`one_blas_thread`), as the archive's rows are."""
     radii = resolvable_radii(mdp) if radii is None else [float(L) for L in radii]
     references = exact_references(mdp, radii, tol, progress)
     rows = []
-    for name, pi in tqdm(policies.items(), desc="agents' TC worst case", unit="agent", disable=not progress):
-        rows += agent_rows(mdp, name, pi, references, (about or {}).get(name), tol)
+    with one_blas_thread():
+        for name, pi in tqdm(policies.items(), desc="agents' TC worst case", unit="agent", disable=not progress):
+            rows += agent_rows(mdp, name, pi, references, (about or {}).get(name), tol)
     return rows
 
 

@@ -27,6 +27,23 @@ def test_resolvable_radii_are_the_multiples_of_the_grid_spacing(mdp):
     assert bridge.resolvable_radii(finer) == [0.0, 0.25, 0.5, 0.75, 1.0]
 
 
+def test_bridge_rows_solve_every_agent_on_one_blas_thread(mdp, monkeypatch):
+    # As a Ray worker does: a BLAS on every core sums in another order, and the rows' last digits would differ
+    # from the archive's with the machine's number of cores.
+    from threadpoolctl import threadpool_info
+
+    threads, solve_agent = [], bridge.agent_rows
+
+    def spy(*args, **kwargs):
+        threads.extend(p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas")
+        return solve_agent(*args, **kwargs)
+
+    monkeypatch.setattr(bridge, "agent_rows", spy)
+    policy = solve(PsiRect(mdp), tol=TOL).decision[0]
+    rows = bridge.bridge_rows(mdp, {"a": policy, "b": policy}, radii=[0.0], tol=TOL, progress=False)
+    assert len(rows) == 2 and threads and set(threads) == {1}
+
+
 def test_bridge_rows_on_exact_policies(mdp):
     tc_half = solve(TC(mdp, Ball(0.5)), tol=TOL).decision.actions  # the oracle optimum at L = 0.5
     psi_rect = solve(PsiRect(mdp), tol=TOL).decision[0]  # a vanilla policy
