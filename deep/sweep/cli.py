@@ -95,11 +95,14 @@ def _run(spec, out: Path, options: Options, command: SweepCommand, write_reports
 
     sweep = Sweep(spec, out, options)
     todo = [t for t in sweep.tasks if t.state != "done"]
-    # Every grid's report, not the first's alone: a wave cut to other grids writes report-GRID/ only.
-    reports_done = all((d / "summary.json").is_file() for d in report_dirs(sweep))
-    if not todo and reports_done:
-        print(f"tcmdp sweep: nothing to do, all {len(sweep.tasks)} tasks of {spec.name!r} finished ({out})")
-        return 0
+    if not todo:
+        # Every grid's report, not the first's alone: a wave cut to other grids writes report-GRID/ only.
+        if all((d / "summary.json").is_file() for d in report_dirs(sweep)):
+            print(f"tcmdp sweep: nothing to do, all {len(sweep.tasks)} tasks of {spec.name!r} finished ({out})")
+            return 0
+        # Reports only: no Ray, and no invocation (the study's wall time counts the ones that ran tasks).
+        print(f"tcmdp sweep: all {len(sweep.tasks)} tasks of {spec.name!r} finished; writing the missing reports")
+        return _report(sweep, write_reports)
     before = len(sweep.tasks) - len(todo)
     print(f"tcmdp sweep {spec.name!r}: {len(todo)} tasks to run ({before} finished before) -> {out}")
     t0 = time.perf_counter()

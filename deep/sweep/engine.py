@@ -225,7 +225,7 @@ class Sweep:
         """Record, around the work it encloses, an invocation that runs tasks: ``command`` (its command line), the
         commit of this tcmdp, its start and its wall time, kept current at every state write and written at once
         when it ends. A driver killed without unwinding (SIGKILL, or Ray's core worker exiting at once when its
-        raylet is stopped with it) keeps the wall time of its last write, at most about a second short."""
+        raylet is stopped with it) keeps the wall time of its last write: about a second short once tasks run."""
         import datetime
 
         from tcmdp.io import git_commit
@@ -234,6 +234,7 @@ class Sweep:
         record = {"command": command, **git_commit(Path(__file__).resolve().parents[2]), "started": started}
         self.invocations.append({**record, "wall_s": 0.0})
         self._open_invocation = time.perf_counter()
+        self.write_state(force=True)  # on disk before Ray starts: a kill from here on leaves the record
         try:
             yield
         finally:

@@ -17,7 +17,7 @@ import json
 from pathlib import Path
 
 from tcmdp.deep.sweep.engine import RESULT_FILE, Sweep
-from tcmdp.deep.sweep.spec import SweepRun
+from tcmdp.deep.sweep.spec import Grid, SweepRun
 from tcmdp.io import atomic_write_json, atomic_write_text
 
 REFERENCES = ("TD3", "M2TD3")
@@ -30,12 +30,14 @@ def report_dir(sweep: Sweep, grid: str) -> Path:
     return sweep.out / ("report" if grid == first else f"report-{grid}")
 
 
+def _report_grids(sweep: Sweep) -> list[Grid]:
+    """The grids of ``sweep`` that have a report of their own (the others join one); none without protocols."""
+    return [g for g in sweep.spec.grids if g.report is None] if sweep.spec.protocols else []
+
+
 def report_dirs(sweep: Sweep) -> list[Path]:
-    """The report folders :func:`write_reports` writes once every task of ``sweep`` is done: one per grid that
-    has a report of its own (none without protocols)."""
-    if not sweep.spec.protocols:
-        return []
-    return [report_dir(sweep, g.name) for g in sweep.spec.grids if g.report is None]
+    """The report folders :func:`write_reports` writes once every task of ``sweep`` is done."""
+    return [report_dir(sweep, g.name) for g in _report_grids(sweep)]
 
 
 def _flat(config: dict) -> dict:
@@ -84,12 +86,13 @@ def write_reports(sweep: Sweep) -> dict[Path, list[str]]:
     warnings}``."""
     from tcmdp.deep.report.api import build_report
 
-    if not sweep.spec.protocols:
+    grids = _report_grids(sweep)
+    if not grids:
         return {}
     current, stale = current_runs(sweep)
     runs = [r for r in sweep.spec.runs() if r.key in current]
     written: dict[Path, list[str]] = {}
-    for grid in [g for g in sweep.spec.grids if g.report is None]:
+    for grid in grids:
         joins = {g.name for g in sweep.spec.grids if (g.report or g.name) == grid.name}
         keys_of_grid = dict.fromkeys(r.key for r in sweep.spec.runs() if r.grid in joins)
         left_out = [f"{k}: {stale[k]}: left out; run the sweep again to redo it" for k in keys_of_grid if k in stale]

@@ -280,6 +280,8 @@ def test_an_invocation_killed_without_unwinding_keeps_the_wall_time_of_its_last_
     sweep = Sweep(spec, tmp_path, Options())
     on_disk = lambda: json.loads((tmp_path / "sweep.json").read_text())["invocations"]  # noqa: E731
     with sweep.invocation("tcmdp sweep s --out x"):
+        (started,) = on_disk()  # written before Ray starts: a kill during its start leaves the record too
+        assert started["command"] == "tcmdp sweep s --out x" and started["wall_s"] < 0.05
         time.sleep(0.05)
         sweep.write_state(force=True)
         (killed,) = on_disk()  # read as the driver is killed here

@@ -269,10 +269,14 @@ def test_a_study_swept_wave_by_wave_keeps_every_waves_record(tmp_path, local_ray
     capsys.readouterr()
     assert cli_main(["sweep", str(spec), "--out", str(out), "--no-progress"]) == 0
     assert "nothing to do, all 6 tasks" in capsys.readouterr().out and tasks_of() == both
-    # Every task done but one grid's report missing: the reports are written again, not "nothing to do".
+    # Every task done but one grid's report missing: the reports are written again, not "nothing to do", and
+    # without an invocation of their own (no task ran).
+    invocations = json.loads((out / "sweep.json").read_text())["invocations"]
     shutil.rmtree(out / "report-more")
     assert cli_main(["sweep", str(spec), "--out", str(out), "--no-progress", "--grids", "more"]) == 0
-    assert "nothing to do" not in capsys.readouterr().out and (out / "report-more" / "summary.json").is_file()
+    assert "writing the missing reports" in capsys.readouterr().out
+    assert (out / "report-more" / "summary.json").is_file()
+    assert json.loads((out / "sweep.json").read_text())["invocations"] == invocations
 
 
 def test_an_archived_study_is_extended_not_restarted(tmp_path, local_ray, capsys):
