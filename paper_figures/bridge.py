@@ -295,6 +295,10 @@ def runs_rows(
     return [row for run in run_dirs for row in rows[str(run)]]
 
 
+# A method's line per training radius, smallest first (a radius ablation's larger radii dashed, then dotted).
+LINE_STYLES = ("-", "--", ":", "-.")
+
+
 def plot_bridge(rows: list[dict[str, Any]], title: str = "Pendulum-v1: exact TC worst case of the trained agents"):
     """Per method (and training radius): the mean over seeds of the agents' exact TC worst case against L, the
     seeds' range shaded, with the exact TC optimum and the psi-rect value. A method trained at several radii (a
@@ -306,14 +310,16 @@ def plot_bridge(rows: list[dict[str, Any]], title: str = "Pendulum-v1: exact TC 
 
     summary = summarise(rows)
     method_of = {_label(r): str(r.get("method", r["agent"])) for r in rows}
-    trained = {_label(r): r.get("trained_L") or 0.0 for r in rows}
+    radius = {_label(r): r.get("trained_L") for r in rows}
+    # Each label's place among its method's labels, the untrained first, then by training radius.
+    order = sorted(radius, key=lambda k: (radius[k] is not None, radius[k] or 0.0))
+    rank = {k: [o for o in order if method_of[o] == method_of[k]].index(k) for k in order}
     colours = {m: f"C{i % 10}" for i, m in enumerate(dict.fromkeys(method_of[r["method"]] for r in summary))}
     fig, ax = plt.subplots(figsize=(8, 5))
     for label in dict.fromkeys(r["method"] for r in summary):
         mine = sorted((r for r in summary if r["method"] == label), key=lambda r: r["L"])
         L = [r["L"] for r in mine]
-        radii = sorted({t for other, t in trained.items() if method_of[other] == method_of[label]})
-        style = {"color": colours[method_of[label]], "ls": ("-", "--", ":", "-.")[min(radii.index(trained[label]), 3)]}
+        style = {"color": colours[method_of[label]], "ls": LINE_STYLES[rank[label] % len(LINE_STYLES)]}
         (line,) = ax.plot(L, [r["agent_J_mean"] for r in mine], marker="o", ms=3, label=label, **style)
         if mine[0]["seeds"] > 1:
             lows, highs = [r["agent_J_min"] for r in mine], [r["agent_J_max"] for r in mine]

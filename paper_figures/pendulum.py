@@ -17,8 +17,8 @@ actors) and builds from that archive alone, under ``DIR``:
 - ``report/`` (the main runs) and ``report-FIELD-ablation/`` (the runs of a swept field, with the main TD3 and
   M2TD3 runs as references): Markdown and LaTeX tables with the paper's normalised scores and their IQM, figures;
 - with ``--bridge SETTINGS``, ``bridge/``: the exact bridge (:mod:`paper_figures.bridge`) of every agent that has
-  a tabular policy (all but the stacked ones; an ablation's agents, trained at another radius, in rows of their
-  own) at every radius the psi grid resolves, with the psi-rectangular value;
+  a tabular policy (all but the stacked ones; the radius ablation's agents in rows of their own) at every radius
+  the psi grid resolves, with the psi-rectangular value;
 - ``run.json``: the command, the commit and the wall time of the sweep (from the invocations ``sweep.json``
   records, or ``--command``, ``--commit``, ``--wall-seconds``), every invocation, its worker-seconds (summed
   from ``sweep.json``), the study's cost per method (training from each run's metrics, evaluation from
@@ -639,14 +639,14 @@ def rebuild(archive: Path, out: Path, progress: bool = True, bridge: bool = True
 
 
 def bridged_runs(record: dict[str, Any]) -> list[str]:
-    """The archived runs the bridge solves: those of every report of ``record`` (``run.json``), the main ones
-    first, then each ablation's own (trained at another radius: rows of their own), once each, but the stacked
-    ones, whose agents have no tabular policy."""
+    """The archived runs the bridge solves: the main report's of ``record`` (``run.json``), then the radius
+    ablation's (the bridge labels an agent by its training radius, so they are rows of their own; an ablation of
+    another field would merge into its method's rows), once each, but the stacked ones, whose agents have no
+    tabular policy."""
     from tcmdp.deep.methods import METHODS
 
-    keys = dict.fromkeys(
-        k for name in sorted(record["reports"], key=lambda n: n != "report") for k in record["reports"][name]
-    )
+    reports = [record["reports"]["report"], record["reports"].get("report-radius-ablation", [])]
+    keys = dict.fromkeys(k for keys in reports for k in keys)
     return [k for k in keys if METHODS[k.split("/")[1]].variant != "stacked"]
 
 

@@ -30,7 +30,7 @@ def test_resolvable_radii_are_the_multiples_of_the_grid_spacing(mdp):
 def test_bridge_rows_solve_every_agent_on_one_blas_thread(mdp, monkeypatch):
     # As a Ray worker does: a BLAS on every core sums in another order, and the rows' last digits would differ
     # from the archive's with the machine's number of cores.
-    from threadpoolctl import threadpool_info
+    from threadpoolctl import threadpool_info, threadpool_limits
 
     threads, solve_agent = [], bridge.agent_rows
 
@@ -40,8 +40,40 @@ def test_bridge_rows_solve_every_agent_on_one_blas_thread(mdp, monkeypatch):
 
     monkeypatch.setattr(bridge, "agent_rows", spy)
     policy = solve(PsiRect(mdp), tol=TOL).decision[0]
-    rows = bridge.bridge_rows(mdp, {"a": policy, "b": policy}, radii=[0.0], tol=TOL, progress=False)
+    # The tests' conftest puts the BLAS on one thread already: on two here, so that only bridge_rows' own limit
+    # brings it to one.
+    with threadpool_limits(limits=2, user_api="blas"):
+        assert {p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"} == {2}
+        rows = bridge.bridge_rows(mdp, {"a": policy, "b": policy}, radii=[0.0], tol=TOL, progress=False)
     assert len(rows) == 2 and threads and set(threads) == {1}
+
+
+def test_the_bridge_figure_keeps_a_methods_colour_over_its_training_radii():
+    # A radius ablation's agents: one colour per method, solid at its smallest radius, then dashed and dotted.
+    def row(method, trained, L, J):
+        return {
+            "agent": f"{method}/{trained}",
+            "method": method,
+            "trained_L": trained,
+            "L": L,
+            "agent_J": J,
+            "agent_gym": J,
+            "tc_optimum_J": 70.0,
+            "tc_optimum_gym": 70.0,
+            "psi_rect_J": 50.0,
+        }
+
+    rows = [
+        row(m, t, L, 60.0 - L)
+        for m, t in (("TD3", None), ("TC-RARL", 0.1), ("TC-RARL", 0.01), ("TC-RARL", 1.0))
+        for L in (0.0, 1.0)
+    ]
+    fig = bridge.plot_bridge(rows)
+    lines = {line.get_label(): line for line in fig.axes[0].get_lines()}
+    styles = {k: (lines[k].get_color(), lines[k].get_linestyle()) for k in lines if k.startswith(("TD3", "TC-"))}
+    rarl = [styles[f"TC-RARL (trained L={t:.2g})"] for t in (0.01, 0.1, 1.0)]
+    assert [ls for _, ls in rarl] == ["-", "--", ":"] and len({c for c, _ in rarl}) == 1
+    assert styles["TD3"][1] == "-" and styles["TD3"][0] != rarl[0][0]
 
 
 def test_bridge_rows_on_exact_policies(mdp):
