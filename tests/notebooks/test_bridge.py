@@ -32,20 +32,27 @@ def test_bridge_rows_solve_every_agent_on_one_blas_thread(mdp, monkeypatch):
     # from the archive's with the machine's number of cores.
     from threadpoolctl import threadpool_info, threadpool_limits
 
-    threads, solve_agent = [], bridge.agent_rows
+    def blas_threads() -> dict[str, int]:
+        return {p["filepath"]: p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"}
+
+    seen, solve_agent = [], bridge.agent_rows
 
     def spy(*args, **kwargs):
-        threads.extend(p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas")
+        seen.append(blas_threads())
         return solve_agent(*args, **kwargs)
 
     monkeypatch.setattr(bridge, "agent_rows", spy)
     policy = solve(PsiRect(mdp), tol=TOL).decision[0]
     # The tests' conftest puts the BLAS on one thread already: on two here, so that only bridge_rows' own limit
-    # brings it to one.
+    # brings it back to one (a BLAS loaded with a cap of one thread, as some are under the whole suite, stays
+    # there and tells nothing).
     with threadpool_limits(limits=2, user_api="blas"):
-        assert {p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"} == {2}
+        raised = [lib for lib, n in blas_threads().items() if n == 2]
+        if not raised:
+            pytest.skip("no BLAS here runs on two threads")
         rows = bridge.bridge_rows(mdp, {"a": policy, "b": policy}, radii=[0.0], tol=TOL, progress=False)
-    assert len(rows) == 2 and threads and set(threads) == {1}
+    assert len(rows) == 2 and len(seen) == 2
+    assert all(threads[lib] == 1 for threads in seen for lib in raised), (raised, seen)
 
 
 def test_the_bridge_figure_keeps_a_methods_colour_over_its_training_radii():
