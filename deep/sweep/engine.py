@@ -224,8 +224,9 @@ class Sweep:
     def invocation(self, command: str | None) -> Iterator[None]:
         """Record, around the work it encloses, an invocation that runs tasks: ``command`` (its command line), the
         commit of this tcmdp, its start and its wall time, kept current at every state write and written at once
-        when it ends. A driver killed without unwinding (SIGKILL, or Ray's core worker exiting at once when its
-        raylet is stopped with it) keeps the wall time of its last write: about a second short once tasks run."""
+        when it ends. A driver killed without unwinding (SIGKILL, or SIGTERM, which the handler Ray installs in
+        the driver answers by exiting at once) keeps the wall time of its last write: about a second short once
+        tasks run."""
         import datetime
 
         from tcmdp.io import git_commit
