@@ -147,7 +147,12 @@ class Ball:
             raise ValueError(
                 f"b must lie in the ball of radius {self.radius} ({self.norm} norm), got ||b||={lengths.max()}"
             )
-        return space.project(p + bb * self.scale(space))
+        return self.advance(space, p, bb)
+
+    def advance(self, space: ParamSpace, psi: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """:meth:`step` without its checks, for a caller that has made them (a simulating nature moving many
+        futures at once): ``clip(psi + b * scale, low, high)`` on arrays of shape ``(d,)`` or ``(n, d)``."""
+        return np.clip(psi + b * self.scale(space), space.low, space.high)
 
 
 def neighbours(points: np.ndarray, space: ParamSpace, ball: Ball) -> list[np.ndarray]:

@@ -35,7 +35,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from tcmdp.deep.evaluation.planning import fixed_candidates
+from tcmdp.deep.evaluation.lookahead import fixed_candidates
 from tcmdp.deep.evaluation.tc_worst import nature_names, tc_episodes
 from tcmdp.deep.sweep.spec import SweepSpec
 from tcmdp.env_registry import param_space

@@ -6,8 +6,9 @@ import torch
 
 from tcmdp import Ball, param_space
 from tcmdp.deep.envs import make_env
+from tcmdp.deep.evaluation.lookahead import copy_state, fixed_candidates
 from tcmdp.deep.evaluation.natures import ZeroNature, nature_episodes
-from tcmdp.deep.evaluation.planning import PlanningConfig, PlanningNature, copy_state, fixed_candidates
+from tcmdp.deep.evaluation.planning import PlanningConfig, PlanningNature
 from tcmdp.deep.evaluation.policy import rowwise_policy
 
 
