@@ -34,6 +34,8 @@ nav:
   - Benchmarks: benchmarks.md
   - Learning tests over seeds: learning_seeds.md
   - Is the TC worst case a worst case: worst_case_check.md
+  - The TC worst case at the study's radius: tc_natures.md
+  - What the simulating natures cost: natures_cost.md
 plugins:
   - search
   - mkdocstrings:

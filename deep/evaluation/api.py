@@ -28,10 +28,12 @@ from tcmdp import Ball
 from tcmdp.ball import DEFAULT_RADIUS, DEFAULT_UNITS
 from tcmdp.deep.agents import TD3Config
 from tcmdp.deep.envs import ENV_NAMES, VARIANTS, make_env
+from tcmdp.deep.evaluation.horizon import HorizonConfig
 from tcmdp.deep.evaluation.planning import PlanningConfig
 from tcmdp.deep.evaluation.protocol import PROTOCOLS, positive
+from tcmdp.deep.evaluation.search import SearchConfig
 from tcmdp.deep.evaluation.tc_worst import (
-    NATURES,
+    DEFAULT_NATURES,
     AdversaryConfig,
     check_start_grid,
     evaluate_tc_worst,
@@ -88,15 +90,26 @@ class ProtocolSizes:
     """TC worst case: 0 draws each episode's psi_0 from U(Psi) (the paper's); k >= 2 plays the static protocol's
     first adversary_episodes episodes at each point of its k^d grid (its psi_0 and seeds), the same for every
     nature."""
-    natures: str = ",".join(NATURES)
-    """TC worst case: the natures played, comma-separated: learned (the adversary above, trained first), planning
-    (a lookahead in the simulator, no training), zero (psi held at psi_0, the static value of the same episodes);
-    the lowest mean is the worst case (docs/evaluation.md#the-natures)."""
+    natures: str = ",".join(DEFAULT_NATURES)
+    """TC worst case: the natures played, comma-separated, among learned (the adversary above, trained first),
+    horizon (held moves scored by simulating the rest of the episode, re-planned every few steps), search (a
+    search over piecewise-constant schedules, each scored by simulating the episode), planning (a short lookahead
+    each step) and zero (psi held at psi_0, the static value of the same episodes); the lowest mean is the worst
+    case (docs/evaluation.md#the-natures)."""
     planning_horizon: int = PlanningConfig.horizon
     """TC worst case: H, the planning nature's lookahead steps per candidate move."""
     planning_samples: int = PlanningConfig.samples
     """TC worst case: random candidate moves per step of the planning nature, beside the ball's corners, zero and
     face centres."""
+    horizon_replan_every: int = HorizonConfig.replan_every
+    """TC worst case: m, steps between the horizon nature's re-plans (0: four re-plans an episode)."""
+    horizon_samples: int = HorizonConfig.samples
+    """TC worst case: random candidate moves per re-plan of the horizon nature, beside the move being played,
+    zero, the corners and the face centres."""
+    search_segments: int = SearchConfig.segments
+    """TC worst case: K, segments of the search nature's schedules (each a move held over a K-th of the episode)."""
+    search_rollouts: int = SearchConfig.rollouts
+    """TC worst case: the search nature's budget, simulated episodes per evaluation episode."""
     seed: int = 0
     """Seed of every protocol."""
 
@@ -120,10 +133,15 @@ class ProtocolSizes:
         check_start_grid(self.adversary_start_grid, "adversary_start_grid")
         # One spelling of each choice ("learned,planning"), so that equal choices give equal settings.
         object.__setattr__(self, "natures", ",".join(nature_names(self.natures)))
-        try:
-            PlanningConfig(self.planning_horizon, self.planning_samples)
-        except ValueError as exc:
-            raise ValueError(f"planning_{exc}") from exc
+        for prefix, make in (
+            ("planning_", lambda: PlanningConfig(self.planning_horizon, self.planning_samples)),
+            ("horizon_", lambda: HorizonConfig(self.horizon_replan_every, self.horizon_samples)),
+            ("search_", lambda: SearchConfig(self.search_segments, self.search_rollouts)),
+        ):
+            try:
+                make()
+            except ValueError as exc:
+                raise ValueError(f"{prefix}{exc}") from exc
         if not self.adversary_tolerance >= 0:
             raise ValueError(f"adversary_tolerance must be >= 0, got {self.adversary_tolerance!r}")
         if isinstance(self.seed, bool) or int(self.seed) != self.seed or self.seed < 0:
@@ -264,6 +282,8 @@ def evaluate_policy(
                 td3=TD3Config(learning_starts=sizes.adversary_learning_starts),
                 natures=nature_names(sizes.natures),
                 planning=PlanningConfig(sizes.planning_horizon, sizes.planning_samples, sizes.seed),
+                horizon=HorizonConfig(sizes.horizon_replan_every, sizes.horizon_samples, sizes.seed),
+                search=SearchConfig(sizes.search_segments, sizes.search_rollouts, seed=sizes.seed),
             )
             results[protocol] = evaluate_tc_worst(
                 env_name, variant, policy, out / "tc_worst.json", adversary, device, progress, agent

@@ -49,6 +49,10 @@ _GROUPS = {
         "natures",
         "planning_horizon",
         "planning_samples",
+        "horizon_replan_every",
+        "horizon_samples",
+        "search_segments",
+        "search_rollouts",
     ),
 }
 

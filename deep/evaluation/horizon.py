@@ -58,6 +58,17 @@ def check_integer(owner: object, names: tuple[str, ...], minimum: int) -> None:
             raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
 
 
+def dims_mask(d: int, dims: tuple[int, ...] | None) -> np.ndarray:
+    """1 on the psi dimensions ``dims`` a restricted nature moves (all when None), 0 elsewhere, as float32."""
+    mask = np.ones(d, dtype=np.float32)
+    if dims is not None:
+        if not dims or any(not 0 <= k < d for k in dims):
+            raise ValueError(f"dims must name psi dimensions among 0..{d - 1}, got {dims!r}")
+        mask[:] = 0.0
+        mask[list(dims)] = 1.0
+    return mask
+
+
 @dataclass(frozen=True)
 class HorizonConfig:
     """The horizon nature's re-planning (``tcmdp evaluate --horizon-replan-every --horizon-samples``; its seed is
@@ -84,6 +95,9 @@ class HorizonNature:
         The frozen agent, batched: ``obs (n, obs_dim) -> actions (n, act_dim)`` (what the episode loop calls).
     cfg
         Re-planning and candidates (default :class:`HorizonConfig`).
+    dims
+        The psi dimensions the nature moves (default all): the candidates' other components are 0, a nature
+        restricted as an exact yardstick on a 1-D psi grid is (docs/worst_case_check.md).
 
     Notes
     -----
@@ -94,8 +108,14 @@ class HorizonNature:
 
     name = "horizon"
 
-    def __init__(self, policy: Callable[[np.ndarray], np.ndarray], cfg: HorizonConfig | None = None) -> None:
+    def __init__(
+        self,
+        policy: Callable[[np.ndarray], np.ndarray],
+        cfg: HorizonConfig | None = None,
+        dims: tuple[int, ...] | None = None,
+    ) -> None:
         self.cfg = HorizonConfig() if cfg is None else cfg
+        self.dims = dims
         self.rollouts = Rollouts(policy)
         self._steps = 0
         self.plans: list[list[tuple[int, list[float]]]] = []
@@ -106,7 +126,8 @@ class HorizonNature:
         if nature is None:
             raise ValueError(f"the horizon nature plays in an env built with nature='tc', got {env}")
         self.space = nature.param_space
-        self._fixed = fixed_candidates(self.space.d).astype(np.float32)
+        self._mask = dims_mask(self.space.d, self.dims)
+        self._fixed = fixed_candidates(self.space.d).astype(np.float32) * self._mask
         self._rng = np.random.default_rng([self.cfg.seed, seed])
         length = steps_left(env)
         self.every = self.cfg.replan_every or max(1, length // REPLANS)
@@ -116,7 +137,7 @@ class HorizonNature:
     def candidates(self) -> np.ndarray:
         """This re-plan's candidates: the move being played (after the first re-plan), then zero, the corners,
         the face centres and ``samples`` random moves on the boundary."""
-        random = boundary_samples(self._rng, self.cfg.samples, self.space.d).astype(np.float32)
+        random = boundary_samples(self._rng, self.cfg.samples, self.space.d).astype(np.float32) * self._mask
         current = [] if self._move is None else [self._move[None]]
         return np.concatenate([*current, self._fixed, random])
 

@@ -33,7 +33,7 @@ import gymnasium as gym
 import numpy as np
 
 from tcmdp.deep.envs import TCNature
-from tcmdp.deep.evaluation.horizon import check_integer
+from tcmdp.deep.evaluation.horizon import check_integer, dims_mask
 from tcmdp.deep.evaluation.lookahead import Rollouts, fixed_candidates, layer, per_step_cost, piecewise, steps_left
 
 MIN_STD = 0.05  # the floor of the search distribution's standard deviation
@@ -73,6 +73,8 @@ class SearchNature:
         The frozen agent, batched: ``obs (n, obs_dim) -> actions (n, act_dim)``.
     cfg
         Segments, budget and seed (default :class:`SearchConfig`).
+    dims
+        The psi dimensions the nature moves (default all; :class:`~tcmdp.deep.evaluation.horizon.HorizonNature`).
 
     Notes
     -----
@@ -81,8 +83,14 @@ class SearchNature:
 
     name = "search"
 
-    def __init__(self, policy: Callable[[np.ndarray], np.ndarray], cfg: SearchConfig | None = None) -> None:
+    def __init__(
+        self,
+        policy: Callable[[np.ndarray], np.ndarray],
+        cfg: SearchConfig | None = None,
+        dims: tuple[int, ...] | None = None,
+    ) -> None:
         self.cfg = SearchConfig() if cfg is None else cfg
+        self.dims = dims
         self.rollouts = Rollouts(policy)
         self._steps = 0
         self.found: list[list[float]] = []
@@ -93,6 +101,7 @@ class SearchNature:
         if nature is None:
             raise ValueError(f"the search nature plays in an env built with nature='tc', got {env}")
         self.space = nature.param_space
+        self._mask = dims_mask(self.space.d, self.dims)
         self._rng = np.random.default_rng([self.cfg.seed, seed])
         self._length = steps_left(env)
         self._segment = -(-self._length // self.cfg.segments)
@@ -104,7 +113,7 @@ class SearchNature:
         fill = max(cfg.population - len(constant), 0)
         drawn = np.clip(self._rng.standard_normal((fill, cfg.segments, d)), -1.0, 1.0)
         # float32, as the env receives the move played: a future then moves psi exactly as the real env will.
-        return np.concatenate([constant, drawn]).astype(np.float32)
+        return np.concatenate([constant, drawn]).astype(np.float32) * self._mask
 
     def search(self, env: gym.Env, a: np.ndarray) -> np.ndarray:
         """The schedule ``(K, d)`` of lowest simulated return found within the budget, from ``env``'s state."""
@@ -123,7 +132,7 @@ class SearchNature:
             elite = population[order[: cfg.elite]]
             mu, sigma = elite.mean(axis=0), np.maximum(elite.std(axis=0), MIN_STD)
             draws = self._rng.standard_normal((cfg.population, *mu.shape))
-            population = np.clip(mu + sigma * draws, -1.0, 1.0).astype(np.float32)
+            population = np.clip(mu + sigma * draws, -1.0, 1.0).astype(np.float32) * self._mask
         self.found.append(found)
         return best
 

@@ -3,8 +3,12 @@
 :func:`evaluate_tc_worst` plays each nature of :data:`NATURES` that the config names, and any natures its caller
 builds, on the same evaluation episodes (seeds ``seed + 10_000 + e``, or the static protocol's) in one episode loop
 (:func:`tcmdp.deep.evaluation.natures.nature_episodes`); ``tc_worst.json`` records each nature's returns, mean, std
-and cost, and the lowest mean as the TC worst case. ``planning`` is
-:class:`~tcmdp.deep.evaluation.planning.PlanningNature`, which needs no training; ``learned`` is the adversary
+and cost, and the lowest mean as the TC worst case. ``horizon``
+(:class:`~tcmdp.deep.evaluation.horizon.HorizonNature`), ``search``
+(:class:`~tcmdp.deep.evaluation.search.SearchNature`) and ``planning``
+(:class:`~tcmdp.deep.evaluation.planning.PlanningNature`) simulate with the env and need no training; the first
+two score whole rests of the episode, which is what finds a slow nature's harm at a small radius
+(docs/evaluation.md#the-natures). ``learned`` is the adversary
 below, trained first (:class:`LearnedNature` plays its deterministic policy); ``zero`` holds psi at psi_0
 (:class:`~tcmdp.deep.evaluation.natures.ZeroNature`), the static value of the same episodes, which a worst case
 is never above. Without ``learned`` nothing trains. The episodes' psi_0 is drawn from U(Psi) by their seeds (the
@@ -52,9 +56,11 @@ from tcmdp import Ball
 from tcmdp.ball import DEFAULT_RADIUS, DEFAULT_UNITS
 from tcmdp.deep.agents import METHODS, Agent, EnvInfo, ReplayBuffer, TD3Config
 from tcmdp.deep.envs import make_env
+from tcmdp.deep.evaluation.horizon import HorizonConfig, HorizonNature
 from tcmdp.deep.evaluation.natures import Nature, ZeroNature, nature_episodes
 from tcmdp.deep.evaluation.planning import PlanningConfig, PlanningNature
 from tcmdp.deep.evaluation.protocol import Partial, run_protocol
+from tcmdp.deep.evaluation.search import SearchConfig, SearchNature
 from tcmdp.deep.train.checkpoint import read_sealed
 from tcmdp.env_registry import param_space
 from tcmdp.io import CorruptFile, atomic_write_sealed
@@ -63,10 +69,12 @@ from tcmdp.space import ParamSpace
 SCORE_SEED_OFFSET = 20_000  # held-out episodes' seeds: seed + 20_000 + e (evaluation's are seed + 10_000 + e)
 PLAYS = "best-held-out"  # the learned adversary plays its actor of the lowest held-out score (TCWorstCase.train)
 EVAL_SEED_OFFSET = 10_000  # the evaluation episodes of every nature: seed + 10_000 + e (start_grid 0)
-NATURES = ("learned", "planning", "zero")  # the natures the protocol builds itself (callers may add their own)
+NATURES = ("learned", "planning", "horizon", "search", "zero")  # the natures the protocol can build itself
+# The protocol's default: planning's short lookahead adds nothing that horizon does not find (docs/tc_natures.md).
+DEFAULT_NATURES = ("learned", "horizon", "search", "zero")
 # AdversaryConfig fields that choose the other natures or the evaluation's episodes: they leave the adversary's
 # checkpoint valid.
-_NOT_TRAINING = ("natures", "planning", "eval_episodes", "start_grid")
+_NOT_TRAINING = ("natures", "planning", "horizon", "search", "eval_episodes", "start_grid")
 
 
 def nature_names(value: str | Sequence[str], field: str = "natures") -> tuple[str, ...]:
@@ -199,18 +207,29 @@ class AdversaryConfig:
     """Seed of the adversary, its episodes and the held-out episodes."""
     td3: TD3Config = dataclasses.field(default_factory=TD3Config)
     """The adversary's TD3 hyper-parameters."""
-    natures: tuple[str, ...] = NATURES
+    natures: tuple[str, ...] = DEFAULT_NATURES
     """The natures played on the evaluation episodes: ``learned`` (this adversary, trained first), ``planning``
-    (:class:`~tcmdp.deep.evaluation.planning.PlanningNature`, no training) and ``zero`` (psi held at psi_0); the
-    lowest mean is the worst case, so with ``zero`` it is never above the static value of its own starts."""
+    (:class:`~tcmdp.deep.evaluation.planning.PlanningNature`, a short lookahead each step), ``horizon``
+    (:class:`~tcmdp.deep.evaluation.horizon.HorizonNature`, held moves scored to the episode's end), ``search``
+    (:class:`~tcmdp.deep.evaluation.search.SearchNature`, a search over schedules) and ``zero`` (psi held at
+    psi_0); the lowest mean is the worst case, so with ``zero`` it is never above the static value of its own
+    starts."""
     planning: PlanningConfig = dataclasses.field(default_factory=PlanningConfig)
     """The planning nature's lookahead."""
+    horizon: HorizonConfig = dataclasses.field(default_factory=HorizonConfig)
+    """The horizon nature's re-planning."""
+    search: SearchConfig = dataclasses.field(default_factory=SearchConfig)
+    """The search nature's budget."""
 
     def __post_init__(self) -> None:
         if isinstance(self.td3, dict):
             self.td3 = TD3Config(**self.td3)
         if isinstance(self.planning, dict):
             self.planning = PlanningConfig(**self.planning)
+        if isinstance(self.horizon, dict):
+            self.horizon = HorizonConfig(**self.horizon)
+        if isinstance(self.search, dict):
+            self.search = SearchConfig(**self.search)
         self.natures = nature_names(self.natures)
         for name in ("steps", "eval_episodes", "checkpoint_every", "score_every", "score_episodes", "patience"):
             value = getattr(self, name)
@@ -474,6 +493,8 @@ def evaluate_tc_worst(
         "natures": names,
         "plays": PLAYS if "learned" in names else None,
         "planning": dataclasses.asdict(cfg.planning) if "planning" in names else None,
+        # Absent unless played, so that results computed before these natures existed keep their settings.
+        **{k: dataclasses.asdict(getattr(cfg, k)) for k in ("horizon", "search") if k in names},
     }
 
     def compute(partial: Partial) -> dict:
@@ -494,6 +515,10 @@ def evaluate_tc_worst(
             }
         if "planning" in cfg.natures:
             players.append(PlanningNature(policy, cfg.planning))
+        if "horizon" in cfg.natures:
+            players.append(HorizonNature(policy, cfg.horizon))
+        if "search" in cfg.natures:
+            players.append(SearchNature(policy, cfg.search))
         if "zero" in cfg.natures:
             players.append(ZeroNature(space.d))
         players += natures

@@ -19,7 +19,10 @@ env's psi dimensions), :math:`E` its episodes per point, :math:`E_\\text{fixed}`
 and :math:`H` their horizon. The TC worst case's first term is the learned nature's training, the second the
 planning nature's lookaheads (:math:`E_\\text{tc}` evaluation episodes of :math:`H` steps, each step a lookahead of
 :math:`H_\\text{plan}` steps for each of its :math:`C = 1 + 2^d + 2d + \\text{samples}` candidates, costed at the
-rollout rate although they share batched policy calls); each term counts only when its nature runs. The TC
+rollout rate although they share batched policy calls); the ``horizon`` and ``search`` natures add, per episode,
+their simulator steps, batched policy calls and rows (:func:`simulated`) at the seconds each costs
+(:func:`load_lookahead_rates`, measured by ``benchmarks/bench_natures.py``). Each term counts only when its nature
+runs. The TC
 adversary's steps are its cap (it stops earlier once its score is flat), and episodes that end early cost less,
 so the evaluation terms are upper bounds. An env the record did not measure
 takes the rates of the record's first env, and the estimate says so. On ``N`` workers the wall time is the
@@ -35,12 +38,15 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from tcmdp.deep.evaluation.horizon import REPLANS
 from tcmdp.deep.evaluation.lookahead import fixed_candidates
+from tcmdp.deep.evaluation.search import SearchConfig
 from tcmdp.deep.evaluation.tc_worst import nature_names, tc_episodes
 from tcmdp.deep.sweep.spec import SweepSpec
 from tcmdp.env_registry import param_space
 
 RATES_FILE = "sweep_rates.json"
+LOOKAHEAD_FILE = "lookahead_rates.json"
 FIXED_SCHEDULES = 5  # the fixed adversaries of the paper's protocol
 
 
@@ -72,6 +78,54 @@ def load_rates(path: str | Path | None = None) -> dict[str, Any]:
             raise ValueError(f"rates record {str(path)!r}: the rates of {env} must all be positive numbers")
     record["_path"] = str(path)
     return record
+
+
+def load_lookahead_rates(path: str | Path | None = None) -> dict[str, Any]:
+    """The simulating natures' rates record (default: shipped with tcmdp, ``benchmarks/bench_natures.py --rates``):
+    per env, seconds per simulator step of a future and per batched policy call and row.
+
+    Raises
+    ------
+    ValueError
+        Naming the file and the env whose rates are missing or not positive.
+    """
+    path = Path(path) if path is not None else Path(str(resources.files("tcmdp.deep.sweep") / LOOKAHEAD_FILE))
+    try:
+        record = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"lookahead rates record {str(path)!r} cannot be read: {exc}") from exc
+    rates = record.get("extra", {}).get("rates") if isinstance(record, dict) else None
+    if not isinstance(rates, dict) or not rates:
+        raise ValueError(f"lookahead rates record {str(path)!r} has no extra.rates; write one with bench_natures.py")
+    for env, entry in rates.items():
+        values = [entry.get(k) if isinstance(entry, dict) else None for k in LOOKAHEAD_KEYS]
+        if not all(isinstance(v, int | float) and v > 0 for v in values):
+            raise ValueError(f"lookahead rates record {str(path)!r}: {env} needs positive {list(LOOKAHEAD_KEYS)}")
+    return rates
+
+
+LOOKAHEAD_KEYS = ("sim_step_s", "policy_call_s", "policy_row_s")
+
+
+def simulated(nature: str, ev: dict[str, Any], d: int) -> tuple[float, float, float]:
+    """Simulator steps, batched policy calls and policy rows of one evaluation episode of ``H = ev["horizon"]``
+    steps for the ``horizon`` or ``search`` nature (upper bounds: futures that terminate cost less).
+
+    ``horizon`` re-plans at ``t = 0, m, 2m, ...`` with ``C`` candidates (one more, the move being played, after the
+    first), each re-plan ``C (H - t)`` steps; ``search`` runs ``rollouts // population`` generations of
+    ``population`` whole episodes.
+    """
+    H, base = int(ev["horizon"]), len(fixed_candidates(d))
+    if nature == "horizon":
+        every = ev["horizon_replan_every"] or max(1, H // REPLANS)
+        steps = calls = rows = 0.0
+        for j, t in enumerate(range(0, H, every)):
+            c = base + ev["horizon_samples"] + (1 if j else 0)
+            steps, calls, rows = steps + c * (H - t), calls + (H - t - 1), rows + c * (H - t - 1)
+        return steps, calls, rows
+    population = SearchConfig.population
+    generations = ev["search_rollouts"] // population
+    return generations * population * H, generations * (H - 1), generations * population * (H - 1)
 
 
 @dataclass
@@ -107,7 +161,9 @@ class Estimate:
         return max(self.total_s / self.workers, self.longest_run_s)
 
 
-def estimate(spec: SweepSpec, record: dict[str, Any], workers: int) -> Estimate:
+def estimate(
+    spec: SweepSpec, record: dict[str, Any], workers: int, lookahead: dict[str, Any] | None = None
+) -> Estimate:
     """The cost of every task of ``spec`` from the rates of ``record`` (:func:`load_rates`), on ``workers``.
 
     Parameters
@@ -118,6 +174,8 @@ def estimate(spec: SweepSpec, record: dict[str, Any], workers: int) -> Estimate:
         A rates record.
     workers
         Tasks side by side.
+    lookahead
+        The simulating natures' rates (:func:`load_lookahead_rates`; default the shipped ones).
 
     Returns
     -------
@@ -129,6 +187,7 @@ def estimate(spec: SweepSpec, record: dict[str, Any], workers: int) -> Estimate:
     rates, overhead = record["extra"]["rates"], float(record["extra"].get("task_overhead_s", 0.0))
     first = next(iter(rates))
     ev = spec.evaluation()
+    lookahead = load_lookahead_rates() if lookahead is None else lookahead
     methods: dict[str, MethodCost] = {}
     stand_ins: dict[str, str] = {}
     longest = 0.0
@@ -157,8 +216,13 @@ def estimate(spec: SweepSpec, record: dict[str, Any], workers: int) -> Estimate:
             tc += len(natures) * episodes * ev["horizon"] / r["rollout_sps"]  # every nature plays the episodes
             if "planning" in natures:
                 candidates = len(fixed_candidates(param_space(env).d)) + ev["planning_samples"]
-                lookahead = episodes * ev["horizon"] * candidates * ev["planning_horizon"]
-                tc += lookahead / r["rollout_sps"]
+                tc += episodes * ev["horizon"] * candidates * ev["planning_horizon"] / r["rollout_sps"]
+            la = lookahead.get(env) or lookahead[next(iter(lookahead))]
+            for name in ("horizon", "search"):
+                if name in natures:
+                    steps, calls, rows = simulated(name, ev, param_space(env).d)
+                    per = steps * la["sim_step_s"] + calls * la["policy_call_s"] + rows * la["policy_row_s"]
+                    tc += episodes * per
             evals.append(tc + overhead)
         cost = methods.setdefault(method, MethodCost())
         cost.runs += 1

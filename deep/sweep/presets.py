@@ -167,6 +167,9 @@ PENDULUM = SweepSpec(
         # are then the static protocol's, and the TC worst case is never above the static value of its episodes.
         "adversary_start_grid": 10,
         "adversary_episodes": 1,
+        # The natures the archived answer was evaluated with (paper_figures/results/pendulum), kept so that its
+        # commands reproduce it; at this radius horizon and search find far more harm (docs/tc_natures.md).
+        "natures": "learned,planning,zero",
     },
 )
 

@@ -10,14 +10,23 @@ from test_tc_worst_stop import tiny
 
 from tcmdp.deep.evaluation.api import ProtocolSizes
 from tcmdp.deep.evaluation.cli import add_arguments
+from tcmdp.deep.evaluation.horizon import HorizonConfig
 from tcmdp.deep.evaluation.natures import ZeroNature
 from tcmdp.deep.evaluation.planning import PlanningConfig
+from tcmdp.deep.evaluation.search import SearchConfig
 from tcmdp.deep.evaluation.static import evaluate_static
-from tcmdp.deep.evaluation.tc_worst import NATURES, AdversaryConfig, TCWorstCase, evaluate_tc_worst
+from tcmdp.deep.evaluation.tc_worst import (
+    DEFAULT_NATURES,
+    NATURES,
+    AdversaryConfig,
+    TCWorstCase,
+    evaluate_tc_worst,
+)
 from tcmdp.env_registry import param_space
 from tcmdp.options import given_options
 
 QUICK = PlanningConfig(horizon=2, samples=0)
+OLD = ("learned", "planning", "zero")  # the natures these tests were written for; horizon and search below
 
 
 class Counting(ZeroNature):
@@ -35,7 +44,7 @@ class Counting(ZeroNature):
 
 def adversary(**overrides):
     """A small adversary (``tiny`` of the stopping-rule tests) beside a quick planning nature."""
-    both = {"steps": 400, "radius": 0.05, "eval_episodes": 2, "patience": 2, "natures": NATURES, "planning": QUICK}
+    both = {"steps": 400, "radius": 0.05, "eval_episodes": 2, "patience": 2, "natures": OLD, "planning": QUICK}
     return tiny(**(both | overrides))
 
 
@@ -119,7 +128,7 @@ def test_the_command_line_and_protocol_sizes_choose_the_natures():
     args = parser.parse_args(["run", "--natures", "planning, learned", "--planning-horizon", "3"])
     sizes = ProtocolSizes(**given_options(ProtocolSizes, args))
     assert (sizes.natures, sizes.planning_horizon, sizes.planning_samples) == ("planning,learned", 3, 4)
-    assert ProtocolSizes().natures == "learned,planning,zero"
+    assert ProtocolSizes().natures == "learned,horizon,search,zero"
     with pytest.raises(ValueError, match="natures must .*got 'learned,exact'"):
         ProtocolSizes(natures="learned,exact")
     with pytest.raises(ValueError, match="planning_horizon must be a positive integer, got 0"):
@@ -197,3 +206,47 @@ def test_the_command_line_takes_a_start_grid():
     args = parser.parse_args(["run", "--adversary-start-grid", "10", "--adversary-episodes", "1"])
     sizes = ProtocolSizes(**given_options(ProtocolSizes, args))
     assert (sizes.adversary_start_grid, sizes.adversary_episodes) == (10, 1)
+
+
+def test_the_simulating_natures_play_the_same_episodes_and_their_settings_are_kept(tmp_path):
+    out = tmp_path / "tc_worst.json"
+    cfg = adversary(
+        natures=("horizon", "search", "zero"),
+        horizon=HorizonConfig(replan_every=50, samples=1),
+        search=SearchConfig(rollouts=32, population=16),
+    )
+    result = evaluate_tc_worst("Pendulum-v1", "vanilla", swing_up, out, cfg, progress=False)
+    natures = result["natures"]
+    assert list(natures) == ["horizon", "search", "zero"]
+    assert result["settings"]["horizon"] == {"replan_every": 50, "samples": 1, "seed": 0}
+    assert result["settings"]["search"]["rollouts"] == 32 and "planning" in result["settings"]
+    # 4 re-plans of 200-step Pendulum episodes: 1 + 4 + 4 + 1 candidates, one more (the move played) after the first.
+    assert natures["horizon"]["cost"]["sim_steps_per_step"] == pytest.approx((10 * 200 + 11 * (150 + 100 + 50)) / 200)
+    assert natures["search"]["cost"]["sim_steps_per_step"] == pytest.approx(32)  # 2 generations of 16 episodes
+    for name in ("horizon", "search"):
+        assert natures[name]["mean"] < natures["zero"]["mean"]  # each harms the swing-up controller at L = 0.05
+    assert result["mean"] == min(n["mean"] for n in natures.values())
+    assert (
+        "horizon"
+        not in evaluate_tc_worst(
+            "Pendulum-v1", "vanilla", swing_up, tmp_path / "old.json", adversary(natures=("zero",)), progress=False
+        )["settings"]
+    )  # a result without them keeps the settings it had before they existed
+
+
+def test_the_default_natures_and_their_options():
+    import argparse
+
+    assert AdversaryConfig().natures == DEFAULT_NATURES == ("learned", "horizon", "search", "zero")
+    assert set(DEFAULT_NATURES) < set(NATURES)
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    args = parser.parse_args(["run", "--horizon-replan-every", "7", "--search-rollouts", "48"])
+    sizes = ProtocolSizes(**given_options(ProtocolSizes, args))
+    assert (sizes.horizon_replan_every, sizes.horizon_samples, sizes.search_rollouts) == (7, 2, 48)
+    with pytest.raises(ValueError, match="horizon_replan_every must be an integer >= 0, got -1"):
+        ProtocolSizes(horizon_replan_every=-1)
+    with pytest.raises(ValueError, match="search_rollouts must be at least population \\(16\\), got 8"):
+        ProtocolSizes(search_rollouts=8)
+    with pytest.raises(ValueError, match="search_segments must be an integer >= 1, got 0"):
+        ProtocolSizes(search_segments=0)
