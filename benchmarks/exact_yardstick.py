@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 import records
-from tc_natures import find_runs, run_name, t_interval
+from tc_natures import find_runs, ray_map, run_name, t_interval
 
 from tcmdp.io import atomic_write_json, atomic_write_text, read_json
 
@@ -175,24 +175,15 @@ def main(argv: list[str] | None = None) -> int:
             results[run] = read_json(path)
         else:
             todo.append((run, path))
-    if todo:
-        import ray
-        from tqdm import tqdm
-
-        ray.init(num_cpus=args.workers, include_dashboard=False, log_to_driver=False)
-        remote = ray.remote(num_cpus=1)(play_agent)
-        pending = {remote.remote(str(run), args.held): (run, path) for run, path in todo}
-        with tqdm(total=len(pending), desc="agents", unit="agent") as bar:
-            while pending:
-                [done], _ = ray.wait(list(pending))
-                run, path = pending.pop(done)
-                result = {"settings": settings, "name": run_name(run), **ray.get(done)}
-                atomic_write_json(path, result)
-                results[run] = result
-                bar.update(1)
-        ray.shutdown()
+    for (run, path), result in ray_map(
+        play_agent, [((str(run), args.held), (run, path)) for run, path in todo], args.workers
+    ):
+        result = {"settings": settings, "name": run_name(run), **result}
+        atomic_write_json(path, result)
+        results[run] = result
     ordered = [results[run] for run in runs]
     rows = rows_of(ordered)
+    share = float(np.mean([r["fraction"] is None or r["fraction"] >= GOAL for r in rows]))
     if not args.no_doc:
         atomic_write_text(DOC, markdown(rows, ordered, args))
     records.write_record(
@@ -200,7 +191,16 @@ def main(argv: list[str] | None = None) -> int:
         args={k: v for k, v in vars(args).items() if k != "argv"},
         threads={"torch per worker": 1, "workers": args.workers},
         rounds={r["name"]: {k: v for k, v in r.items() if k not in ("settings", "name")} for r in ordered},
-        targets=[],
+        targets=[
+            records.target(
+                f"pairs where the TC worst case finds >= 95% of the exact 1-D harm, L = {ordered[0]['radius']:g}",
+                measured=share,
+                per_round=[share],
+                op=">=",
+                goal=1.0,
+                fmt="percent",
+            )
+        ],
         unit="episodic returns",
         extra={"pairs": rows, "goal": GOAL},
     )

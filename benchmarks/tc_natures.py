@@ -59,6 +59,27 @@ def t_interval(values: np.ndarray, confidence: float = CONFIDENCE) -> tuple[floa
     return mean, mean - half, mean + half
 
 
+def ray_map(fn, jobs: list[tuple[tuple, object]], workers: int):
+    """``fn(*args)`` of each job ``(args, key)`` as a Ray task on one CPU, ``workers`` at a time; yields ``(key,
+    result)`` as each finishes, with a progress bar (no Ray started when there is nothing to do)."""
+    if not jobs:
+        return
+    import ray
+    from tqdm import tqdm
+
+    ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+    try:
+        remote = ray.remote(num_cpus=1)(fn)
+        pending = {remote.remote(*args): key for args, key in jobs}
+        with tqdm(total=len(pending), desc="agents", unit="agent") as bar:
+            while pending:
+                [done], _ = ray.wait(list(pending))
+                yield pending.pop(done), ray.get(done)
+                bar.update(1)
+    finally:
+        ray.shutdown()
+
+
 def find_runs(archive: Path, ablation: bool) -> list[Path]:
     """The archive's runs with a TC worst-case result, the radius ablation's only with ``ablation``."""
     runs = sorted(p.parent.parent for p in (archive / "runs").glob("*/*/*/eval/tc_worst.json"))
@@ -321,24 +342,11 @@ def main(argv: list[str] | None = None) -> int:
             results[run] = read_json(path)
         else:
             todo.append((run, path, want))
-    if todo:
-        import ray
-        from tqdm import tqdm
-
-        ray.init(num_cpus=args.workers, include_dashboard=False, log_to_driver=False)
-        remote = ray.remote(num_cpus=1)(play_run)
-        pending = {
-            remote.remote(str(run), args.every, tuple(want["replans"])): (run, path, want) for run, path, want in todo
-        }
-        with tqdm(total=len(pending), desc="agents", unit="agent") as bar:
-            while pending:
-                [done], _ = ray.wait(list(pending))
-                run, path, want = pending.pop(done)
-                result = {"settings": want, "name": run_name(run), **ray.get(done)}
-                atomic_write_json(path, result)
-                results[run] = result
-                bar.update(1)
-        ray.shutdown()
+    jobs = [((str(run), args.every, tuple(w["replans"])), (run, path, w)) for run, path, w in todo]
+    for (run, path, want), result in ray_map(play_run, jobs, args.workers):
+        result = {"settings": want, "name": run_name(run), **result}
+        atomic_write_json(path, result)
+        results[run] = result
     ordered = [results[run] for run in runs]
     for r in ordered:
         r["name"] = run_name(Path(r["run"]))

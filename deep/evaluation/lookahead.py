@@ -99,6 +99,8 @@ def copy_state(src: gym.Env, dst: gym.Env) -> None:
 def steps_left(env: gym.Env) -> int:
     """Steps until ``env``'s time limit truncates the episode."""
     limit = layer(env, TimeLimit)
+    if limit is None or limit._max_episode_steps is None:
+        raise ValueError(f"a simulating nature needs an env with a time limit (make_env adds one), got {env}")
     return int(limit._max_episode_steps - limit._elapsed_steps)
 
 

@@ -196,3 +196,48 @@ def test_bench_batched_smoke(tmp_path):
     assert compile_s["op"] is None and compile_s["measured"] > 0
     (loop_cpu,), (batched_cpu,) = record["rounds"]["loop_cpu_s"], record["rounds"]["batched_cpu_s"]
     assert record["extra"]["cpu_ratio"] == pytest.approx(loop_cpu / batched_cpu)
+
+
+def test_bench_natures_smoke(tmp_path):
+    proc = run(
+        "bench_natures.py",
+        "--envs",
+        "Pendulum-v1",
+        "--rounds",
+        "1",
+        "--sim-steps",
+        "200",
+        "--calls",
+        "5",
+        records=tmp_path,
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    record = read_record(tmp_path / "bench_natures.json")
+    rates = record["extra"]["rates"]["Pendulum-v1"]
+    assert set(rates) == {"sim_step_s", "policy_call_s", "policy_row_s"} and min(rates.values()) > 0
+    check = record["rounds"]["Pendulum-v1"]["check"]
+    assert check["horizon"]["steps_played"] == 200 and check["search"]["sim_steps"] == 64 * 200
+
+
+@pytest.mark.slow
+def test_tc_natures_replays_the_archives_episodes(tmp_path):
+    archive = ROOT / "paper_figures" / "results" / "pendulum"
+    args = (str(archive), "--out", str(tmp_path / "out"), "--every", "50", "--limit", "1", "--replan", "", "--no-doc")
+    proc = run("tc_natures.py", *args, "--workers", "1", records=tmp_path)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    (agent,) = read_record(tmp_path / "tc_natures.json")["extra"]["agents"]
+    assert agent["zero_matches_archive"] is True  # the protocol's own episodes, bit for bit
+    assert (
+        set(agent["harm"]) == {"learned", "planning", "horizon", "search"} and agent["new_worst"] <= agent["old_worst"]
+    )
+
+
+@pytest.mark.slow
+def test_exact_yardstick_smoke(tmp_path):
+    archive = ROOT / "paper_figures" / "results" / "pendulum"
+    args = (str(archive), "--out", str(tmp_path / "out"), "--limit", "1", "--no-doc", "--workers", "1")
+    proc = run("exact_yardstick.py", *args, records=tmp_path)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    pairs = read_record(tmp_path / "exact_yardstick.json")["extra"]["pairs"]
+    assert [p["dim"] for p in pairs] == ["mass", "length"]
+    assert all(set(p["harm"]) == {"exact", "horizon", "search"} for p in pairs)

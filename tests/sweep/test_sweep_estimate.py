@@ -10,7 +10,7 @@ import pytest
 
 from tcmdp.cli import main as cli_main
 from tcmdp.deep.methods import METHODS
-from tcmdp.deep.sweep.estimate import estimate, format_estimate, load_rates, shipped_rates
+from tcmdp.deep.sweep.estimate import estimate, format_estimate, load_lookahead_rates, load_rates, shipped_rates
 from tcmdp.deep.sweep.presets import PRESETS
 from tcmdp.deep.sweep.spec import Grid, SweepSpec
 
@@ -61,6 +61,39 @@ def test_the_planning_nature_costs_its_lookaheads_at_the_rollout_rate(record):
     grid = spec(natures="planning", adversary_start_grid=3, adversary_episodes=2)
     on_grid = estimate(grid, load_rates(record), workers=2).methods["TD3"].eval_s
     assert on_grid - planning == pytest.approx(2 * 131.0 * (18 - 10) / 10)
+
+
+def test_the_horizon_and_search_natures_cost_their_futures_at_the_lookahead_rates(record):
+    rates = {"Pendulum-v1": {"sim_step_s": 1e-4, "policy_call_s": 1e-3, "policy_row_s": 1e-5}}
+    learned = estimate(spec(), load_rates(record), workers=2, lookahead=rates).methods["TD3"].eval_s
+    horizon = estimate(spec(natures="learned,horizon"), load_rates(record), 2, rates).methods["TD3"].eval_s
+    search = estimate(spec(natures="learned,search"), load_rates(record), 2, rates).methods["TD3"].eval_s
+    # Horizon, 200 steps, re-plans at 0, 50, 100, 150 with 1 + 4 + 4 + 2 candidates, one more after the first:
+    # 11 * 200 + 12 * (150 + 100 + 50) = 5800 steps, 199 + 149 + 99 + 49 = 496 calls of 11 or 12 rows.
+    steps, calls, rows = 5800, 496, 11 * 199 + 12 * (149 + 99 + 49)
+    per_episode = steps * 1e-4 + calls * 1e-3 + rows * 1e-5
+    # Each run: its 10 episodes' futures, and the nature's own 10 episodes at the rollout rate.
+    assert horizon - learned == pytest.approx(2 * (10 * per_episode + 1.0))
+    # Search: 64 // 16 = 4 generations of 16 episodes of 200 steps, one call a step but the first.
+    per_episode = 4 * 16 * 200 * 1e-4 + 4 * 199 * 1e-3 + 4 * 16 * 199 * 1e-5
+    assert search - learned == pytest.approx(2 * (10 * per_episode + 1.0))
+    assert estimate(spec(natures="learned,horizon"), load_rates(record), 2).methods["TD3"].eval_s > learned
+
+
+def test_the_shipped_lookahead_rates_cover_the_envs_the_natures_are_measured_on():
+    rates = load_lookahead_rates()
+    assert {"Hopper-v5", "Walker2d-v5", "Pendulum-v1"} <= set(rates)
+    assert all(v > 0 for entry in rates.values() for v in entry.values())
+
+
+def test_a_lookahead_rates_file_of_the_wrong_shape_is_refused_by_name(tmp_path):
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"extra": {"rates": {"Hopper-v5": {"sim_step_s": -1}}}}))
+    with pytest.raises(ValueError, match="Hopper-v5 needs positive"):
+        load_lookahead_rates(bad)
+    bad.write_text("[]")
+    with pytest.raises(ValueError, match="has no extra.rates"):
+        load_lookahead_rates(bad)
 
 
 def test_the_estimate_adds_up_every_task_of_the_spec(record):
