@@ -92,9 +92,9 @@ class ProtocolSizes:
     nature."""
     natures: str = ",".join(DEFAULT_NATURES)
     """TC worst case: the natures played, comma-separated, among learned (the adversary above, trained first),
-    horizon (held moves scored by simulating the rest of the episode, re-planned every few steps), search (a
-    search over piecewise-constant schedules, each scored by simulating the episode), planning (a short lookahead
-    each step) and zero (psi held at psi_0, the static value of the same episodes); the lowest mean is the worst
+    planning (a short lookahead each step), horizon (held moves scored by simulating the rest of the episode,
+    re-planned every few steps), search (a search over piecewise-constant schedules, each scored by simulating
+    the episode) and zero (psi held at psi_0, the static value of the same episodes); the lowest mean is the worst
     case (docs/evaluation.md#the-natures)."""
     planning_horizon: int = PlanningConfig.horizon
     """TC worst case: H, the planning nature's lookahead steps per candidate move."""

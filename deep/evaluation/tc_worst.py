@@ -70,8 +70,10 @@ SCORE_SEED_OFFSET = 20_000  # held-out episodes' seeds: seed + 20_000 + e (evalu
 PLAYS = "best-held-out"  # the learned adversary plays its actor of the lowest held-out score (TCWorstCase.train)
 EVAL_SEED_OFFSET = 10_000  # the evaluation episodes of every nature: seed + 10_000 + e (start_grid 0)
 NATURES = ("learned", "planning", "horizon", "search", "zero")  # the natures the protocol can build itself
-# The protocol's default: planning's short lookahead adds nothing that horizon does not find (docs/tc_natures.md).
-DEFAULT_NATURES = ("learned", "horizon", "search", "zero")
+# The protocol's default: every nature. At a small radius only horizon and search find the harm
+# (docs/tc_natures.md); at a large one the planning nature, re-planned each step, is the strongest
+# (docs/worst_case_check.md).
+DEFAULT_NATURES = ("learned", "planning", "horizon", "search", "zero")
 # AdversaryConfig fields that choose the other natures or the evaluation's episodes: they leave the adversary's
 # checkpoint valid.
 _NOT_TRAINING = ("natures", "planning", "horizon", "search", "eval_episodes", "start_grid")

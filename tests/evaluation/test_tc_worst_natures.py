@@ -128,7 +128,7 @@ def test_the_command_line_and_protocol_sizes_choose_the_natures():
     args = parser.parse_args(["run", "--natures", "planning, learned", "--planning-horizon", "3"])
     sizes = ProtocolSizes(**given_options(ProtocolSizes, args))
     assert (sizes.natures, sizes.planning_horizon, sizes.planning_samples) == ("planning,learned", 3, 4)
-    assert ProtocolSizes().natures == "learned,horizon,search,zero"
+    assert ProtocolSizes().natures == "learned,planning,horizon,search,zero"
     with pytest.raises(ValueError, match="natures must .*got 'learned,exact'"):
         ProtocolSizes(natures="learned,exact")
     with pytest.raises(ValueError, match="planning_horizon must be a positive integer, got 0"):
@@ -237,8 +237,7 @@ def test_the_simulating_natures_play_the_same_episodes_and_their_settings_are_ke
 def test_the_default_natures_and_their_options():
     import argparse
 
-    assert AdversaryConfig().natures == DEFAULT_NATURES == ("learned", "horizon", "search", "zero")
-    assert set(DEFAULT_NATURES) < set(NATURES)
+    assert AdversaryConfig().natures == DEFAULT_NATURES == NATURES
     parser = argparse.ArgumentParser()
     add_arguments(parser)
     args = parser.parse_args(["run", "--horizon-replan-every", "7", "--search-rollouts", "48"])

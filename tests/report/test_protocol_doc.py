@@ -102,7 +102,9 @@ def test_the_pendulum_deviations_table_is_the_presets():
     cap, starts = f"{ev['adversary_steps']:,}", f"{ev['adversary_learning_starts']:,}"
     assert f"at most {cap} steps, `learning_starts` {starts}" in rows["TC adversary"]
     # The archive's natures, pinned in the preset; the default has since gained the natures that plan to the end.
-    assert ev["natures"] == "learned,planning,zero" and ProtocolSizes().natures == "learned,horizon,search,zero"
+    assert (
+        ev["natures"] == "learned,planning,zero" and ProtocolSizes().natures == "learned,planning,horizon,search,zero"
+    )
     points = ev["adversary_start_grid"] ** 2
     assert rows["TC evaluation episodes"].startswith(f"{points * ev['adversary_episodes']}: the static grid's first")
     assert "its 10^2 points" in rows["TC evaluation episodes"] and ev["adversary_start_grid"] == ev["grid_size"]
