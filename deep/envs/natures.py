@@ -35,6 +35,7 @@ class ScheduleNature(gym.Wrapper, gym.utils.RecordConstructorArgs):
         gym.Wrapper.__init__(self, env)
         self.schedule = copy.deepcopy(schedule)
         self._set_psi = env.get_wrapper_attr("set_psi")
+        self._check_action = env.get_wrapper_attr("check_action")
         self._rng = np.random.default_rng()
         self._t = 0
 
@@ -57,6 +58,7 @@ class ScheduleNature(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return self.env.reset(seed=seed, options={**(options or {}), "psi": psi0})
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        self._check_action(action)  # before psi moves: a refused step changes nothing
         self._t += 1
         self._set_psi(self.schedule.psi(self._t))
         return self.env.step(action)
@@ -71,7 +73,7 @@ class _AdversaryNature(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.param_space = env.get_wrapper_attr("param_space")
         self.nature_action_space = gym.spaces.Box(-1.0, 1.0, (self.param_space.d,), np.float32)
         self.action_space = gym.spaces.Tuple((env.action_space, self.nature_action_space))
-        self._agent_shape = env.action_space.shape
+        self._check_action = env.get_wrapper_attr("check_action")
         self._get_psi = env.get_wrapper_attr("get_psi")
         self._set_psi = env.get_wrapper_attr("set_psi")
 
@@ -79,8 +81,10 @@ class _AdversaryNature(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if not isinstance(action, (tuple, list)) or len(action) != 2:
             raise ValueError(f"action must be a pair (agent action, nature action), got {action!r}")
         a, x = action
-        if np.shape(a) != self._agent_shape:
-            raise ValueError(f"agent action must have shape {self._agent_shape}, got shape {np.shape(a)}")
+        try:
+            self._check_action(a)
+        except ValueError as exc:
+            raise ValueError(f"agent {exc}") from None
         if np.shape(x) != (self.param_space.d,):
             raise ValueError(f"nature action must have shape ({self.param_space.d},), got shape {np.shape(x)}")
         x = np.asarray(x, dtype=float)

@@ -126,9 +126,21 @@ class ParametricEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._psi_obs = self._psi
         return obs, self._info(info)
 
+    def check_action(self, action: Any) -> None:
+        """``ValueError`` unless ``action`` is a finite number array of the agent's action shape; a nature calls it
+        before it moves psi, so that a refused step changes nothing."""
+        shape = self.agent_action_space.shape
+        try:
+            arr = np.asarray(action, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"action must be numbers of shape {shape}, got {action!r}") from None
+        if arr.shape != shape:
+            raise ValueError(f"action must have shape {shape}, got shape {arr.shape}: {arr.tolist()}")
+        if not np.isfinite(arr).all():
+            raise ValueError(f"action must be finite, got {arr.tolist()} (the policy produced NaN/inf)")
+
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
-        if not np.isfinite(action).all():
-            raise ValueError(f"action must be finite, got {np.asarray(action).tolist()} (the policy produced NaN/inf)")
+        self.check_action(action)
         obs, reward, terminated, truncated, info = self.env.step(action)
         info["psi_prev"] = self._psi_obs.copy()
         self._psi_obs = self._psi

@@ -65,3 +65,17 @@ def test_a_nan_nature_action_is_named_as_such(nature):
     env.reset(seed=0)
     with pytest.raises(ValueError, match=r"nature action must be finite, got \[0.0, nan, 0.0\]"):
         env.step((np.zeros(3), np.array([0.0, np.nan, 0.0])))
+
+
+@pytest.mark.parametrize("nature", ["none", "schedule", "tc", "rarl"])
+@pytest.mark.parametrize("bad", [np.zeros(3), np.zeros((2, 2)), np.array([np.nan]), "up"])
+def test_a_bad_agent_action_is_refused_before_anything_moves(nature, bad):
+    env = make_env("Pendulum-v1", nature=nature, schedule="cosine" if nature == "schedule" else None)
+    env.reset(seed=0)
+    psi, state = env.get_wrapper_attr("get_psi")(), np.array(env.unwrapped.state)
+    action = bad if nature in ("none", "schedule") else (bad, np.ones(2))
+    with pytest.raises(ValueError, match=r"action must (have shape \(1,\)|be finite|be numbers of shape \(1,\))"):
+        env.step(action)
+    np.testing.assert_array_equal(env.get_wrapper_attr("get_psi")(), psi)  # psi did not move
+    np.testing.assert_array_equal(env.unwrapped.state, state)
+    env.step(np.zeros(1) if nature in ("none", "schedule") else (np.zeros(1), np.zeros(2)))  # and the env goes on
