@@ -231,3 +231,21 @@ def test_the_theory_imports_without_jax_and_batched_names_its_extra():
         "tcmdp.extras.MissingExtraError: tcmdp.theory.batched needs the 'jax' extra (missing: jax); install it with "
         "pip install 'tcmdp[jax]'"
     )
+
+
+@pytest.mark.parametrize("tol", [np.inf, 1e300])
+def test_a_batched_tolerance_that_guarantees_nothing_is_refused(tol):
+    batch = ENSEMBLES["river"]()
+    with pytest.raises(ValueError, match="at or above the values' whole range of model"):
+        solve_batch(batch, "tc", tol=tol, ball=Ball(0.5))
+
+
+def test_a_nominal_outside_its_box_is_refused():
+    batch = ENSEMBLES["river"]()
+    nominal = batch.nominal.copy()
+    nominal[2, 0] = batch.high[2, 0] + 1.0
+    fields = {
+        f: getattr(batch, f) for f in ("kernel", "reward", "gamma", "start", "low", "high", "grid_shape", "names")
+    }
+    with pytest.raises(ValueError, match="nominal\\[2\\] must lie in its box"):
+        ModelBatch(**fields, nominal=nominal)

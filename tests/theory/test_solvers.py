@@ -119,6 +119,16 @@ def test_a_tolerance_that_guarantees_nothing_is_refused_by_every_solver(tol):
             solver(problem, tol=tol)
 
 
+@pytest.mark.parametrize("tol", [10.5, 1e300])
+def test_a_tolerance_at_the_values_whole_range_is_refused_by_every_solver(tol):
+    # At gamma 0.9 with rewards in [0, 1] every value lies in [0, 10]: a tol above 10 would accept any answer.
+    problem = TC(random_factor_mdp(np.random.default_rng(0), 4, 2, 1, 3, gamma=0.9), Ball(0.5))
+    for solver in (value_iteration, safeguarded_mpi, policy_iteration, solve):
+        with pytest.raises(ValueError, match="at or above the values' whole range .* use tol < 10"):
+            solver(problem, tol=tol)
+    assert value_iteration(problem, tol=9.9).converged  # just below it, the bound still means something
+
+
 def test_every_solve_stops_at_its_iteration_cap():
     mdp = random_factor_mdp(np.random.default_rng(0), 5, 2, 1, 3, gamma=0.99)
     problem = TC(mdp, Ball(0.5))

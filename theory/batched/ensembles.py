@@ -102,6 +102,15 @@ class ModelBatch:
             if value.shape != shape or not np.all(np.isfinite(value)):
                 raise ValueError(f"{name} must be finite with shape {shape}, got {value.shape}")
             object.__setattr__(self, name, value)
+        for b, k in np.argwhere(self.low > self.high)[:1]:
+            raise ValueError(
+                f"low[{b}] must not exceed high[{b}]: {self.names[k]} has [{self.low[b, k]}, {self.high[b, k]}]"
+            )
+        for b, k in np.argwhere((self.nominal < self.low) | (self.nominal > self.high))[:1]:
+            raise ValueError(
+                f"nominal[{b}] must lie in its box: {self.names[k]} = {self.nominal[b, k]} is outside "
+                f"[{self.low[b, k]}, {self.high[b, k]}]"
+            )
         gamma = self.gamma
         if np.any((gamma < 0) | (gamma >= 1)):
             b = int(np.flatnonzero((gamma < 0) | (gamma >= 1))[0])

@@ -479,6 +479,14 @@ def solve_batch(
         raise ValueError(f"chunk must be an integer >= 1, got {chunk!r}")
     if not (isinstance(tol, (int, float, np.floating)) and tol > 0):
         raise ValueError(f"tol must be a number > 0, got {tol!r}")
+    g = batch.gamma
+    scale = np.maximum(np.abs(batch.reward).max(axis=(1, 2, 3)), 1.0) / (1.0 - g)
+    if not np.isfinite(tol) or np.any(tol >= scale):
+        b = int(np.argmin(scale))
+        raise ValueError(
+            f"tol={tol:g} is at or above the values' whole range of model {b} ({scale[b]:.3g} = max(|r|, 1) / "
+            f"(1 - gamma)): any value would meet it, so the answer would mean nothing; use tol < {scale[b]:.3g}"
+        )
     floor = tol_floor_batch(batch)
     if np.any(tol < floor):
         b = int(np.argmax(floor))

@@ -94,8 +94,8 @@ def check_tol(problem: Formulation, tol: float) -> None:
     Raises
     ------
     ValueError
-        If ``tol`` is not a number, not positive, infinite or NaN (a bound that guarantees nothing), or below
-        ``tol_floor(problem)``.
+        If ``tol`` is not a number, not positive, infinite or NaN, at or above the values' whole range
+        ``max(|r|, 1) / (1 - gamma)`` (a bound that guarantees nothing), or below ``tol_floor(problem)``.
     """
     try:
         given, tol = tol, float(tol)
@@ -103,6 +103,12 @@ def check_tol(problem: Formulation, tol: float) -> None:
         raise ValueError(f"tol must be a finite number > 0, got {tol!r}") from exc
     if not (tol > 0 and math.isfinite(tol)):
         raise ValueError(f"tol must be a finite number > 0 (an error bound it guarantees), got {given!r}")
+    scale = _value_scale(problem)
+    if tol >= scale:
+        raise ValueError(
+            f"tol={tol:g} is at or above the values' whole range for {problem.name} ({scale:.3g} = max(|r|, 1) / "
+            f"(1 - gamma)): any value would meet it, so the answer would mean nothing; use tol < {scale:.3g}"
+        )
     floor = tol_floor(problem)
     if tol < floor:
         raise ValueError(
