@@ -50,12 +50,20 @@ from tcmdp.deep.evaluation.lookahead import (
 REPLANS = 4  # re-plans per episode when replan_every is 0: every T // 4 steps
 
 
-def check_integer(owner: object, names: tuple[str, ...], minimum: int) -> None:
-    """``ValueError`` naming the first field of ``owner`` among ``names`` that is not an integer >= ``minimum``."""
+# The most futures a simulating nature runs side by side: each is a scratch env on MuJoCo, and the cost of every
+# step grows with them, so a larger count is refused rather than run until it is killed.
+MAX_FUTURES = 1024
+
+
+def check_integer(owner: object, names: tuple[str, ...], minimum: int, maximum: int | None = None) -> None:
+    """``ValueError`` naming the first field of ``owner`` among ``names`` that is not an integer in
+    ``[minimum, maximum]``."""
     for name in names:
         value = getattr(owner, name)
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
             raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+        if maximum is not None and value > maximum:
+            raise ValueError(f"{name} must be at most {maximum} (its cost grows with it), got {value!r}")
 
 
 def dims_mask(d: int, dims: tuple[int, ...] | None) -> np.ndarray:
@@ -83,7 +91,8 @@ class HorizonConfig:
     """Seed of the random candidates (each episode's own stream of it)."""
 
     def __post_init__(self) -> None:
-        check_integer(self, ("replan_every", "samples", "seed"), 0)
+        check_integer(self, ("replan_every", "seed"), 0)
+        check_integer(self, ("samples",), 0, MAX_FUTURES)
 
 
 class HorizonNature:

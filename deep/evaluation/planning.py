@@ -32,6 +32,7 @@ import gymnasium as gym
 import numpy as np
 
 from tcmdp.deep.envs import TCNature
+from tcmdp.deep.evaluation.horizon import MAX_FUTURES
 from tcmdp.deep.evaluation.lookahead import (
     Rollouts,
     boundary_samples,
@@ -64,6 +65,8 @@ class PlanningConfig:
             raise ValueError(f"horizon must be a positive integer, got {self.horizon!r}")
         if self.samples < 0:
             raise ValueError(f"samples must be a non-negative integer, got {self.samples!r}")
+        if self.samples > MAX_FUTURES:
+            raise ValueError(f"samples must be at most {MAX_FUTURES} (its cost grows with it), got {self.samples!r}")
         if self.seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
 

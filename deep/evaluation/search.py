@@ -33,7 +33,7 @@ import gymnasium as gym
 import numpy as np
 
 from tcmdp.deep.envs import TCNature
-from tcmdp.deep.evaluation.horizon import check_integer, dims_mask
+from tcmdp.deep.evaluation.horizon import MAX_FUTURES, check_integer, dims_mask
 from tcmdp.deep.evaluation.lookahead import Rollouts, fixed_candidates, layer, per_step_cost, piecewise, steps_left
 
 MIN_STD = 0.05  # the floor of the search distribution's standard deviation
@@ -56,7 +56,9 @@ class SearchConfig:
     """Seed of the search (each episode's own stream of it)."""
 
     def __post_init__(self) -> None:
-        check_integer(self, ("segments", "rollouts", "population", "elite"), 1)
+        check_integer(self, ("segments", "elite"), 1)
+        check_integer(self, ("population",), 1, MAX_FUTURES)
+        check_integer(self, ("rollouts",), 1, 1000 * MAX_FUTURES)
         check_integer(self, ("seed",), 0)
         if self.elite > self.population:
             raise ValueError(f"elite must be at most population ({self.population}), got {self.elite}")

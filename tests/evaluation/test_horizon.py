@@ -11,6 +11,7 @@ from tcmdp.deep.envs import make_env
 from tcmdp.deep.evaluation.horizon import HorizonConfig, HorizonNature
 from tcmdp.deep.evaluation.lookahead import Rollouts, boundary_samples, fixed_candidates, piecewise
 from tcmdp.deep.evaluation.natures import ZeroNature, nature_episodes
+from tcmdp.deep.evaluation.planning import PlanningConfig
 from tcmdp.deep.evaluation.policy import rowwise_policy
 from tcmdp.deep.evaluation.search import SearchConfig, SearchNature
 from tcmdp.deep.sweep.estimate import simulated
@@ -159,6 +160,9 @@ def test_search_is_never_less_harmful_than_the_best_held_move_and_plays_its_scor
         (lambda: SearchConfig(elite=20), "elite must be at most population \\(16\\), got 20"),
         (lambda: SearchConfig(rollouts=8), "rollouts must be at least population \\(16\\), got 8"),
         (lambda: SearchConfig(seed=True), "seed must be an integer >= 0, got True"),
+        (lambda: HorizonConfig(samples=10**8), "samples must be at most 1024 \\(its cost grows with it\\)"),
+        (lambda: SearchConfig(population=10**8), "population must be at most 1024"),
+        (lambda: PlanningConfig(samples=100_000_000), "samples must be at most 1024"),
     ],
 )
 def test_bad_settings_are_refused_by_name(make, message):
