@@ -217,6 +217,26 @@ def fmt(v: list[float]) -> str:
     return f"{v[0]:+.1f} [{v[1]:+.1f}, {v[2]:+.1f}]"
 
 
+def additions(rows: list[dict]) -> str:
+    """What each nature adds over the others, over agents: the per-agent differences in harm."""
+
+    def harm(r: dict, k: str) -> float:
+        return r["harm"][k][0]
+
+    best = [max(harm(r, "horizon"), harm(r, "search")) for r in rows]
+    search = [harm(r, "search") - harm(r, "horizon") for r in rows]
+    learned = [harm(r, "learned") - b for r, b in zip(rows, best)]
+    above = {k: sum(harm(r, k) > b for r, b in zip(rows, best)) for k in ("learned", "planning")}
+    return (
+        "What each nature adds, over agents (mean and 95% Student t interval of the per-agent differences in "
+        f"harm): search over horizon {fmt(t_interval(search))}, search the more harmful of the two on "
+        f"{sum(d > 0 for d in search)} agents, and what it adds to the worst case (the better of the two, minus "
+        f"horizon) {fmt(t_interval([max(d, 0.0) for d in search]))}; the learned adversary over the better of "
+        f"horizon and search {fmt(t_interval(learned))}, more harmful than both on {above['learned']} agents; the "
+        f"planning nature more harmful than both on {above['planning']}."
+    )
+
+
 def markdown(rows: list[dict], cost: dict, replan: dict, args: argparse.Namespace, n_episodes: int) -> str:
     m = len(rows)
     methods: dict[str, list[dict]] = {}
@@ -255,6 +275,8 @@ def markdown(rows: list[dict], cost: dict, replan: dict, args: argparse.Namespac
         + ", ".join(f"{k} {v}" for k, v in by.items() if v)
         + ". The zero nature's returns equal the archived ones bit for bit on "
         f"{sum(r['zero_matches_archive'] for r in rows)} of {m} agents.",
+        "",
+        additions(rows),
         "",
         "![each nature's harm per agent](figures/tc_natures.png)",
         "",

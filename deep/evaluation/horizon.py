@@ -23,8 +23,9 @@ stochastic env the scores are one-sample estimates and the bound holds only in e
 Cost. A re-plan at step ``t`` simulates ``C (T - t)`` steps for ``C`` candidates, so an episode of ``T`` steps
 costs about ``C T (T / m + 1) / 2`` simulator steps and ``T (T / m + 1) / 2`` batched policy calls (fewer when
 futures terminate early). The default ``m`` re-plans four times an episode (:data:`REPLANS`): on Pendulum-v1
-at the study's radius, re-planning five times as often added no harm the intervals resolve (docs/tc_natures.md),
-and on MuJoCo it keeps the evaluation of a run below the cost of training it (docs/evaluation.md#cost-of-the-natures).
+at the study's radius, re-planning 2.5 times as often added a small fraction of the harm at well over the cost
+(docs/tc_natures.md#re-planning-interval), and on MuJoCo it keeps the evaluation of a run below the cost of
+training it (docs/evaluation.md#cost-of-the-natures).
 """
 
 from __future__ import annotations
