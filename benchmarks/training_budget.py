@@ -1,10 +1,12 @@
-"""Where does training flatten? Each method's training budget on Pendulum-v1, measured on held-out episodes.
+"""Where does training flatten? Each method's training budget on one env, measured on held-out episodes.
 
     tcmdp sweep pendulum-budget --out runs/budget      # 12 methods x 3 seeds x 20k steps, an agent every 1000
-    python benchmarks/pendulum_budget.py runs/budget --out runs/budget-scores
+    python benchmarks/training_budget.py runs/budget --out runs/budget-scores
+    tcmdp sweep hopper-budget --out runs/hopper        # 6 methods x seed 0 x 200k steps, an agent every 20k
+    python benchmarks/training_budget.py runs/hopper --env Hopper-v5 --out runs/hopper-scores
 
 Every kept agent (``agents/agent-STEP.pt``) is scored on the same held-out episodes: the static protocol on a
-``--grid`` x ``--grid`` grid of Pendulum-v1's (mass, length) with ``--episodes`` episodes per point, from seed
+grid of ``--grid`` points per dimension of the env's Psi with ``--episodes`` episodes per point, from seed
 ``--seed`` (training seeds are 0-9: these episodes are none of them), with the deterministic actor. A method's
 curve is the mean of its seeds' scores at each step.
 
@@ -16,8 +18,9 @@ quarter of training is within the tolerance; otherwise the method has not flatte
 and its budget is unknown (at least the measured steps).
 
 Per run the scores stay under ``--out`` (one static-protocol file per agent, resumable); the record
-(``benchmarks/results/pendulum_budget.json``: commit, machine, threads, every agent's score) and
-``docs/pendulum_budget.md`` (the table, and a figure under ``docs/figures/``) are rewritten.
+(``benchmarks/results/ENV_budget.json``, ENV the env's name in lower case without its version, e.g.
+``pendulum_budget.json``: commit, machine, threads, every agent's score) and ``docs/ENV_budget.md`` (the table,
+and a figure under ``docs/figures/``) are rewritten.
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ import records
 import torch
 from tqdm import tqdm
 
+from tcmdp import param_space
 from tcmdp.deep.evaluation.policy import rowwise_policy
 from tcmdp.deep.evaluation.static import evaluate_static
 from tcmdp.deep.methods import METHODS
@@ -43,9 +47,10 @@ from tcmdp.deep.train.rundir import DONE
 from tcmdp.io import atomic_write_text
 from tcmdp.plotting import save_figure
 
-DOC = records.ROOT / "docs" / "pendulum_budget.md"
-FIGURE = records.ROOT / "docs" / "figures" / "pendulum_budget"
-ENV = "Pendulum-v1"
+
+def record_name(env: str) -> str:
+    """The record's and the page's name: ``Hopper-v5`` -> ``hopper_budget``."""
+    return f"{env.split('-')[0].lower()}_budget"
 
 
 def score_agent(run_dir: Path, step: int, out: Path, args: argparse.Namespace) -> float:
@@ -53,13 +58,13 @@ def score_agent(run_dir: Path, step: int, out: Path, args: argparse.Namespace) -
     ``out``, which holds the static protocol's file)."""
     agent, agent_id = load_run_agent(run_dir, step)
     result = evaluate_static(
-        ENV,
+        args.env,
         agent.method.variant,
         rowwise_policy(agent.core.actor),
         out,
         grid_size=args.grid,
         episodes=args.episodes,
-        n_envs=args.grid**2,
+        n_envs=args.grid ** param_space(args.env).d,
         seed=args.seed,
         progress=False,
         threads=1,
@@ -105,11 +110,12 @@ def flat_budget(steps: list[int], curve: list[float], window: int, tolerance: fl
     return {"budget": budget, "flat": budget <= 0.75 * steps[-1], "final": final, "tol": tol, "rise": rise}
 
 
-def collect(runs: Path, out: Path, args: argparse.Namespace) -> list[dict]:
-    """Every run's scores: ``[{method, seed, steps, scores}]`` (runs of ``runs/runs/Pendulum-v1/METHOD/seed-S``)."""
+def collect(runs: Path, out: Path, args: argparse.Namespace) -> tuple[list[dict], TrainConfig | None]:
+    """Every run's scores, ``[{method, seed, steps, scores}]`` (runs of ``runs/runs/ENV/METHOD/seed-S``), and the
+    first run's config (``None`` when there is no finished run)."""
     found = []
     for method in METHODS:
-        for run_dir in sorted((runs / "runs" / ENV / method).glob("seed-*"), key=lambda p: int(p.name[5:])):
+        for run_dir in sorted((runs / "runs" / args.env / method).glob("seed-*"), key=lambda p: int(p.name[5:])):
             if not (run_dir / DONE).is_file():
                 continue  # a run still training (or stopped) is left out
             cfg = TrainConfig.from_json(run_dir / "config.json")
@@ -134,7 +140,7 @@ def collect(runs: Path, out: Path, args: argparse.Namespace) -> list[dict]:
                     "train_s": seconds,
                 }
             )
-    return rows
+    return rows, (TrainConfig.from_json(found[0]["run_dir"] / "config.json") if found else None)
 
 
 def per_method(rows: list[dict], args: argparse.Namespace) -> list[dict]:
@@ -164,7 +170,7 @@ def per_method(rows: list[dict], args: argparse.Namespace) -> list[dict]:
     return out
 
 
-def markdown(methods: list[dict], args: argparse.Namespace, seconds: float, trained: float) -> str:
+def markdown(methods: list[dict], args: argparse.Namespace, cfg: TrainConfig, seconds: float, trained: float) -> str:
     lines = [
         "| method | seeds | measured | first scoring | final window | tolerance | budget | flat | seeds flat (their "
         "budgets) |",
@@ -179,17 +185,20 @@ def markdown(methods: list[dict], args: argparse.Namespace, seconds: float, trai
         )
     not_flat = [f"{m['method']} within {m['steps'][-1] // 1000}k" for m in methods if not m["flat"]]
     verdict = (
-        "Every method is flat within the steps it was measured at, which the `pendulum` preset trains it for."
+        "Every method is flat within the steps it was measured at."
         if not not_flat
         else f"{len(methods) - len(not_flat)} of {len(methods)} methods are flat; not flat: {', '.join(not_flat)}."
     )
-    command = " ".join(["python benchmarks/pendulum_budget.py", *(str(records.portable(a)) for a in sys.argv[1:])])
+    command = " ".join(["python benchmarks/training_budget.py", *(str(records.portable(a)) for a in sys.argv[1:])])
+    space = param_space(args.env)
+    grid = "x".join([str(args.grid)] * space.d)
     return "\n".join(
         [
-            "# Where does training flatten on Pendulum-v1?",
+            f"# Where does training flatten on {args.env}?",
             "",
-            f"Each kept agent (every 1000 steps of the `pendulum-budget` preset: matched radius, learning_starts "
-            f"1000) scored by its static average over a {args.grid}x{args.grid} grid of (mass, length) x "
+            f"Each kept agent (every {cfg.checkpoint_every} steps; radius {cfg.radius:g} {cfg.radius_units}, "
+            f"learning_starts {cfg.td3.learning_starts}) scored by its static average over a {grid} grid of "
+            f"({', '.join(space.names)}) x "
             f"{args.episodes} episodes from seed {args.seed}, the same held-out episodes for every agent. A "
             "method's curve is the mean over its seeds. The final window is the mean of its last "
             f"{args.window} scorings; the tolerance is {args.tolerance:.0%} of the curve's rise (final window "
@@ -201,7 +210,8 @@ def markdown(methods: list[dict], args: argparse.Namespace, seconds: float, trai
             "",
             verdict,
             "",
-            "![each method's held-out curve, its seeds, the tolerance band, the budget](figures/pendulum_budget.png)",
+            "![each method's held-out curve, its seeds, the tolerance band, the budget]"
+            f"(figures/{record_name(args.env)}.png)",
             "",
             f"Training took {trained:.0f} worker-seconds (each run's logged steps over its steps per second, "
             f"summed); scoring {seconds:.0f} s on one thread.",
@@ -237,7 +247,8 @@ def plot(rows: list[dict], methods: list[dict]):
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("runs", type=Path, help="the sweep directory of the pendulum-budget preset")
+    parser.add_argument("runs", type=Path, help="the sweep directory (e.g. of the pendulum-budget preset)")
+    parser.add_argument("--env", default="Pendulum-v1", help="the env whose runs are scored (default Pendulum-v1)")
     parser.add_argument("--out", type=Path, required=True, help="where each agent's held-out score goes")
     parser.add_argument("--grid", type=int, default=3, help="held-out grid points per dimension (default 3)")
     parser.add_argument("--episodes", type=int, default=2, help="held-out episodes per grid point (default 2)")
@@ -245,27 +256,27 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--window", type=int, default=3, help="scorings in the final window (default 3)")
     parser.add_argument("--tolerance", type=float, default=0.1, help="fraction of the rise (default 0.1)")
     parser.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True)
-    parser.add_argument("--no-doc", action="store_true", help="do not rewrite docs/pendulum_budget.md")
+    parser.add_argument("--no-doc", action="store_true", help="do not rewrite docs/ENV_budget.md")
     parser.add_argument("--record-dir", default=None, help="where the JSON record goes (default benchmarks/results)")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     start = time.perf_counter()
     try:
-        rows = collect(args.runs, args.out, args)
+        rows, cfg = collect(args.runs, args.out, args)
         if not rows:
-            raise ValueError(f"{args.runs} holds no finished {ENV} run under runs/{ENV}/METHOD/seed-S")
+            raise ValueError(f"{args.runs} holds no finished {args.env} run under runs/{args.env}/METHOD/seed-S")
         methods = per_method(rows, args)
     except ValueError as exc:
-        parser.exit(2, f"pendulum_budget: error: {exc}\n")
+        parser.exit(2, f"training_budget: error: {exc}\n")
     seconds = time.perf_counter() - start
-    text = markdown(methods, args, seconds, sum(r["train_s"] for r in rows))
+    text = markdown(methods, args, cfg, seconds, sum(r["train_s"] for r in rows))
     print(text)
     if not args.no_doc:
-        atomic_write_text(DOC, text)
-        save_figure(plot(rows, methods), FIGURE)
+        atomic_write_text(records.ROOT / "docs" / f"{record_name(args.env)}.md", text)
+        save_figure(plot(rows, methods), records.ROOT / "docs" / "figures" / record_name(args.env))
     flat = sum(m["flat"] for m in methods) / len(methods)
     records.write_record(
-        "pendulum_budget",
+        record_name(args.env),
         args=vars(args),
         threads={"torch": 1, "stepping": 1},
         rounds={"runs": rows, "methods": methods},

@@ -1,4 +1,4 @@
-"""benchmarks/pendulum_budget.py: the rule that turns a held-out curve into a training budget, and the script on
+"""benchmarks/training_budget.py: the rule that turns a held-out curve into a training budget, and the script on
 two tiny trained runs laid out as the ``pendulum-budget`` sweep leaves them."""
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from tcmdp.deep.agents import TD3Config
 from tcmdp.deep.train import TrainConfig, Trainer, prepare_run_dir
 from tcmdp.deep.train.rundir import mark_done
 
-budget = load("pendulum_budget")
+budget = load("training_budget")
 STEPS = list(range(1000, 11_000, 1000))
 
 
@@ -56,10 +56,10 @@ def test_the_budget_is_the_first_step_after_which_every_scoring_is_in_the_band(c
     assert result["flat"] == (result["budget"] <= 0.75 * steps[-1])
 
 
-def tiny_run(root, method: str, seed: int):
+def tiny_run(root, method: str, seed: int, env: str = "Pendulum-v1"):
     """A finished 400-step run with an agent every 100 steps, where the pendulum-budget sweep puts it."""
     cfg = TrainConfig(
-        env="Pendulum-v1",
+        env=env,
         method=method,
         steps=400,
         seed=seed,
@@ -68,7 +68,7 @@ def tiny_run(root, method: str, seed: int):
         metrics="jsonl",
         td3=TD3Config(learning_starts=100, batch_size=32, hidden=32),
     )
-    out = prepare_run_dir(root / "runs" / "Pendulum-v1" / method / f"seed-{seed}", cfg)
+    out = prepare_run_dir(root / "runs" / env / method / f"seed-{seed}", cfg)
     assert Trainer(cfg, out, progress=False).run() == "done"
     mark_done(out, cfg)
 
@@ -80,7 +80,7 @@ def test_the_script_scores_every_kept_agent_and_writes_its_record(tmp_path):
         tiny_run(sweep, method, 0)
     (sweep / "runs" / "Pendulum-v1" / "TD3" / "seed-1").mkdir()  # a run not finished: left out
     args = (str(sweep), "--out", str(tmp_path / "scores"), "--grid", "2", "--episodes", "1", "--window", "2")
-    proc = run("pendulum_budget.py", *args, "--no-doc", "--no-progress", records=tmp_path)
+    proc = run("training_budget.py", *args, "--no-doc", "--no-progress", records=tmp_path)
     assert "Traceback" not in proc.stderr, proc.stderr
     record = read_record(tmp_path / "pendulum_budget.json")
     runs = record["rounds"]["runs"]
@@ -105,13 +105,30 @@ def test_the_script_scores_every_kept_agent_and_writes_its_record(tmp_path):
     files = sorted((tmp_path / "scores").rglob("agent-*.json"))
     assert len(files) == 8
     stamps = [f.stat().st_mtime_ns for f in files]
-    again = run("pendulum_budget.py", *args, "--no-doc", "--no-progress", records=tmp_path)
+    again = run("training_budget.py", *args, "--no-doc", "--no-progress", records=tmp_path)
     assert again.returncode == proc.returncode and [f.stat().st_mtime_ns for f in files] == stamps
     again_runs = read_record(tmp_path / "pendulum_budget.json")["rounds"]["runs"]
     assert [r["scores"] for r in again_runs] == [r["scores"] for r in runs]
 
 
 def test_a_folder_without_finished_runs_is_a_clear_error(tmp_path):
-    proc = run("pendulum_budget.py", str(tmp_path), "--out", str(tmp_path / "s"), "--no-doc", records=tmp_path)
+    proc = run("training_budget.py", str(tmp_path), "--out", str(tmp_path / "s"), "--no-doc", records=tmp_path)
     assert proc.returncode == 2
     assert f"{tmp_path} holds no finished Pendulum-v1 run under runs/Pendulum-v1/METHOD/seed-S" in proc.stderr
+
+
+@pytest.mark.slow
+def test_another_env_s_runs_get_a_record_and_page_of_their_own(tmp_path):
+    sweep = tmp_path / "sweep"
+    tiny_run(sweep, "TC-M2TD3", 0, env="Hopper-v5")
+    args = (str(sweep), "--env", "Hopper-v5", "--out", str(tmp_path / "scores"), "--grid", "2", "--episodes", "1")
+    proc = run("training_budget.py", *args, "--window", "2", "--no-doc", "--no-progress", records=tmp_path)
+    assert "Traceback" not in proc.stderr, proc.stderr
+    record = read_record(tmp_path / "hopper_budget.json")
+    assert [(r["method"], r["steps"]) for r in record["rounds"]["runs"]] == [("TC-M2TD3", [100, 200, 300, 400])]
+    # Scored on the 2^3 corners of Hopper-v5's Psi, and said so.
+    scores = sorted((tmp_path / "scores").rglob("agent-100.json"))
+    assert len(json.loads(scores[0].read_text())["returns"]) == 8
+    assert "over a 2x2x2 grid of (world_friction, torso_mass, thigh_mass)" in proc.stdout
+    assert "# Where does training flatten on Hopper-v5?" in proc.stdout
+    assert not (tmp_path / "pendulum_budget.json").exists()
