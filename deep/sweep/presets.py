@@ -1,5 +1,6 @@
 """The sweep presets: ``demo`` (a few minutes), ``pendulum`` (the paper's protocol on Pendulum-v1, on a small
-budget) and ``paper`` (the paper's sweep: 5 MuJoCo envs x 12 methods x 10 seeds at 5M steps).
+budget), ``hopper`` (six methods on Hopper-v5 at one equal 200k budget) and ``paper`` (the paper's sweep: 5
+MuJoCo envs x 12 methods x 10 seeds at 5M steps).
 
 Radii follow the paper ("Time-Constrained Robust MDPs", arXiv:2406.08395): the TC methods train at
 L = 0.001 (section 5: the fixed adversaries' L = 0.1 "is 100 times larger than in our training methods"),
@@ -189,16 +190,63 @@ def _at_papers_radius(spec: SweepSpec, name: str) -> SweepSpec:
 # 3-5 seeds and a 2000-step adversary).
 PENDULUM_PAPER_RADIUS = _at_papers_radius(PENDULUM, "pendulum-paper-radius")
 
-# What chose the pendulum preset's training budgets (benchmarks/pendulum_budget.py): the study's training grids
+# What chose the pendulum preset's training budgets (benchmarks/training_budget.py): the study's training grids
 # at three seeds, no protocol. The budget script scores every kept agent (one each 1000 steps) on held-out
 # episodes (docs/pendulum_budget.md says which methods are flat, and when).
 PENDULUM_BUDGET = SweepSpec(name="pendulum-budget", grids=_pendulum_grids((0, 1, 2)), eval={}, protocols=())
+
+# The first MuJoCo study: Hopper-v5 with the paper's uncertainty set and training radius (0.001 raw), six methods
+# (the M2TD3 family and its baselines; the RARL family is a later wave), seeds 0-4 paired, every method at one
+# equal budget. HOPPER_STEPS is the issue's floor of 200k, the most the study's cost allows at five seeds
+# (docs/hopper_budget.md: the held-out curve of the first wave says which methods are still rising there); the
+# paper's learning_starts (25k) stays. The protocols are cut to this machine (docs/protocol.md#sizes-on-hopper-v5):
+# a 5^3 static grid x 1 episode, 5 episodes per fixed adversary, and the TC worst case over 10 episodes from the
+# static grid's points, every nature played (the learned adversary trained for 50k steps).
+HOPPER_METHODS = ("TD3", "DR", "M2TD3", "TC-M2TD3", "Oracle-TC-M2TD3", "Stacked-TC-M2TD3")
+HOPPER_STEPS = 200_000
+HOPPER_TRAIN = {"steps": HOPPER_STEPS, "checkpoint_every": 20_000, "log_every": 5_000, **PAPER_RADIUS}
+
+
+def _hopper_grid(seeds: tuple[int, ...]) -> Grid:
+    """The Hopper-v5 study's training grid over ``seeds``."""
+    return Grid(
+        "main",
+        envs=("Hopper-v5",),
+        methods=HOPPER_METHODS,
+        seeds=seeds,
+        train=HOPPER_TRAIN,
+        td3={"learning_starts": 25_000},
+    )
+
+
+HOPPER = SweepSpec(
+    name="hopper",
+    grids=(_hopper_grid(tuple(range(5))),),
+    eval={
+        "grid_size": 5,
+        "episodes": 1,
+        "n_envs": 25,
+        "horizon": 1000,
+        "fixed_episodes": 5,
+        "adversary_steps": 50_000,
+        "adversary_learning_starts": 5_000,
+        "adversary_radius": PAPER_RADIUS["radius"],
+        "adversary_units": PAPER_RADIUS["radius_units"],
+        "adversary_episodes": 10,
+    },
+)
+
+# What chose the hopper preset's budget (benchmarks/training_budget.py): its first wave, seed 0, no protocol; its
+# runs are the study's seed-0 runs (same configs, trained once), an agent kept every 20k steps.
+HOPPER_BUDGET = SweepSpec(name="hopper-budget", grids=(_hopper_grid((0,)),), eval={}, protocols=())
 
 PRESETS: dict[str, SweepSpec] = {
     "demo": DEMO,
     "pendulum": PENDULUM,
     "pendulum-budget": PENDULUM_BUDGET,
     "pendulum-paper-radius": PENDULUM_PAPER_RADIUS,
+    "hopper": HOPPER,
+    "hopper-budget": HOPPER_BUDGET,
     "paper": PAPER,
 }
 

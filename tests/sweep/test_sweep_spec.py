@@ -205,6 +205,19 @@ def test_a_wave_of_seeds_plans_the_whole_specs_runs():
     assert budget == {r.key: r.config for r in whole.restricted("0-2", "main,40k,60k").runs()}
 
 
+def test_the_hopper_study_trains_every_method_at_one_budget_and_its_budget_wave_is_seed_0():
+    hopper = PRESETS["hopper"]
+    runs = hopper.runs()
+    assert len(runs) == 6 * 5 and {r.config["env"] for r in runs} == {"Hopper-v5"}
+    assert {r.config["steps"] for r in runs} == {200_000}  # equal budgets, as the paper trains
+    assert {(r.config["radius"], r.config["radius_units"]) for r in runs} == {(0.001, "raw")}
+    assert {r.config["td3"]["learning_starts"] for r in runs} == {25_000}
+    assert hopper.evaluation()["adversary_radius"] == 0.001 and hopper.protocols == ("static", "fixed", "tc-worst")
+    budget = {r.key: r.config for r in PRESETS["hopper-budget"].runs()}
+    assert PRESETS["hopper-budget"].protocols == ()
+    assert budget == {r.key: r.config for r in hopper.restricted("0").runs()}
+
+
 @pytest.mark.parametrize(
     ("seeds", "grids", "message"),
     [
