@@ -12,6 +12,9 @@ target. Both answers are within ``tol`` of ``v*``, so they must agree to ``2 tol
 
 A JSON record goes to ``benchmarks/results/bench_batched.json`` (``$TCMDP_BENCH_RECORDS`` when set); the exit
 status is 0 when the target is met, 1 when not.
+``--loop-models N`` times the loop on the first N models only (the batch is too large to loop over, as in
+``benchmarks/device_check.sh`` at 100,000 models) and compares per model: (loop seconds / N) / (batched seconds /
+models); the values are compared on those N. The record says which jax backend ran (``cpu``, ``gpu``).
 Run: ``python benchmarks/bench_batched.py`` (10,000 models of 20 states, 3 actions and 9 psi points, tol 1e-8:
 minutes); ``python benchmarks/bench_batched.py --models 8 --states 4 --rounds 1`` for a quick smoke run.
 """
@@ -49,12 +52,16 @@ def main() -> int:
     parser.add_argument("--tol", type=float, default=1e-8, help="guaranteed sup-norm error (default 1e-8)")
     parser.add_argument("--rounds", type=int, default=2, help="(batched, loop) rounds (default 2)")
     parser.add_argument("--chunk", type=int, default=1, help="solve_batch's chunk (default 1)")
+    parser.add_argument("--loop-models", type=int, default=0, help="loop over the first N models only (0: all)")
     args = parser.parse_args()
+    if not 0 <= args.loop_models <= args.models:
+        parser.error(f"--loop-models must be in [0, --models={args.models}], got {args.loop_models}")
+    looped = args.loop_models or args.models
     core = min(os.sched_getaffinity(0))
     os.sched_setaffinity(0, {core})
     batch = random_factor_batch(np.random.default_rng(0), args.models, args.states, args.actions, 1, args.psi, 0.9)
     ball = Ball(0.25)
-    models = [batch.model(b) for b in range(len(batch))]
+    models = [batch.model(b) for b in range(looped)]
 
     def batched():
         return solve_batch(batch, "tc", tol=args.tol, ball=ball, chunk=args.chunk).v
@@ -82,21 +89,27 @@ def main() -> int:
         for name in ("batched", "loop"):
             raw[f"{name}_s"].append(seconds[name])
             raw[f"{name}_cpu_s"].append(cpu[name])
-        raw["ratio"].append(seconds["loop"] / seconds["batched"])
-        raw["gap"].append(float(np.abs(runs["batched"] - runs["loop"]).max()))
+        raw["ratio"].append(seconds["loop"] / looped / (seconds["batched"] / args.models))
+        raw["gap"].append(float(np.abs(runs["batched"][:looped] - runs["loop"]).max()))
         print(
             f"round {r}: batched {seconds['batched']:.2f} s, loop {seconds['loop']:.2f} s, "
             f"loop / batched {raw['ratio'][-1]:.1f}x (CPU time {cpu['loop'] / cpu['batched']:.1f}x), "
             f"max |gap| {raw['gap'][-1]:.1e}",
             flush=True,
         )
-    ratio = float(np.median(raw["loop_s"]) / np.median(raw["batched_s"]))
-    cpu_ratio = float(np.median(raw["loop_cpu_s"]) / np.median(raw["batched_cpu_s"]))
+    per_model = args.models / looped  # the loop's seconds scaled to the whole batch
+    ratio = float(per_model * np.median(raw["loop_s"]) / np.median(raw["batched_s"]))
+    cpu_ratio = float(per_model * np.median(raw["loop_cpu_s"]) / np.median(raw["batched_cpu_s"]))
     agree = max(raw["gap"]) <= 2 * args.tol
     label = f"{args.models} models, S={args.states} A={args.actions} G={args.psi}"
+    if looped < args.models:
+        label += f" (loop on {looped}, per model)"
+    if jax.default_backend() != "cpu":
+        label += f", jax on {jax.default_backend()}"
     print(
         f"{label}, TC L=0.25, tol {args.tol:g}, one core: batched {np.median(raw['batched_s']):.2f} s "
-        f"(first call {first:.2f} s: compile {compile_s:.2f} s), loop over solve {np.median(raw['loop_s']):.2f} s "
+        f"(first call {first:.2f} s: compile {compile_s:.2f} s), "
+        f"loop over solve on {looped} models {np.median(raw['loop_s']):.2f} s "
         f"-> {ratio:.1f}x (target >= {TARGET:g}x; CPU time {cpu_ratio:.1f}x); values agree to 2 tol: {agree}"
     )
     targets = [
@@ -119,6 +132,8 @@ def main() -> int:
             "cpu_ratio": cpu_ratio,
             "values_agree": agree,
             "jax": jax.__version__,
+            "jax_backend": jax.default_backend(),
+            "jax_devices": [str(d) for d in jax.devices()],
             "core": core,
         },
     )

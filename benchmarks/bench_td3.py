@@ -16,6 +16,7 @@ and of the per-round ratios to the reference.
     python benchmarks/bench_td3.py          # the table of docs/training.md (a few minutes); benchmarks/results/*.json
     python benchmarks/bench_td3.py --chunk 50 --repeats 2 --methods TD3 --no-memory --record-dir /tmp   # smoke run
     python benchmarks/bench_td3.py --optimiser       # FusedAdam against torch.optim.Adam(fused=True) and foreach
+    python benchmarks/bench_td3.py --devices cpu cuda --methods TD3 TC-M2TD3   # the GPU against the CPU
 
 ``--optimiser`` times only the optimiser: one Adam step on TD3's actor and one on its twin critic (the env's
 sizes, fixed gradients), ``--opt-steps`` of them per round, each implementation in turn and the order alternating
@@ -26,6 +27,10 @@ and records every round in ``bench_td3_optimiser.json``.
 between chunks, the order alternating between rounds) while ``--load`` busy-looping processes occupy cores, as other
 jobs do on a shared machine; it prints the median paired ratio of each count to the first and records every round
 in ``bench_td3_threads.json``.
+
+``--devices cpu cuda`` trains each of ``--methods`` once per device in this one process, the trainers taking turns
+chunk by chunk (the order reversing between rounds; a CUDA chunk ends with ``torch.cuda.synchronize``), and
+records each device's median paired ratio to the first in ``bench_td3_devices.json``.
 """
 
 from __future__ import annotations
@@ -53,17 +58,20 @@ TC_METHODS = [name for name, m in METHODS.items() if m.nature == "tc"]
 class Ours:
     """``tcmdp.deep.train.Trainer`` (what ``tcmdp train`` runs) for one method, advanced ``n`` steps at a time."""
 
-    def __init__(self, env_id: str, method: str, learning_starts: int, capacity: int, seed: int, tmp: str) -> None:
+    def __init__(
+        self, env_id: str, method: str, learning_starts: int, capacity: int, seed: int, tmp: str, device: str = "cpu"
+    ) -> None:
         cfg = TrainConfig(
             env=env_id,
             method=method,
+            device=device,
             steps=capacity,
             seed=seed,
             log_every=10**9,
             checkpoint_every=10**9,
             td3=TD3Config(learning_starts=learning_starts),
         )
-        self.trainer = Trainer(cfg, prepare_run_dir(Path(tmp) / method, cfg), progress=False)
+        self.trainer = Trainer(cfg, prepare_run_dir(Path(tmp) / f"{method}-{device}", cfg), progress=False)
 
     def run(self, n: int) -> None:
         self.trainer.run(until=self.trainer.step + n)
@@ -183,6 +191,52 @@ def run_thread_counts(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_devices(args: argparse.Namespace) -> int:
+    """Each of ``--methods`` trained on each of ``--devices`` in turn, chunk by chunk; ratios to the first device."""
+    devices = args.devices
+    if len(set(devices)) != len(devices):
+        raise SystemExit(f"bench_td3: error: --devices must differ, got {devices}")
+    with TemporaryDirectory() as tmp:
+        steps = args.learning_starts + args.chunk * (args.repeats + 1)
+        runs = {
+            (m, d): Ours(args.env, m, args.learning_starts, steps, args.seed, tmp, device=d)
+            for m in args.methods
+            for d in devices
+        }
+        for run in runs.values():  # the random phase, then one untimed chunk (warm-up, CUDA's first kernels)
+            run.run(args.learning_starts + args.chunk)
+        rates: dict[tuple[str, str], list[float]] = {key: [] for key in runs}
+        for rep in range(args.repeats):
+            for key in runs if rep % 2 == 0 else list(reversed(runs)):
+                start = time.perf_counter()
+                runs[key].run(args.chunk)
+                if key[1].startswith("cuda"):
+                    torch.cuda.synchronize()
+                rates[key].append(args.chunk / (time.perf_counter() - start))
+            print(f"  round {rep}: " + ", ".join(f"{m} on {d} {r[-1]:.0f}" for (m, d), r in rates.items()), flush=True)
+    print(f"\n| method | device | env-steps/s (median) | vs {devices[0]} (median paired) |")
+    print("|---|---|---|---|")
+    targets = []
+    for (m, d), r in rates.items():
+        per_round = [a / b for a, b in zip(r, rates[(m, devices[0])])]
+        print(f"| {m} | {d} | {statistics.median(r):.0f} | {statistics.median(per_round):.2f}x |")
+        if d != devices[0]:
+            label = f"{m} training speed on {d} vs {devices[0]} ({args.threads} torch thread(s)), {args.env}"
+            targets.append(records.target(label, measured=statistics.median(per_round), per_round=per_round))
+    cuda = torch.cuda.get_device_name() if torch.cuda.is_available() else None
+    records.write_record(
+        "bench_td3_devices",
+        args=vars(args),
+        threads={"torch": args.threads},
+        rounds={f"{m} on {d}": r for (m, d), r in rates.items()},
+        targets=targets,
+        unit="env-steps per second (after learning starts), per round, method and device",
+        out=args.record_dir,
+        extra={"cuda_device": cuda},
+    )
+    return 0
+
+
 def run_optimiser(args: argparse.Namespace) -> int:
     rates = optimiser_rounds(args.env, args.repeats, args.opt_steps, args.seed)
     ref = "torch.optim.Adam(fused=True)"
@@ -227,12 +281,15 @@ def main() -> int:
     parser.add_argument("--opt-steps", type=int, default=300, help="optimiser steps per round (--optimiser)")
     parser.add_argument("--thread-counts", type=int, nargs="+", help="compare these torch thread counts (TD3)")
     parser.add_argument("--load", type=int, default=0, help="busy processes beside --thread-counts (default 0)")
+    parser.add_argument("--devices", nargs="+", help="time --methods on each device, e.g. cpu cuda (first: baseline)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     if args.optimiser:
         return run_optimiser(args)
     if args.thread_counts:
         return run_thread_counts(args)
+    if args.devices:
+        return run_devices(args)
     print(
         f"torch {torch.__version__}, {args.threads} thread(s), {args.env}, {args.learning_starts} random steps, "
         f"then {args.repeats} interleaved chunks of {args.chunk} env-steps per configuration (medians)"

@@ -14,6 +14,26 @@ settings.register_profile("tcmdp", deadline=None, derandomize=True, print_blob=T
 settings.load_profile("tcmdp")
 
 
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption(
+        "--device",
+        default="cpu",
+        help="the torch device of the tests that take the `device` fixture (benchmarks/device_check.sh: cuda)",
+    )
+
+
+@pytest.fixture(scope="session")
+def device(request: pytest.FixtureRequest) -> str:
+    """The device of ``--device`` (default ``cpu``). A device that is asked for and missing fails the tests that
+    take it, rather than skipping them: a GPU check that ran on no GPU must not pass."""
+    import torch
+
+    name = request.config.getoption("--device")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        pytest.fail(f"--device {name} was asked for, but this torch build sees no CUDA device")
+    return name
+
+
 @pytest.fixture(scope="session")
 def learning_seed() -> int:
     """The seed of a learning test (``floatpath``-marked, asserting what training reaches): 0, or the value of
