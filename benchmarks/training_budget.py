@@ -118,7 +118,7 @@ def collect(runs: Path, out: Path, args: argparse.Namespace) -> tuple[list[dict]
         for run_dir in sorted((runs / "runs" / args.env / method).glob("seed-*"), key=lambda p: int(p.name[5:])):
             if not (run_dir / DONE).is_file():
                 continue  # a run still training (or stopped) is left out
-            cfg = TrainConfig.from_json(run_dir / "config.json")
+            cfg = TrainConfig.from_json(run_dir / "config.json", device="cpu")
             found.append({"method": method, "seed": cfg.seed, "run_dir": run_dir, "steps": agent_steps(run_dir)})
     total = sum(len(r["steps"]) for r in found)
     bar = tqdm(total=total, desc="held-out scores", unit="agent", disable=not args.progress)
@@ -140,7 +140,7 @@ def collect(runs: Path, out: Path, args: argparse.Namespace) -> tuple[list[dict]
                     "train_s": seconds,
                 }
             )
-    return rows, (TrainConfig.from_json(found[0]["run_dir"] / "config.json") if found else None)
+    return rows, (TrainConfig.from_json(found[0]["run_dir"] / "config.json", device="cpu") if found else None)
 
 
 def per_method(rows: list[dict], args: argparse.Namespace) -> list[dict]:

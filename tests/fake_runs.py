@@ -38,7 +38,7 @@ def make_run(
     (``{name: mean}``, the lowest of them ``value``) the TC worst case's natures (None: a result written before
     natures were recorded)."""
     run = root / (name or f"{method}_{env}_{seed}")
-    saved = {"env": env, "method": method, "seed": seed, "radius": radius, **(config or {})}
+    saved = {"env": env, "method": method, "seed": seed, "radius": radius, "steps": 1000, **(config or {})}
     atomic_write_json(run / "config.json", saved)
     rows = "step,return_mean,sps\n" + "".join(f"{s},{value * s / 1000},1000.0\n" for s in (200, 400, 600, 800, 1000))
     atomic_write_text(run / "metrics.csv", rows)

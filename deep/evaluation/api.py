@@ -452,7 +452,7 @@ def _run_policy(evaluation: Evaluation, say: Callable[[str], None]) -> tuple[Pol
         raise ValueError("--trust-sb3-pickle goes with --policy sb3:PATH; a run directory's files are never unpickled")
     if not (run_dir / "config.json").is_file():
         raise ValueError(f"run_dir {str(run_dir)!r} has no config.json (is it a 'tcmdp train' output?)")
-    env_name = TrainConfig.from_json(run_dir / "config.json").env
+    env_name = TrainConfig.from_json(run_dir / "config.json", device="cpu").env
     agent_file = find_agent_file(run_dir, evaluation.step)
     # The agent file is read once: its hash and the weights come from the same bytes, even while the run trains on
     # and writes newer agent files.

@@ -27,6 +27,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from tcmdp.deep.train.config import TrainConfig
 from tcmdp.io import file_sha256, read_json
 from tcmdp.schedules import FIXED_ADVERSARIES
 
@@ -122,6 +123,7 @@ def load_run(path: str | Path, warnings: list[str] | None = None) -> EvaluatedRu
     if not config_path.is_file():
         raise ValueError(f"run directory {str(root)!r} has no config.json (is it a 'tcmdp train' output?)")
     config = read_json(config_path, "restore it (the run's training config), or leave the run out of the report")
+    TrainConfig.from_json(config_path, device="cpu")  # its shape and values, each problem named with the file
     radius = config.get("radius")
     run = EvaluatedRun(
         root,

@@ -150,5 +150,39 @@ class TrainConfig:
         if not isinstance(saved, dict):
             raise ValueError(f"{path}: not a run's config (a JSON object), got {type(saved).__name__}")
         saved.pop(RUN_ID, None)
+        problems = config_problems(saved)
+        if problems:
+            raise ValueError(f"{path}: " + "; ".join(problems))
         saved.setdefault("radius_units", "normalized")  # runs from before the field were trained so
-        return cls(**{**saved, **override})
+        try:
+            return cls(**{**saved, **override})
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{path}: {exc}") from None
+
+
+# The fields a saved config must hold: what the run is. The others take their defaults when missing (a run saved
+# before a field existed was trained with its default).
+REQUIRED = ("env", "method", "steps", "seed")
+
+
+def config_problems(saved: dict[str, Any]) -> list[str]:
+    """What is wrong with the shape of a saved config: unknown keys (at the top level and in ``td3``), missing
+    required ones, a ``td3`` that is not an object. One line each; empty when the shape is right (the values are
+    checked by :class:`TrainConfig` itself)."""
+    fields = {f.name for f in dataclasses.fields(TrainConfig)}
+    problems = []
+    unknown = sorted(set(saved) - fields)
+    if unknown:
+        problems.append(f"unknown key(s) {unknown} (a run's config has {sorted(fields)})")
+    missing = [k for k in REQUIRED if k not in saved]
+    if missing:
+        problems.append(f"missing key(s) {missing}")
+    td3 = saved.get("td3", {})
+    if not isinstance(td3, dict):
+        problems.append(f"td3 must be an object of TD3Config fields, got {type(td3).__name__}")
+    else:
+        known = {f.name for f in dataclasses.fields(TD3Config)}
+        unknown = sorted(set(td3) - known)
+        if unknown:
+            problems.append(f"unknown key(s) {unknown} in td3 (TD3Config has {sorted(known)})")
+    return problems

@@ -64,7 +64,7 @@ def test_a_lock_that_is_not_a_plain_file_is_refused_and_nothing_else_is_written(
 def test_train_resume_through_a_planted_lock_link_is_one_line_and_truncates_nothing(tmp_path, capsys):
     run, victim = tmp_path / "run", tmp_path / "victim.txt"
     run.mkdir()
-    (run / "config.json").write_text('{"env": "Pendulum-v1"}')
+    (run / "config.json").write_text('{"env": "Pendulum-v1", "method": "TD3", "steps": 300, "seed": 0}')
     victim.write_text(VICTIM)
     _symlink(run, victim)
     with pytest.raises(SystemExit) as exc:
