@@ -508,12 +508,12 @@ def archive_sweep(sweep_dir: Path, out: Path, args: argparse.Namespace) -> dict:
     ``out/run.json``: the sweep's command, commit and wall time, its worker-seconds, the runs of each report,
     the bridge's settings and the warnings; returns that record."""
     from tcmdp.deep.sweep.archive import archive_runs, archive_state
-    from tcmdp.deep.sweep.engine import count_tasks
+    from tcmdp.deep.sweep.engine import count_tasks, read_state
 
     state = sweep_dir / "sweep.json"
     if not state.is_file():
         raise ValueError(f"{str(sweep_dir)!r} has no sweep.json (is it a 'tcmdp sweep' output?)")
-    sweep = read_json(state, "run the sweep again to rewrite it")
+    sweep = read_state(state, "run the sweep again to rewrite it")
     keys = sorted({t["run"] for t in sweep["tasks"].values() if t.get("run")})
     # A sweep stopped early: the runs it had not trained are named and left out.
     trained = [k for k in keys if (sweep_dir / "runs" / k / DONE).is_file()]

@@ -77,6 +77,60 @@ WHERE = ("node", "host", "pid", "gpus", "started", "ended")
 SAVED = ("kind", "state", "attempts", "preempted", "wall_s", *WHERE, "error", "fingerprint")
 
 
+# The keys of sweep.json (Sweep.write_state; an archive's keeps spec, invocations and tasks) and of a task's state.
+STATE_KEYS = ("spec", "out", "updated", "counts", "nodes", "invocations", "tasks")
+TASK_KEYS = ("run", "chunk", *SAVED)
+TASK_REQUIRED = ("run", "state", "fingerprint", "attempts", "wall_s")
+
+
+def read_state(path: Path, fix: str) -> dict[str, Any]:
+    """A sweep's ``sweep.json``, its shape checked: an object of :data:`STATE_KEYS`, ``tasks`` an object of task
+    states (each with :data:`TASK_REQUIRED`, no key outside :data:`TASK_KEYS`), ``invocations`` a list of objects.
+
+    Parameters
+    ----------
+    path
+        The file.
+    fix
+        What the user can do about a damaged file, appended to the message.
+
+    Returns
+    -------
+    dict
+        The state as saved.
+
+    Raises
+    ------
+    ValueError
+        Naming the file and every key that is wrong (the first five tasks' problems at most).
+    """
+    state = read_json(path, fix)
+    if not isinstance(state, dict):
+        raise ValueError(f"{path}: a sweep's state must be a JSON object, got {type(state).__name__}; {fix}")
+    problems = []
+    if unknown := sorted(set(state) - set(STATE_KEYS)):
+        problems.append(f"unknown key(s) {unknown} (a sweep's state has {list(STATE_KEYS)})")
+    tasks = state.get("tasks", {})
+    if not isinstance(tasks, dict):
+        problems.append(f"tasks must be an object of task states by task id, got {type(tasks).__name__}")
+        tasks = {}
+    bad = []
+    for task_id, task in tasks.items():
+        if not isinstance(task, dict):
+            bad.append(f"tasks[{task_id!r}] must be an object, got {type(task).__name__}")
+        elif missing := [k for k in TASK_REQUIRED if k not in task]:
+            bad.append(f"tasks[{task_id!r}] lacks {missing}")
+        elif unknown := sorted(set(task) - set(TASK_KEYS)):
+            bad.append(f"tasks[{task_id!r}] has unknown key(s) {unknown}")
+    problems += bad[:5] + ([f"and {len(bad) - 5} more tasks"] if len(bad) > 5 else [])
+    invocations = state.get("invocations", [])
+    if not isinstance(invocations, list) or not all(isinstance(i, dict) for i in invocations):
+        problems.append("invocations must be a list of objects")
+    if problems:
+        raise ValueError(f"{path}: " + "; ".join(problems) + f"; {fix}")
+    return state
+
+
 @dataclass
 class Options:
     """How to run a sweep. Each field's docstring is also its ``tcmdp sweep`` option's help (:mod:`tcmdp.options`)."""
@@ -206,7 +260,7 @@ class Sweep:
         path = self.out / STATE_FILE
         if not path.is_file():
             return
-        saved = read_json(path, "remove it: the sweep then reruns its tasks, reusing finished runs and results")
+        saved = read_state(path, "remove it: the sweep then reruns its tasks, reusing finished runs and results")
         self.invocations = list(saved.get("invocations", []))
         same_spec = saved.get("spec") == self.spec.name
         saved = saved.get("tasks", {})
