@@ -82,11 +82,33 @@ def test_matched_radius_table_matches_the_presets_rule():
     assert rows == expected
 
 
+def test_the_hopper_sizes_table_is_the_preset():
+    from tcmdp.deep.sweep.presets import HOPPER, HOPPER_METHODS, PAPER_RADIUS
+
+    text = PROTOCOL.read_text()
+    section = text[text.index("## Sizes on Hopper-v5") : text.index("## TC worst-case evaluation radius")]
+    rows = {r[0]: r[2] for r in re.findall(r"^\| ([^|]+?) \| ([^|]+?) \| ([^|]+?) \|", section, re.M)}
+    (grid,) = HOPPER.grids
+    ev = HOPPER.eval
+    assert rows["training steps"] == f"{grid.train['steps']:,}, every method (equal budgets)"
+    assert rows["`learning_starts`"] == f"{grid.td3['learning_starts']:,}"
+    assert rows["training and TC radius"] == f"{PAPER_RADIUS['radius']:g} raw" == f"{ev['adversary_radius']:g} raw"
+    assert rows["static grid"] == f"{ev['grid_size']}^3 points x {ev['episodes']} episode"
+    assert rows["fixed adversaries"] == f"5 x {ev['fixed_episodes']}"
+    cap, starts = f"{ev['adversary_steps']:,}", f"{ev['adversary_learning_starts']:,}"
+    assert f"(at most {cap} steps, `learning_starts` {starts})" in rows["TC adversary"]
+    assert "natures" not in ev  # every nature, the default
+    assert rows["TC evaluation episodes"] == f"{ev['adversary_episodes']}, psi_0 ~ U(Psi)"
+    assert "adversary_start_grid" not in ev
+    assert f"six methods ({', '.join(HOPPER_METHODS)})" in " ".join(section.split())
+    assert f"seeds 0-{max(grid.seeds)} paired" in section
+
+
 def test_the_pendulum_deviations_table_is_the_presets():
     from tcmdp.deep.sweep.presets import PENDULUM, PENDULUM_L
 
     text = PROTOCOL.read_text()
-    table = text[text.index("<!-- deviations-table") : text.index("## TC worst-case evaluation radius")]
+    table = text[text.index("<!-- deviations-table") : text.index("## Sizes on Hopper-v5")]
     rows = {r[0]: r[2] for r in re.findall(r"^\| ([^|]+?) \| ([^|]+?) \| ([^|]+?) \|", table, re.M)}
     main = PENDULUM.grids[0]
     ev = PENDULUM.eval
