@@ -70,7 +70,13 @@ def archive_run(run_dir: str | Path, dest: str | Path) -> list[Path]:
         if (run_dir / "eval" / name).is_file():
             written += _put(archived_result(run_dir / "eval" / name), dest / "eval" / name, run_dir / "eval" / name)
     name = evaluated_agent(run_dir) or agent_file(run_dir).name
+    if Path(name).name != name or name in ("", ".", ".."):
+        raise ValueError(f"{run_dir}: its results name the agent {name!r}, which is not a file name in {AGENTS}/")
     source, target = run_dir / AGENTS / name, dest / AGENTS / name
+    if source.is_symlink():
+        raise ValueError(f"{source} is a symbolic link; an archived agent is the run's own file")
+    if target.is_symlink() or target.parent.is_symlink():
+        raise ValueError(f"{target if target.is_symlink() else target.parent} is a symbolic link; archive elsewhere")
     if not source.is_file():
         raise ValueError(f"{run_dir}: its results name the agent {name}, which {run_dir / AGENTS} no longer holds")
     if target.is_file():
@@ -89,9 +95,13 @@ def archive_runs(runs: Iterable[str], sweep_dir: str | Path, archive: str | Path
     """:func:`archive_run` for each run key of ``runs`` from ``SWEEP_DIR/runs/KEY`` into ``ARCHIVE/runs/KEY``;
     returns the files written."""
     sweep_dir, archive = Path(sweep_dir), Path(archive)
+    for folder in (sweep_dir / "runs", archive / "runs", archive):
+        if folder.is_symlink():
+            raise ValueError(f"{folder} is a symbolic link; archive from and into real folders")
     written = []
     for key in runs:
-        written += archive_run(sweep_dir / "runs" / key, archive / "runs" / key)
+        source = inside(sweep_dir / "runs", key, "the run")
+        written += archive_run(source, inside(archive / "runs", key, "the run"))
     return written
 
 
@@ -125,13 +135,31 @@ def archived_result(path: Path) -> bytes:
     return (json.dumps(result, separators=(",", ":")) + "\n").encode()
 
 
+def inside(root: Path, key: str, what: str) -> Path:
+    """``root / key`` where ``key`` (read from a file) is a relative path that stays inside ``root``, through no
+    symbolic link; ``ValueError`` naming ``what`` otherwise."""
+    parts = Path(key).parts
+    if not key or Path(key).is_absolute() or any(p in ("..", ".") for p in parts):
+        raise ValueError(f"{what} {key!r} is not a relative path inside {root} (no '..', '.' or leading '/')")
+    path = root
+    for part in parts:
+        path = path / part
+        if path.is_symlink():
+            raise ValueError(f"{path} is a symbolic link: {what} {key!r} must stay inside {root}; remove the link")
+    return path
+
+
 def _copy(src: Path, dst: Path) -> list[Path]:
+    if src.is_symlink():
+        raise ValueError(f"{src} is a symbolic link; an archived run's files are its own: copy the file there")
     return _put(src.read_bytes(), dst, src)
 
 
 def _put(data: bytes, dst: Path, src: Path) -> list[Path]:
     """Write ``data`` (made from ``src``) to ``dst``, unless ``dst`` already holds it; other content there is an
     error."""
+    if dst.is_symlink() or dst.parent.is_symlink():
+        raise ValueError(f"{dst if dst.is_symlink() else dst.parent} is a symbolic link; archive into a real folder")
     if dst.is_file():
         if dst.read_bytes() != data:
             raise ValueError(f"{dst} differs from {src}; archive into another folder")
