@@ -7,10 +7,13 @@ on this one definition (docs/design.md#units).
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+
+from tcmdp.memory import require_memory
 
 # Relative slack (of the width) for points of Psi computed in floating point, e.g. denormalize(1.0).
 _ROUNDING = 1e-9
@@ -186,7 +189,10 @@ class ParamSpace:
         >>> param_space("Pendulum-v1").grid(2).tolist()
         [[0.5, 0.5], [0.5, 2.0], [2.0, 0.5], [2.0, 2.0]]
         """
-        axes = self.grid_axes(n_per_dim)
+        counts = self._counts(n_per_dim)
+        # The meshgrid's d arrays and the stacked result: two copies of the points.
+        require_memory(16.0 * self.d * math.prod(counts), f"a {'x'.join(map(str, counts))} grid of {self.d}-D psi")
+        axes = self.grid_axes(counts)
         mesh = np.meshgrid(*axes, indexing="ij")
         return np.stack([m.ravel() for m in mesh], axis=1)
 

@@ -11,7 +11,6 @@ run several times faster (docs/theory.md); arrays are still exposed as ``W[g, s,
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -20,6 +19,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from tcmdp import ParamSpace
+from tcmdp.memory import require_memory
 
 ROW_SUM_TOL = 1e-9
 
@@ -334,48 +334,14 @@ class ParametricMDP:
         return f"ParametricMDP(S={self.S}, A={self.A}, G={self.G}, gamma={self.gamma}, kernel={kind})"
 
 
-def require_memory(nbytes: int, what: str) -> None:
-    """Raise ``ValueError`` before building ``what`` when its estimated ``nbytes`` exceed the available memory.
-
-    Parameters
-    ----------
-    nbytes : int
-        Estimated peak bytes.
-    what : str
-        What would be built, for the message.
-
-    Raises
-    ------
-    ValueError
-        If ``nbytes`` exceeds the available memory.
-    """
-    free = available_memory()
-    if free is not None and nbytes > free:
-        raise ValueError(
-            f"{what} needs about {nbytes / 2**30:.2f} GiB (estimate), but only {free / 2**30:.2f} GiB of memory is "
-            "available: use a coarser grid"
-        )
+# A dense model's peak, in kernels: the kernel, the temporaries of its checks, and the solver's working copy.
+DENSE_PEAK = 3
 
 
-def available_memory() -> int | None:
-    """Memory available to a new allocation (Linux ``MemAvailable``).
-
-    Returns
-    -------
-    int or None
-        Bytes, or None where unknown.
-    """
-    try:
-        with open("/proc/meminfo") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    try:
-        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):
-        return None
+def require_dense_memory(G: int, S: int, A: int, what: str) -> None:
+    """``ValueError`` (:func:`tcmdp.memory.require_memory`) before a dense kernel ``(G, S, A, S)`` of float64 is
+    built when about ``DENSE_PEAK * 8 * G * S * A * S`` bytes would not fit."""
+    require_memory(DENSE_PEAK * 8.0 * G * S * A * S, f"{what} (a dense kernel G={G} x S={S} x A={A} x S)")
 
 
 def _check_dense_kernel(kernel: object, G: int) -> tuple[np.ndarray, int, int]:

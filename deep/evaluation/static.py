@@ -24,6 +24,7 @@ from tcmdp.deep.envs.vector import evaluate_psis
 from tcmdp.deep.evaluation.protocol import Partial, finished, positive, run_protocol
 from tcmdp.env_registry import param_space
 from tcmdp.io import atomic_write_json, remove_stale_temporaries
+from tcmdp.memory import require_memory
 
 
 @contextlib.contextmanager
@@ -36,6 +37,22 @@ def torch_threads_set(n: int | None) -> Iterator[None]:
         yield
     finally:
         torch.set_num_threads(before)
+
+
+# Bytes a grid point holds in the result as Python objects (its psi and returns as JSON-ready lists, with the
+# arrays they come from): a float object, its list slot and its array entry.
+RESULT_BYTES_PER_NUMBER = 64
+
+
+def require_result_memory(d: int, grid_size: int, episodes: int) -> None:
+    """``ValueError`` before the static protocol builds a grid of ``grid_size ** d`` points whose result (each
+    point's ``d`` coordinates and ``episodes`` returns) would not fit in memory."""
+    points = float(grid_size) ** d
+    require_memory(
+        RESULT_BYTES_PER_NUMBER * points * (d + episodes),
+        f"the static protocol's {grid_size}^{d} grid x {episodes} episodes",
+        "lower --grid-size or --episodes",
+    )
 
 
 def evaluate_static(
@@ -64,6 +81,7 @@ def evaluate_static(
     positive(grid_size=grid_size, episodes=episodes, n_envs=n_envs)
     settings = _settings(grid_size, episodes, seed, max_episode_steps, agent)
     space = param_space(env_name)
+    require_result_memory(space.d, grid_size, episodes)
     grid = space.grid(grid_size)
     n_envs = min(n_envs, len(grid))
 
@@ -131,6 +149,7 @@ def evaluate_static_chunk(
     shard's returns as its own and merges them into ``out``, with the numbers of a single-process run.
     Returns the shard's path (``out`` once merged)."""
     positive(grid_size=grid_size, episodes=episodes, n_envs=n_envs)
+    require_result_memory(param_space(env_name).d, grid_size, episodes)
     grid = param_space(env_name).grid(grid_size)
     n_envs = min(n_envs, len(grid))
     if not (isinstance(start, int) and 0 <= start < len(grid) and start % n_envs == 0):

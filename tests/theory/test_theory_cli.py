@@ -86,7 +86,7 @@ def test_theory_solve_refuses_a_tolerance_float64_cannot_certify_before_solving(
 
 
 def test_theory_solve_refuses_a_model_larger_than_memory_before_building_it(monkeypatch, capsys):
-    import tcmdp.theory.mdp as mdp_module
+    import tcmdp.memory as mdp_module
 
     err = _refused(["theory", "solve", "--n-theta", "2001", "--n-thdot", "2001", "--n-psi", "51"], capsys)
     assert re.search(r"needs about [0-9.]+ GiB \(estimate\), but only", err)

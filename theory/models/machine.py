@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from tcmdp import ParamSpace
-from tcmdp.theory.mdp import ParametricMDP
+from tcmdp.theory.mdp import ParametricMDP, require_dense_memory
 
 OPERATE, REPLACE = 0, 1
 
@@ -52,6 +52,7 @@ def machine_replacement(
         raise ValueError(f"n_states must be >= 3, got {n_states}")
     space = ParamSpace(["wear_rate", "repair_failure"], [wear[0], fail[0]], [wear[1], fail[1]])
     shape = (int(n_psi),) * 2 if np.isscalar(n_psi) else tuple(n_psi)
+    require_dense_memory(int(np.prod(shape, dtype=float)), n_states, 2, f"machine replacement on a {shape} psi grid")
     points = space.grid(shape)
     P = machine_kernel(points[:, 0], points[:, 1], n_states)
     return ParametricMDP(

@@ -43,7 +43,8 @@ import scipy.sparse as sp
 from scipy.interpolate import RegularGridInterpolator
 
 from tcmdp import param_space
-from tcmdp.theory.mdp import Coarsening, ParametricMDP, require_memory
+from tcmdp.memory import require_memory
+from tcmdp.theory.mdp import Coarsening, ParametricMDP
 
 GRAVITY, DT, MAX_SPEED, MAX_TORQUE = 10.0, 0.05, 8.0, 2.0
 MAX_COST = np.pi**2 + 0.1 * MAX_SPEED**2 + 0.001 * MAX_TORQUE**2

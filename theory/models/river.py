@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from tcmdp import ParamSpace
-from tcmdp.theory.mdp import ParametricMDP
+from tcmdp.theory.mdp import ParametricMDP, require_dense_memory
 
 LEFT, RIGHT = 0, 1
 
@@ -118,6 +118,7 @@ def river_swim(
         raise ValueError(f"upstream and swept must be >= 0 with upstream + swept <= 1, got {upstream!r}, {swept!r}")
     lo, hi = current
     space = ParamSpace(["current"], [lo], [hi], [min(max(0.5, lo), hi)])
+    require_dense_memory(int(n_psi), n_states, 2, f"river swim with {n_psi} psi points")
     points = space.grid(n_psi)
     P = river_kernel(points[:, 0], n_states, upstream, swept)
     return ParametricMDP(
