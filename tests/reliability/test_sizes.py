@@ -30,7 +30,7 @@ ESTIMATE = r"needs about [0-9.e+]+ GiB \(estimate\), but only [0-9.]+ GiB of mem
 @pytest.mark.parametrize(
     ("argv", "what"),
     [
-        (["--model", "river_swim", "--n-psi", "1000000000"], "river swim with 1000000000 psi points (a dense kernel G="),
+        (["--model", "river_swim", "--n-psi", "1000000000"], "river swim with 1000000000 psi points (a dense kernel"),
         (["--model", "machine", "--n-psi", "200000"], "machine replacement on a (200000, 200000) psi grid"),
     ],
 )
