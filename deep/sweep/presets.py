@@ -197,11 +197,11 @@ PENDULUM_BUDGET = SweepSpec(name="pendulum-budget", grids=_pendulum_grids((0, 1,
 
 # The first MuJoCo study: Hopper-v5 with the paper's uncertainty set and training radius (0.001 raw), six methods
 # (the M2TD3 family and its baselines; the RARL family is a later wave), seeds 0-4 paired, every method at one
-# equal budget. HOPPER_STEPS is the floor of 200k, the most the study's cost allows at five seeds
-# (docs/hopper_budget.md: the held-out curve of the first wave says which methods are still rising there); the
-# paper's learning_starts (25k) stays. The protocols are cut to this machine (docs/protocol.md#sizes-on-hopper-v5):
-# a 5^3 static grid x 1 episode, 5 episodes per fixed adversary, and the TC worst case over 10 episodes from the
-# static grid's points, every nature played (the learned adversary trained for 50k steps).
+# equal budget. HOPPER_STEPS is 200k: the most the study's cost allows at five seeds (its first wave's held-out
+# curve, benchmarks/training_budget.py, says which methods are still rising there); the paper's learning_starts
+# (25k) stays. The protocols are cut to this machine (docs/protocol.md#sizes-on-hopper-v5): a 5^3 static grid x
+# 1 episode, 5 episodes per fixed adversary, and the TC worst case over 10 episodes from psi_0 ~ U(Psi), every
+# nature played (the learned adversary trained for at most 50k steps).
 HOPPER_METHODS = ("TD3", "DR", "M2TD3", "TC-M2TD3", "Oracle-TC-M2TD3", "Stacked-TC-M2TD3")
 HOPPER_STEPS = 200_000
 HOPPER_TRAIN = {"steps": HOPPER_STEPS, "checkpoint_every": 20_000, "log_every": 5_000, **PAPER_RADIUS}
