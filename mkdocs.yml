@@ -36,6 +36,7 @@ nav:
   - Is the TC worst case a worst case: worst_case_check.md
   - The TC worst case at the study's radius: tc_natures.md
   - What the simulating natures cost: natures_cost.md
+  - An exact yardstick at the study's radius: exact_yardstick.md
 plugins:
   - search
   - mkdocstrings:
