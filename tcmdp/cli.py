@@ -66,6 +66,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     top.parse_args(argv[:1])
     name = argv[0]
     try:
+        return _run(name, argv)
+    except KeyboardInterrupt:
+        # Every file tcmdp writes is written atomically, so an interrupt loses at most the work in flight.
+        top.exit(130, f"tcmdp {name}: interrupted; what was written is kept: {RESUME.get(name, RESUME[''])}\n")
+
+
+# How to go on after an interrupt, by subcommand.
+RESUME = {
+    "train": "go on with 'tcmdp train --resume RUN_DIR'",
+    "": "run the same command again to go on from it",
+}
+
+
+def _run(name: str, argv: list[str]) -> int:
+    """The subcommand ``name`` on ``argv``: its module imported, its options parsed, its errors one line."""
+    top = _top_parser()
+    try:
         module = importlib.import_module(SUBCOMMANDS[name][0])
     except MissingExtraError as exc:
         top.exit(1, f"tcmdp {name}: error: {exc}\n")

@@ -1,0 +1,39 @@
+"""Ctrl-C ends a command with one line and exit status 130, never a KeyboardInterrupt traceback, at any moment:
+while the subcommand's modules import, while it parses, while it works."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from tcmdp import cli
+
+
+@pytest.mark.parametrize(("name", "hint"), [("train", "tcmdp train --resume RUN_DIR"), ("evaluate", "same command")])
+def test_an_interrupt_inside_a_subcommand_is_one_line(monkeypatch, capsys, name, hint):
+    def interrupted(*_):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "_run", interrupted)
+    with pytest.raises(SystemExit) as exc:
+        cli.main([name, "whatever"])
+    err = capsys.readouterr().err
+    assert exc.value.code == 130
+    assert err.startswith(f"tcmdp {name}: interrupted; what was written is kept: ") and hint in err
+    assert err.count("\n") == 1
+
+
+@pytest.mark.parametrize("after", [0.3, 1.5])
+def test_ctrl_c_in_the_first_seconds_of_train_is_one_line(tmp_path, after):
+    argv = [sys.executable, "-m", "tcmdp", "train", "--env", "Pendulum-v1", "--steps", "30000"]
+    proc = subprocess.Popen([*argv, "--out", str(tmp_path / "run"), "--no-progress"], stderr=subprocess.PIPE, text=True)
+    time.sleep(after)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err
+    assert "interrupted" in err
