@@ -2,17 +2,32 @@
 
 A policy is a callable from a batch of observations ``(n, obs_dim)`` (float32, the observation ``variant`` of
 :func:`tcmdp.deep.envs.make_env`) to a batch of actions ``(n, act_dim)`` in the env's action box; it should be
-deterministic, as the protocols evaluate the agent's greedy policy::
-
-    from tcmdp.deep.evaluation.api import ProtocolSizes, evaluate_policy
-    results = evaluate_policy(policy, "Hopper-v5", "runs/mine/eval", variant="vanilla")
-    results["static"]["worst"], results["fixed"]["schedules"]["cosine"]["mean"], results["tc-worst"]["mean"]
+deterministic, as the protocols evaluate the agent's greedy policy.
 
 ``tcmdp evaluate RUN_DIR`` (a trained agent) and ``tcmdp evaluate --policy sb3:PATH.zip`` (a Stable-Baselines3
 model, :mod:`tcmdp.deep.evaluation.sb3`) both run through this function, so the API and the command line give
 the same numbers for the same policy and sizes. Results are files ``static.json``, ``fixed.json`` and
 ``tc_worst.json`` in ``out``, each resumable and not recomputed under the same settings (``agent`` names the
 policy in those settings: give each policy its own ``agent`` string or its own ``out``).
+
+Examples
+--------
+A hand-written controller on Pendulum-v1 at small sizes. The default sizes (:class:`ProtocolSizes`) are the
+paper's: on a MuJoCo env, thousands of 1000-step episodes and a 5M-step adversary, hours on one core.
+
+>>> import tempfile
+>>> import numpy as np
+>>> from tcmdp.deep.evaluation.api import ProtocolSizes, evaluate_policy
+>>> def policy(obs):
+...     return np.clip(-2.0 * obs[:, 1:2], -2.0, 2.0)
+>>> sizes = ProtocolSizes(grid_size=2, episodes=1, n_envs=4, horizon=20, fixed_episodes=1, adversary_steps=40,
+...                       adversary_episodes=1, planning_samples=0)
+>>> results = evaluate_policy(policy, "Pendulum-v1", tempfile.mkdtemp(), sizes=sizes, progress=False)
+>>> sorted(results)
+['fixed', 'static', 'tc-worst']
+>>> worst = results["tc-worst"]
+>>> worst["mean"] == min(n["mean"] for n in worst["natures"].values()) <= worst["natures"]["zero"]["mean"]
+True
 """
 
 from __future__ import annotations

@@ -1,15 +1,28 @@
 """Stable-Baselines3 models as policies of :func:`tcmdp.deep.evaluation.evaluate_policy` (the ``sb3`` extra).
 
-::
-
-    from tcmdp.deep.evaluation.sb3 import load_sb3_policy, sb3_policy
-    policy = sb3_policy(model)                 # a model in memory (TD3, SAC, PPO, ...)
-    policy, name = load_sb3_policy("model.zip")   # a saved one; its algorithm is read from the file
-
 ``tcmdp evaluate --policy sb3:PATH.zip --env Hopper-v5 --trust-sb3-pickle`` is ``load_sb3_policy`` then
 ``evaluate_policy``. Stable-Baselines3 reads a saved model with cloudpickle, which runs whatever code the file
 holds, so loading one needs an explicit trust (``trust_pickle=True``, ``--trust-sb3-pickle``): give it only for
 files you made or trust as you would trust a program.
+
+Examples
+--------
+A model in memory (TD3, SAC, PPO, ...), and the same model saved and loaded (its algorithm is read from the file):
+
+>>> import os, tempfile
+>>> import gymnasium as gym
+>>> import numpy as np
+>>> import tcmdp
+>>> from stable_baselines3 import TD3
+>>> from tcmdp.deep.evaluation.sb3 import load_sb3_policy, sb3_policy
+>>> model = TD3("MlpPolicy", gym.make("tcmdp/Pendulum-v1"), policy_kwargs={"net_arch": [8]}, seed=0)
+>>> policy = sb3_policy(model)
+>>> path = os.path.join(tempfile.mkdtemp(), "model.zip")
+>>> model.save(path)
+>>> loaded, _ = load_sb3_policy(path, trust_pickle=True)
+>>> obs = np.zeros((4, 3), dtype=np.float32)
+>>> bool(np.array_equal(loaded(obs), policy(obs))), loaded(obs).shape
+(True, (4, 1))
 """
 
 from __future__ import annotations
