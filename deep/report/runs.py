@@ -22,6 +22,7 @@ evaluated (``tcmdp evaluate``), ``eval/static.json``, ``eval/fixed.json`` and ``
 from __future__ import annotations
 
 import json
+import math
 import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -153,21 +154,45 @@ def load_run(path: str | Path, warnings: list[str] | None = None) -> EvaluatedRu
             continue
         if warnings is not None:
             warnings.append(f"{root}/eval/{filename} {reason}: excluded; run 'tcmdp evaluate {root}' again")
-    _read_metrics(run)
+    _read_metrics(run, warnings if warnings is not None else [])
     return run
 
 
-def _read_metrics(run: EvaluatedRun) -> None:
+def _number(value: object) -> float | None:
+    """``value`` as a finite float, or None when it is not one (missing, a string, NaN, infinite)."""
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        return None
+    return float(value)
+
+
+def _read_metrics(run: EvaluatedRun, warnings: list[str]) -> None:
+    """The run's metrics from its result files; a file that lacks one of its metrics, or holds a value that is
+    not a finite number, leaves that metric out with a warning naming the file and the key (never a report
+    over one seed fewer, or a "nan", without a word)."""
     run.metrics = {}
+    again = f"run 'tcmdp evaluate {run.path}' again"
+    fixed = (run.evals.get("fixed.json") or {}).get("schedules")
     for metric, (filename, keys, _) in METRICS.items():
-        value = run.evals.get(filename)
+        if filename not in run.evals:
+            continue
+        if filename == "fixed.json" and isinstance(fixed, dict) and keys[1] not in fixed:
+            continue  # a fixed-adversary file evaluated on fewer schedules: that schedule is not in it
+        value = run.evals[filename]
         for key in keys:
             value = value.get(key) if isinstance(value, dict) else None
-        if value is not None:
-            run.metrics[metric] = float(value)
+        number = _number(value)
+        if number is None:
+            path = ".".join(keys)
+            warnings.append(f"{run.path}/eval/{filename}: {path} is {value!r}, not a finite number: left out; {again}")
+        else:
+            run.metrics[metric] = number
     # Results written before the protocol played several natures have no "natures": their one number is tc_worst.
     for name, result in ((run.evals.get("tc_worst.json") or {}).get("natures") or {}).items():
-        run.metrics[NATURE_METRIC.format(name)] = float(result["mean"])
+        number = _number(result.get("mean") if isinstance(result, dict) else None)
+        if number is None:
+            warnings.append(f"{run.path}/eval/tc_worst.json: natures.{name}.mean is not a finite number: left out")
+        else:
+            run.metrics[NATURE_METRIC.format(name)] = number
 
 
 def nature_metrics(runs: Sequence[EvaluatedRun]) -> dict[str, str]:
@@ -235,7 +260,7 @@ def _agree_settings(runs: list[EvaluatedRun], warnings: list[str]) -> None:
                     continue
                 for run in members:
                     del run.evals[filename]
-                    _read_metrics(run)
+                    _read_metrics(run, [])  # its problems were said when it was read
                 names = ", ".join(str(r.path) for r in members)
                 warnings.append(
                     f"{env} {filename}: {names} evaluated with settings {settings}, the others with {kept}: "

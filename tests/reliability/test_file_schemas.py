@@ -117,3 +117,35 @@ def test_a_run_trained_on_a_gpu_is_evaluated_and_reported_on_the_cpu(run, tmp_pa
         assert main(["report", str(run), "--out", str(tmp_path / "report")]) == 0
     finally:
         path.write_text(good)
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (lambda d: d.pop("worst"), "static.json: worst is None, not a finite number: left out"),
+        (lambda d: d.update(worst=float("nan")), "static.json: worst is nan, not a finite number: left out"),
+        (lambda d: d.update(average="high"), "static.json: average is 'high', not a finite number: left out"),
+    ],
+)
+def test_a_result_without_its_number_is_left_out_with_a_warning(tmp_path, edit, message):
+    from tcmdp.deep.report.runs import collect_runs
+    from tests.fake_runs import make_run
+
+    runs = [make_run(tmp_path, "TD3", "Pendulum-v1", seed, -150.0 - seed) for seed in (0, 1)]
+    _edited(runs[1] / "eval" / "static.json", edit)
+    evaluated, warnings = collect_runs(runs)
+    by_seed = {r.seed: r.metrics for r in evaluated}
+    key = "static_worst" if "worst" in message else "static_average"
+    assert key in by_seed[0] and key not in by_seed[1]
+    assert [w for w in warnings if message in w] and all(str(runs[1]) in w for w in warnings if message in w)
+
+
+def test_a_nature_without_a_finite_mean_is_named(tmp_path):
+    from tcmdp.deep.report.runs import collect_runs
+    from tests.fake_runs import make_run
+
+    run = make_run(tmp_path, "TC-M2TD3", "Pendulum-v1", 0, -200.0, natures={"zero": -150.0, "horizon": -200.0})
+    _edited(run / "eval" / "tc_worst.json", lambda d: d["natures"]["zero"].update(mean=None))
+    (evaluated,), warnings = collect_runs([run])
+    assert "tc_worst.zero" not in evaluated.metrics and evaluated.metrics["tc_worst.horizon"] == -200.0
+    assert any("tc_worst.json: natures.zero.mean is not a finite number: left out" in w for w in warnings)
