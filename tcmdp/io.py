@@ -70,6 +70,11 @@ def make_dir(path: str | os.PathLike) -> Path:
 _TEMPORARY = re.compile(r"\.(.+)\.[a-z0-9_]{8}\.tmp")
 
 
+def is_temporary(name: str) -> bool:
+    """Whether the file name ``name`` is one of :func:`atomic_write`'s temporaries (``.TARGET.XXXXXXXX.tmp``)."""
+    return _TEMPORARY.fullmatch(name) is not None
+
+
 def remove_stale_temporaries(
     folder: str | os.PathLike, spare: tuple[str, ...] = (), only: tuple[str, ...] | None = None
 ) -> list[Path]:

@@ -12,7 +12,7 @@ from pathlib import Path
 from tcmdp.deep.train.checkpoint import AGENTS, CHECKPOINT, PREVIOUS
 from tcmdp.deep.train.config import RUN_ID, TrainConfig
 from tcmdp.deep.train.metrics import METRIC_FORMATS
-from tcmdp.io import RunLock, atomic_write_json, read_json
+from tcmdp.io import RunLock, atomic_write_json, is_temporary, read_json
 
 # The marker of a finished training: the config it finished, written once the last checkpoint is on disk.
 DONE = "done.json"
@@ -78,13 +78,21 @@ def restart_unfinished(out: str | os.PathLike, cfg: TrainConfig) -> Path:
         ``out``.
     """
     out = Path(out)
-    kept = [name for name in RESULTS if (out / name).exists()]
+    kept = [name for name in RESULTS if _holds(out / name)]
     if kept:
         raise ValueError(
             f"run directory {str(out)!r} holds results ({', '.join(kept)}) but no {CHECKPOINT} to continue from:"
             f" training it to steps={cfg.steps} would start over and delete them; move it away to retrain"
         )
     return prepare_run_dir(out, cfg, overwrite=True)
+
+
+def _holds(path: Path) -> bool:
+    """Whether ``path`` holds a result: a file, or a folder with a file in it that is not a temporary (a folder
+    made empty by a write that failed, a full disk say, holds nothing a restart would destroy)."""
+    if not path.is_dir() or path.is_symlink():
+        return path.exists() or path.is_symlink()
+    return any(p.is_symlink() or not (p.is_dir() or is_temporary(p.name)) for p in path.rglob("*"))
 
 
 def write_config(out: str | os.PathLike, cfg: TrainConfig, run: str | None) -> None:

@@ -182,10 +182,27 @@ def test_a_restart_from_step_zero_refuses_every_kind_of_result(tmp_path, result)
     cfg = tiny_config()
     out = prepare_run_dir(tmp_path / "run", cfg)
     (out / "metrics.csv").write_text("step\n100\n")
-    (out / result).mkdir() if "." not in result else (out / result).write_text("x")
+    if "." in result:
+        (out / result).write_text("x")
+    else:
+        (out / result).mkdir()
+        (out / result / "kept.json").write_text("x")
     with pytest.raises(ValueError, match=rf"holds results \({result}\)"):
         restart_unfinished(out, cfg)
     assert (out / result).exists() and (out / "metrics.csv").exists()
+
+
+def test_a_run_whose_first_checkpoint_failed_on_a_full_disk_restarts(tmp_path):
+    # ENOSPC during the first checkpoint leaves agents/ empty but for a temporary: nothing a restart destroys,
+    # so the run moved to a roomy disk trains again instead of being refused forever.
+    cfg = tiny_config()
+    out = prepare_run_dir(tmp_path / "run", cfg)
+    (out / "metrics.csv").write_text("step\n100\n")
+    (out / "agents").mkdir()
+    (out / "agents" / ".agent-000000150.pt.ab12cd34.tmp").write_bytes(b"\0" * 10)
+    (out / "eval").mkdir()
+    restart_unfinished(out, cfg)
+    assert sorted(p.name for p in out.iterdir()) == ["config.json"]
 
 
 def test_a_run_killed_before_its_first_checkpoint_restarts(tmp_path):
