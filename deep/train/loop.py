@@ -241,7 +241,16 @@ class Trainer:
 
         if self.resumed:
             write_config(self.out, self.cfg, self.run_id)
-            truncate_rows(self.metrics_path, self.step)
+            last = truncate_rows(self.metrics_path, self.step)
+            logged = self.step // self.cfg.log_every * self.cfg.log_every  # the last row the checkpoint saw
+            if last < logged:
+                warnings.warn(
+                    f"{self.metrics_path}: its last row is at step {last}, the checkpoint at {self.step}: the rows "
+                    f"of steps {last + self.cfg.log_every}-{logged} are missing (the file was cut or restored from "
+                    "an older copy) and cannot be logged again; training resumes with that gap",
+                    RuntimeWarning,
+                    stacklevel=3,
+                )
         # Events after the checkpoint are dropped; those of its own step (its metrics row, an episode ending there)
         # were written before it and stay.
         self.writer = SummaryWriter(str(self.out / "tb"), purge_step=self.step + 1 if self.step else None)

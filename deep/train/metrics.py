@@ -100,8 +100,9 @@ def _is_step(value: Any) -> bool:
     return isinstance(value, int) and not isinstance(value, bool) and value >= 0
 
 
-def truncate_rows(path: Path, step: int) -> None:
-    """Drop the rows of ``path`` logged after ``step`` (and a half-written last line), atomically.
+def truncate_rows(path: Path, step: int) -> int:
+    """Drop the rows of ``path`` logged after ``step`` (and a half-written last line), atomically; returns the
+    step of the last row kept (0 when none is).
 
     Parameters
     ----------
@@ -110,15 +111,22 @@ def truncate_rows(path: Path, step: int) -> None:
     step
         The step of the checkpoint a run resumes from.
 
+    Returns
+    -------
+    int
+        The step of the last row at or before ``step``.
+
     Raises
     ------
     DamagedMetrics
         When a line other than the last one is not a row (an edited or damaged file): nothing is rewritten.
     """
     if not path.exists():
-        return
+        return 0
     header, rows = _parse(path)
-    atomic_write_text(path, header + "".join(line for at, line, _ in rows if at <= step))
+    kept = [(at, line) for at, line, _ in rows if at <= step]
+    atomic_write_text(path, header + "".join(line for _, line in kept))
+    return max((at for at, _ in kept), default=0)
 
 
 def _cell(text: str) -> int | float | str | None:

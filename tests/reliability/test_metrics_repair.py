@@ -81,7 +81,10 @@ def test_a_resumed_run_repairs_an_emptied_metrics_file_and_refuses_a_junk_line(t
     cfg, out = tiny_config(checkpoint_every=200), tmp_path / "run"
     trained(out, cfg, until=200)
     (out / "metrics.csv").write_text("")
-    assert Trainer(cfg, out, resume=True, progress=False).run() == "done"
+    with pytest.warns(
+        RuntimeWarning, match=r"its last row is at step 0, the checkpoint at 200: the rows of steps 100-200"
+    ):
+        assert Trainer(cfg, out, resume=True, progress=False).run() == "done"
     assert [r["step"] for r in read_metrics(out)] == [300] and (out / "metrics.csv").read_text().startswith("step,")
     _junk_line(out / "metrics.csv", 2, "junk\n")
     resumed = Trainer(cfg, out, resume=True, progress=False)
@@ -94,3 +97,23 @@ def test_a_jsonl_reader_skips_blank_lines_and_a_row_still_being_written(tmp_path
     path = written(tmp_path, "jsonl")
     path.write_text(path.read_text() + "\n" + json.dumps({"step": 400})[:5])
     assert read_metrics(tmp_path) == ROWS
+
+
+def test_a_metrics_file_cut_on_a_row_boundary_resumes_with_the_gap_said(tmp_path):
+    # The rows past the cut cannot be logged again (the checkpoint is after them): the resume says which.
+    cfg, out = tiny_config(steps=600, checkpoint_every=500), tmp_path / "run"
+    trained(out, cfg, until=500)
+    path = out / "metrics.csv"
+    lines = path.read_text().splitlines(keepends=True)
+    path.write_text("".join(lines[:3]))  # the header and the rows of steps 100 and 200
+    with pytest.warns(RuntimeWarning, match=r"the rows of steps 300-500 are missing"):
+        assert Trainer(cfg, out, resume=True, progress=False).run() == "done"
+    assert [r["step"] for r in read_metrics(out)] == [100, 200, 600]
+
+
+def test_a_whole_metrics_file_resumes_without_a_warning(tmp_path, recwarn):
+    cfg, out = tiny_config(steps=600, checkpoint_every=500), tmp_path / "run"
+    trained(out, cfg, until=500)
+    assert Trainer(cfg, out, resume=True, progress=False).run() == "done"
+    assert not [w for w in recwarn if "are missing" in str(w.message)]
+    assert [r["step"] for r in read_metrics(out)] == [100, 200, 300, 400, 500, 600]
