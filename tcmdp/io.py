@@ -59,7 +59,17 @@ def make_dir(path: str | os.PathLike) -> Path:
     try:
         path.mkdir(parents=True, exist_ok=True)
     except (FileExistsError, NotADirectoryError) as exc:
-        blocker = next((p for p in (path, *path.parents) if p.exists() and not p.is_dir()), path)
+        # A link that resolves to nothing (dangling, or a loop) does not "exist" but still blocks the directory.
+        blocker = next((p for p in (path, *path.parents) if p.is_symlink() or (p.exists() and not p.is_dir())), path)
+        if blocker.is_symlink() and not blocker.exists():
+            try:
+                blocker.resolve(strict=True)
+                reason = "is a symbolic link to nothing"
+            except RuntimeError:
+                reason = "is a symbolic link in a loop"
+            except OSError as err:
+                reason = "is a symbolic link in a loop" if err.errno == errno.ELOOP else "is a symbolic link to nothing"
+            raise NotADirectoryError(errno.ENOTDIR, f"{reason}, not a directory", str(blocker)) from exc
         raise NotADirectoryError(errno.ENOTDIR, "is a file, not a directory", str(blocker)) from exc
     except FileNotFoundError as exc:  # a parent that cannot hold new directories, e.g. under /proc
         raise FileNotFoundError(exc.errno, f"cannot create a directory here ({exc.strerror})", str(path)) from exc

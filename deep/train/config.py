@@ -15,6 +15,7 @@ from tcmdp.ball import DEFAULT_RADIUS, DEFAULT_UNITS
 from tcmdp.deep.agents import METHODS, Method, TD3Config, resolve_method
 from tcmdp.deep.envs import ENV_NAMES, make_env
 from tcmdp.deep.train.metrics import METRIC_FORMATS
+from tcmdp.env_registry import param_space
 from tcmdp.io import read_json
 
 # config.json's key beside the config's fields: the id of the run, which every checkpoint of the run records too.
@@ -81,9 +82,18 @@ class TrainConfig:
             raise ValueError(f"device must be 'cpu' or 'cuda[:N]', got {self.device!r}")
         if device.type == "cuda" and not torch.cuda.is_available():
             raise ValueError(f"device {self.device!r} was asked for, but this torch build sees no CUDA device")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
-        self.ball()  # validates the radius and its units
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < MAX_SEED:
+            raise ValueError(f"seed must be an integer in [0, 2**63), got {self.seed!r}")
+        ball = self.ball()  # validates the radius and its units
+        space = param_space(self.env)
+        one_step = ball.radius * ball.scale(space) / space.width  # the fraction of each range one step moves
+        if method.nature == "tc" and (one_step > 1).all():
+            widest = float((space.width / ball.scale(space)).max())
+            raise ValueError(
+                f"radius {self.radius!r} {self.radius_units} lets nature cross all of {self.env}'s Psi in one step: "
+                f"the time constraint is void; give at most {widest:g} {self.radius_units} (or a RARL method for an"
+                " unconstrained nature)"
+            )
 
     def check_learns(self) -> None:
         """``ValueError`` when ``steps <= td3.learning_starts``: such a run ends before its first update and leaves
@@ -159,6 +169,9 @@ class TrainConfig:
         except (TypeError, ValueError) as exc:
             raise ValueError(f"{path}: {exc}") from None
 
+
+# torch.manual_seed takes seeds below 2**64 and numpy's generators any size: 2**63 keeps both and a signed int64.
+MAX_SEED = 2**63
 
 # The fields a saved config must hold: what the run is. The others take their defaults when missing (a run saved
 # before a field existed was trained with its default).

@@ -27,8 +27,10 @@ def test_an_interrupt_inside_a_subcommand_is_one_line(monkeypatch, capsys, name,
     assert err.count("\n") == 1
 
 
-@pytest.mark.parametrize("after", [0.3, 1.5])
+@pytest.mark.parametrize("after", [1.0, 2.5])
 def test_ctrl_c_in_the_first_seconds_of_train_is_one_line(tmp_path, after):
+    # While the subcommand imports torch and MuJoCo, and as training starts. (The first tenths of a second,
+    # before the interpreter has run any of tcmdp, are Python's own start-up.)
     argv = [sys.executable, "-m", "tcmdp", "train", "--env", "Pendulum-v1", "--steps", "30000"]
     proc = subprocess.Popen([*argv, "--out", str(tmp_path / "run"), "--no-progress"], stderr=subprocess.PIPE, text=True)
     time.sleep(after)
