@@ -13,11 +13,14 @@ a read-only or full file system, a run directory locked by another process) exit
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import os
 import shlex
+import signal
 import sys
-from collections.abc import Sequence
+import threading
+from collections.abc import Iterator, Sequence
 
 from tcmdp import __version__
 from tcmdp.extras import MissingExtraError
@@ -83,7 +86,8 @@ def _run(name: str, argv: list[str]) -> int:
     """The subcommand ``name`` on ``argv``: its module imported, its options parsed, its errors one line."""
     top = _top_parser()
     try:
-        module = importlib.import_module(SUBCOMMANDS[name][0])
+        with _interrupt_after():
+            module = importlib.import_module(SUBCOMMANDS[name][0])
     except MissingExtraError as exc:
         top.exit(1, f"tcmdp {name}: error: {exc}\n")
     parser = argparse.ArgumentParser(prog=f"tcmdp {name}", description=SUBCOMMANDS[name][1])
@@ -96,6 +100,24 @@ def _run(name: str, argv: list[str]) -> int:
         parser.exit(2, f"tcmdp {name}: error: {exc}\n")
     except OSError as exc:
         parser.exit(1, f"tcmdp {name}: error: {describe_os_error(exc)}\n")
+
+
+@contextlib.contextmanager
+def _interrupt_after() -> Iterator[None]:
+    """Hold a SIGINT back until the enclosed block ends, then raise it: some libraries import optional modules
+    under a bare ``except``, which swallows a KeyboardInterrupt raised inside them (the command then ran on as if
+    never interrupted). Outside the main thread, where no handler can be set, the block runs as it is."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, _: caught.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if caught:
+        raise KeyboardInterrupt
 
 
 def describe_os_error(exc: OSError) -> str:

@@ -27,15 +27,16 @@ def test_an_interrupt_inside_a_subcommand_is_one_line(monkeypatch, capsys, name,
     assert err.count("\n") == 1
 
 
-@pytest.mark.parametrize("after", [1.0, 2.5])
+@pytest.mark.parametrize("after", [0.8, 1.4, 2.0, 2.6])
 def test_ctrl_c_in_the_first_seconds_of_train_is_one_line(tmp_path, after):
     # While the subcommand imports torch and MuJoCo, and as training starts. (The first tenths of a second,
     # before the interpreter has run any of tcmdp, are Python's own start-up.)
     argv = [sys.executable, "-m", "tcmdp", "train", "--env", "Pendulum-v1", "--steps", "30000"]
-    proc = subprocess.Popen([*argv, "--out", str(tmp_path / "run"), "--no-progress"], stderr=subprocess.PIPE, text=True)
+    pipes = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE, "text": True}
+    proc = subprocess.Popen([*argv, "--out", str(tmp_path / "run"), "--no-progress"], **pipes)
     time.sleep(after)
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130, err
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, out + err  # never run on to the end as if not interrupted
     assert "Traceback" not in err and "KeyboardInterrupt" not in err
-    assert "interrupted" in err
+    assert "interrupted" in out + err
