@@ -68,13 +68,20 @@ def load_rates(path: str | Path | None = None) -> dict[str, Any]:
         record = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as exc:
         raise ValueError(f"rates record {str(path)!r} cannot be read: {exc}") from exc
-    rates = record.get("extra", {}).get("rates")
+    extra = record.get("extra") if isinstance(record, dict) else None
+    rates = extra.get("rates") if isinstance(extra, dict) else None
     if not isinstance(rates, dict) or not rates:
-        raise ValueError(f"rates record {str(path)!r} has no extra.rates; write one with bench_sweep.py --rates")
+        raise ValueError(
+            f"rates record {str(path)!r} has no extra.rates (an object of rates by env); write one with "
+            "bench_sweep.py --rates"
+        )
     for env, entry in rates.items():
+        learning = entry.get("learning_sps") if isinstance(entry, dict) else None
+        if not isinstance(learning, dict) or not learning:
+            raise ValueError(f"rates record {str(path)!r}: {env} needs learning_sps, an object of rates by method")
         numbers = [entry.get(k) for k in ("warmup_sps", "rollout_sps", "adversary_sps", "static_episode_s")]
-        numbers += [v for v in entry.get("learning_sps", {}).values()]
-        if not entry.get("learning_sps") or not all(isinstance(v, int | float) and v > 0 for v in numbers):
+        numbers += list(learning.values())
+        if not all(isinstance(v, int | float) and not isinstance(v, bool) and v > 0 for v in numbers):
             raise ValueError(f"rates record {str(path)!r}: the rates of {env} must all be positive numbers")
     record["_path"] = str(path)
     return record

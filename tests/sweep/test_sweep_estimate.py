@@ -5,6 +5,7 @@ threads, an env whose rates stand in for another's), the shipped rates record co
 from __future__ import annotations
 
 import json
+import re
 
 import pytest
 
@@ -94,6 +95,26 @@ def test_a_lookahead_rates_file_of_the_wrong_shape_is_refused_by_name(tmp_path):
     bad.write_text("[]")
     with pytest.raises(ValueError, match="has no extra.rates"):
         load_lookahead_rates(bad)
+
+
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        ([], "has no extra.rates (an object of rates by env)"),
+        ({"extra": []}, "has no extra.rates (an object of rates by env)"),
+        ({"extra": {"rates": {"Hopper-v5": 3}}}, "Hopper-v5 needs learning_sps, an object of rates by method"),
+        ({"extra": {"rates": {"Hopper-v5": {"learning_sps": [1]}}}}, "Hopper-v5 needs learning_sps, an object"),
+        (
+            {"extra": {"rates": {"Hopper-v5": {"learning_sps": {"TD3": True}, "warmup_sps": 1}}}},
+            "the rates of Hopper-v5 must all be positive numbers",
+        ),
+    ],
+)
+def test_a_rates_file_of_the_wrong_shape_is_refused_by_name(tmp_path, content, message):
+    bad = tmp_path / "rates.json"
+    bad.write_text(json.dumps(content))
+    with pytest.raises(ValueError, match=re.escape(message)):
+        load_rates(bad)
 
 
 def test_the_estimate_adds_up_every_task_of_the_spec(record):
