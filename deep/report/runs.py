@@ -144,8 +144,11 @@ def load_run(path: str | Path, warnings: list[str] | None = None) -> EvaluatedRu
             if warnings is not None:
                 warnings.append(f"{exc}; excluded")
             continue
-        agent = (result.get("settings") or {}).get("agent", "") if isinstance(result, dict) else ""
-        if not agent:
+        settings = result.get("settings", {}) if isinstance(result, dict) else None
+        agent = settings.get("agent", "") if isinstance(settings, dict) else ""
+        if not isinstance(settings, dict):
+            reason = "is not a result (a JSON object with a settings object)"
+        elif not agent:
             reason = "records no evaluated agent (made before results carried one)"
         elif not agent_is_current(root, agent):
             reason = f"was computed for {agent}, which is no longer the run's latest agent (trained further since?)"

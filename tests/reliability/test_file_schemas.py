@@ -149,3 +149,17 @@ def test_a_nature_without_a_finite_mean_is_named(tmp_path):
     (evaluated,), warnings = collect_runs([run])
     assert "tc_worst.zero" not in evaluated.metrics and evaluated.metrics["tc_worst.horizon"] == -200.0
     assert any("tc_worst.json: natures.zero.mean is not a finite number: left out" in w for w in warnings)
+
+
+@pytest.mark.parametrize("content", [[], [1], {"settings": [1], "worst": 1.0}, {"settings": "x"}])
+def test_a_result_file_that_is_not_a_result_is_left_out_by_name(tmp_path, content):
+    from tcmdp.deep.report.runs import collect_runs
+    from tests.fake_runs import make_run
+
+    runs = [make_run(tmp_path, "TD3", "Pendulum-v1", seed, -150.0) for seed in (0, 1)]
+    (runs[1] / "eval" / "static.json").write_text(json.dumps(content))
+    evaluated, warnings = collect_runs(runs)
+    assert "static_worst" not in {r.seed: r.metrics for r in evaluated}[1]
+    assert any(
+        f"{runs[1]}/eval/static.json is not a result (a JSON object with a settings object)" in w for w in warnings
+    )
