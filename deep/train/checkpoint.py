@@ -334,8 +334,18 @@ def load_agent_file(run_dir: str | os.PathLike, path: Path, device: str = "cpu")
     agent = make_agent(
         spec, EnvInfo.from_env(env, ball), cfg.td3, torch.device(device), np.random.default_rng(cfg.seed)
     )
-    if state.get("format") == ACTOR_ONLY:
-        agent.core.load_state_dict({"actor": state["actor"]})
-        return agent, env, state["source_sha256"]
-    agent.load_state_dict(state)
+    what = f"{path}: not an agent file of this run ({cfg.method} on {cfg.env})"
+    if not isinstance(state, dict):
+        env.close()
+        raise ValueError(f"{what}: it holds a {type(state).__name__}, not an agent's state; train {run_dir} again")
+    try:
+        if state.get("format") == ACTOR_ONLY:
+            agent.core.load_state_dict({"actor": state["actor"]})
+            return agent, env, str(state["source_sha256"])
+        agent.load_state_dict(state)
+    except (KeyError, TypeError, ValueError, AttributeError, RuntimeError) as exc:
+        # torch's shape mismatch is a RuntimeError of many lines: its second names the first tensor that differs.
+        env.close()
+        detail = " ".join(line.strip() for line in str(exc).strip().splitlines()[:2])
+        raise ValueError(f"{what}: {type(exc).__name__} {detail}; train {run_dir} again") from None
     return agent, env, file_sha256(data)

@@ -163,3 +163,41 @@ def test_a_result_file_that_is_not_a_result_is_left_out_by_name(tmp_path, conten
     assert any(
         f"{runs[1]}/eval/static.json is not a result (a JSON object with a settings object)" in w for w in warnings
     )
+
+
+def _sealed(path, obj) -> None:
+    import torch
+
+    from tcmdp.io import atomic_write_sealed
+
+    atomic_write_sealed(path, lambda f: torch.save(obj, f))
+
+
+@pytest.mark.parametrize(
+    ("make", "message"),
+    [
+        (lambda good: [1, 2], "it holds a list, not an agent's state"),
+        (lambda good: {"nocore": 1}, "KeyError 'core'"),
+        (
+            lambda good: {
+                **good,
+                "core": {**good["core"], "actor": {k: v[:1] for k, v in good["core"]["actor"].items()}},
+            },
+            "RuntimeError Error(s) in loading state_dict for Actor: size mismatch for l1.weight",
+        ),
+    ],
+)
+def test_a_sealed_agent_file_of_the_wrong_structure_is_named(run, capsys, make, message):
+    import torch
+
+    good = torch.load(sorted((run / "agents").glob("agent-*.pt"))[-1], weights_only=True)
+    bad = run / "agents" / "agent-000000001.pt"
+    _sealed(bad, make(good))
+    try:
+        with pytest.raises(SystemExit) as exc:
+            main(["evaluate", str(run), "--step", "1", "--protocol", "static", "--grid-size", "2", "--no-progress"])
+        err = capsys.readouterr().err
+        assert exc.value.code == 2 and "Traceback" not in err and err.count("\n") == 1
+        assert f"{bad}: not an agent file of this run (TD3 on Pendulum-v1): " in err and message in err
+    finally:
+        bad.unlink()
