@@ -339,8 +339,23 @@ DENSE_PEAK = 3
 
 
 def require_dense_memory(G: int, S: int, A: int, what: str) -> None:
-    """``ValueError`` (:func:`tcmdp.memory.require_memory`) before a dense kernel ``(G, S, A, S)`` of float64 is
-    built when about ``DENSE_PEAK * 8 * G * S * A * S`` bytes would not fit."""
+    """Refuse a dense model before its kernel is built when it would not fit in memory.
+
+    The peak is about ``DENSE_PEAK * 8 * G * S * A * S`` bytes: the float64 kernel ``(G, S, A, S)``, its checks'
+    temporaries and the solver's copy.
+
+    Parameters
+    ----------
+    G, S, A
+        Psi grid points, states and actions.
+    what
+        The model, for the message.
+
+    Raises
+    ------
+    ValueError
+        From :func:`tcmdp.memory.require_memory`, naming ``what``, its size and the memory available.
+    """
     require_memory(DENSE_PEAK * 8.0 * G * S * A * S, f"{what} (a dense kernel G={G} x S={S} x A={A} x S)")
 
 

@@ -80,7 +80,7 @@ SAVED = ("kind", "state", "attempts", "preempted", "wall_s", *WHERE, "error", "f
 # The keys of sweep.json (Sweep.write_state; an archive's keeps spec, invocations and tasks) and of a task's state.
 STATE_KEYS = ("spec", "out", "updated", "counts", "nodes", "invocations", "tasks")
 TASK_KEYS = ("run", "chunk", *SAVED)
-TASK_REQUIRED = ("run", "state", "fingerprint", "attempts", "wall_s")
+TASK_REQUIRED = ("run", "state")  # a done task without its fingerprint is run again, not taken over
 
 
 def read_state(path: Path, fix: str) -> dict[str, Any]:
@@ -268,10 +268,10 @@ class Sweep:
             self.other_tasks = {k: v for k, v in saved.items() if k not in self.by_id}
         for task in self.tasks:
             old = saved.get(task.id)
-            if old and old["state"] == "done" and old["fingerprint"] == task.fingerprint:
+            if old and old["state"] == "done" and old.get("fingerprint") == task.fingerprint:
                 if output_exists(task, self.out):
                     task.state, task.finished_before = "done", True
-                    task.attempts, task.wall_s = old["attempts"], old["wall_s"]
+                    task.attempts, task.wall_s = old.get("attempts", 1), old.get("wall_s")
                     task.take_record(old)
 
     @contextlib.contextmanager

@@ -69,7 +69,7 @@ STATES = {
     "tasks a list": ({"spec": "demo", "tasks": [1]}, "tasks must be an object of task states by task id, got list"),
     "an unknown key": ({"spec": "demo", "tasks": {}, "zzz": 1}, "unknown key(s) ['zzz'] (a sweep's state has ["),
     "a task not an object": ({"tasks": {"t": 3}}, "tasks['t'] must be an object, got int"),
-    "a task without its state": ({"tasks": {"t": {"run": "r"}}}, "tasks['t'] lacks ['state', 'fingerprint'"),
+    "a task without its state": ({"tasks": {"t": {"run": "r"}}}, "tasks['t'] lacks ['state']"),
     "invocations an object": ({"tasks": {}, "invocations": {}}, "invocations must be a list of objects"),
 }
 
