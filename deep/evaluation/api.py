@@ -159,8 +159,8 @@ class ProtocolSizes:
                 raise ValueError(f"{prefix}{exc}") from exc
         if not self.adversary_tolerance >= 0:
             raise ValueError(f"adversary_tolerance must be >= 0, got {self.adversary_tolerance!r}")
-        if isinstance(self.seed, bool) or int(self.seed) != self.seed or self.seed < 0:
-            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
+        if isinstance(self.seed, bool) or int(self.seed) != self.seed or not 0 <= self.seed < 2**63:
+            raise ValueError(f"seed must be an integer in [0, 2**63), got {self.seed!r}")
         if self.horizon < 2:
             raise ValueError(f"horizon must be >= 2 (a schedule needs two steps), got {self.horizon}")
         if self.fixed_units != "normalized":

@@ -210,7 +210,7 @@ def test_resume_mismatch_message(tmp_path, capsys):
         (["--radius", "-1"], "radius must be finite and >= 0"),
         (["--device", "tpu"], "device must be 'cpu' or 'cuda[:N]', got 'tpu'"),
         (["--device", "cudax"], "device must be 'cpu' or 'cuda[:N]', got 'cudax'"),
-        (["--seed", "-1"], "seed must be a non-negative integer, got -1"),
+        (["--seed", "-1"], "seed must be an integer in [0, 2**63), got -1"),
         (["--threads", "0"], "--threads must be >= 1, got 0"),
     ],
 )

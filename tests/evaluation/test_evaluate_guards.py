@@ -19,7 +19,8 @@ def run(tmp_path_factory):
         (["--adversary-radius", "-1"], "adversary_radius: radius must be finite and >= 0, got -1.0"),
         (["--fixed-radius", "nan"], "fixed_radius: radius must be finite and >= 0"),
         (["--horizon", "1"], "horizon must be >= 2"),
-        (["--seed", "-3"], "seed must be a non-negative integer, got -3"),
+        (["--seed", "-3"], "seed must be an integer in [0, 2**63), got -3"),
+        (["--seed", str(2**70)], f"seed must be an integer in [0, 2**63), got {2**70}"),
     ],
 )
 def test_evaluate_option_errors_come_before_any_work(run, bad, message, capsys):

@@ -212,7 +212,7 @@ def test_evaluate_cli_writes_every_protocol_and_skips_finished_ones(tmp_path, ca
 def test_evaluate_bad_input(tmp_path):
     with pytest.raises(ValueError, match="has no config.json"):
         evaluate_run(*eval_args(tmp_path))
-    (tmp_path / "config.json").write_text(json.dumps({"env": "Pendulum-v1", "method": "TD3", "seed": 0}))
+    (tmp_path / "config.json").write_text(json.dumps({"env": "Pendulum-v1", "method": "TD3", "steps": 300, "seed": 0}))
     with pytest.raises(ValueError, match=r"has no agent file in agents/ \(no checkpoint was written yet\)"):
         evaluate_run(*eval_args(tmp_path))
     with pytest.raises(ValueError, match="protocol must be one of .*got 'worst'"):

@@ -135,9 +135,17 @@ def sweep(tmp_path):
             with_agent_file(run)
             (run / "done.json").write_text("{}")
             tasks[f"train:{key}"] = {"run": key, "kind": "train", "state": "done", "wall_s": 10.0}
-    tasks["tc-worst:Pendulum-v1/DR/seed-1"] = {"run": "Pendulum-v1/DR/seed-1", "kind": "tc-worst", "wall_s": 7.0}
+    tasks["tc-worst:Pendulum-v1/DR/seed-1"] = {
+        "run": "Pendulum-v1/DR/seed-1",
+        "kind": "tc-worst",
+        "state": "done",
+        "wall_s": 7.0,
+    }
     tasks["train:Pendulum-v1/RARL/seed-0"] = {"run": "Pendulum-v1/RARL/seed-0", "state": "pending"}  # not started
-    tasks["train:Pendulum-v1/TC-M2TD3/radius=0.1/seed-0"] = {"run": "Pendulum-v1/TC-M2TD3/radius=0.1/seed-0"}
+    tasks["train:Pendulum-v1/TC-M2TD3/radius=0.1/seed-0"] = {
+        "run": "Pendulum-v1/TC-M2TD3/radius=0.1/seed-0",
+        "state": "pending",
+    }
     invocations = [
         {"command": "tcmdp sweep pendulum --out sweep", "commit": "abc1234", "started": "t0", "wall_s": 100.0},
         {
