@@ -67,7 +67,8 @@ def ray_map(fn, jobs: list[tuple[tuple, object]], workers: int):
     import ray
     from tqdm import tqdm
 
-    ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+    # A fresh local instance, never a cluster another job started on this machine (it would refuse num_cpus).
+    ray.init(address="local", num_cpus=workers, include_dashboard=False, log_to_driver=False)
     try:
         remote = ray.remote(num_cpus=1)(fn)
         pending = {remote.remote(*args): key for args, key in jobs}
