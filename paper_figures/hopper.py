@@ -94,6 +94,7 @@ def readme(record: dict[str, Any], budget: dict[str, Any] | None) -> str:
             f"over their steps per second), in {wall_text} of wall time over the sweep's invocations, on "
             f"{', '.join(record['cpus'])}. The held-out scores are each kept agent's static average over a grid "
             "of psi (docs/hopper_budget.md, from benchmarks/training_budget.py).",
+            *([""] + [f"- {n}" for n in record.get("notes", [])] if record.get("notes") else []),
             "",
             "What ran:",
             "",
@@ -110,10 +111,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m paper_figures.hopper", description=__doc__.splitlines()[0])
     parser.add_argument("sweep", type=Path, help="the directory of 'tcmdp sweep hopper[-budget] --out DIR'")
     parser.add_argument("--out", type=Path, required=True, help="the archive (paper_figures/results/hopper)")
+    parser.add_argument(
+        "--note",
+        action="append",
+        default=[],
+        help="a line on how this wave ran (e.g. what else shared its cores), kept in run.json and the README",
+    )
     args = parser.parse_args(argv)
     previous = args.out / "run.json"
     # The CPUs of earlier waves, which this archive's run.json recorded before this one rewrites it.
-    cpus = json.loads(previous.read_text()).get("cpus", []) if previous.is_file() else []
+    saved = json.loads(previous.read_text()) if previous.is_file() else {}
+    cpus, notes = saved.get("cpus", []), saved.get("notes", [])
     options = argparse.Namespace(command=None, commit=None, wall_seconds=None, bridge=None)
     try:
         record = archive_sweep(args.sweep, args.out, options)
@@ -121,6 +129,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.exit(2, f"hopper: error: {exc}\n")
     record["training_rates"] = training_rates(args.out / "runs", record["runs"])
     record["cpus"] = sorted({*cpus, cpu()})
+    record["notes"] = list(dict.fromkeys([*notes, *args.note]))
     atomic_write_json(args.out / "run.json", record)
     budget = json.loads(BUDGET_RECORD.read_text()) if BUDGET_RECORD.is_file() else None
     atomic_write_text(args.out / "README.md", readme(record, budget))

@@ -44,8 +44,9 @@ def test_a_wave_is_archived_with_its_cost_and_a_generated_readme(tmp_path, monke
     sweep, archive = tmp_path / "sweep", tmp_path / "archive"
     _sweep(sweep)
     monkeypatch.setattr(hopper, "BUDGET_RECORD", tmp_path / "no-record.json")
-    assert hopper.main([str(sweep), "--out", str(archive)]) == 0
+    assert hopper.main([str(sweep), "--out", str(archive), "--note", "tests shared the cores"]) == 0
     record = json.loads((archive / "run.json").read_text())
+    assert record["notes"] == ["tests shared the cores"]
     assert record["runs"] == ["Hopper-v5/TC-M2TD3/seed-0", "Hopper-v5/TD3/seed-0"]
     assert record["warnings"] == ["not trained, left out: Hopper-v5/DR/seed-0"]
     assert record["cpus"] == [hopper.cpu()]
@@ -60,9 +61,10 @@ def test_a_wave_is_archived_with_its_cost_and_a_generated_readme(tmp_path, monke
     assert f"| TD3 | 1 | 300 | {record['training_rates']['TD3']['learning_sps']:.0f} |" in text
     assert "not scored" in text and "- not trained, left out: Hopper-v5/DR/seed-0" in text
     assert f"Training took {record['cost']['total']['train_s']:,.0f} worker-seconds" in text
-    assert "tcmdp sweep hopper-budget --out X" in text
+    assert "tcmdp sweep hopper-budget --out X" in text and "- tests shared the cores" in text
     # A second wave into the same archive keeps the CPUs the first recorded.
     record["cpus"] = ["Another CPU"]
     (archive / "run.json").write_text(json.dumps(record))
     assert hopper.main([str(sweep), "--out", str(archive)]) == 0
-    assert json.loads((archive / "run.json").read_text())["cpus"] == sorted(["Another CPU", hopper.cpu()])
+    again = json.loads((archive / "run.json").read_text())
+    assert again["cpus"] == sorted(["Another CPU", hopper.cpu()]) and again["notes"] == ["tests shared the cores"]
