@@ -61,11 +61,17 @@ def t_interval(values: np.ndarray, confidence: float = CONFIDENCE) -> tuple[floa
 
 def ray_map(fn, jobs: list[tuple[tuple, object]], workers: int):
     """``fn(*args)`` of each job ``(args, key)`` as a Ray task on one CPU, ``workers`` at a time; yields ``(key,
-    result)`` as each finishes, with a progress bar (no Ray started when there is nothing to do)."""
+    result)`` as each finishes, with a progress bar (no Ray started when there is nothing to do, and none for one
+    worker: the jobs then run in this process, one after another, with the same results)."""
     if not jobs:
         return
-    import ray
     from tqdm import tqdm
+
+    if workers == 1:
+        for args, key in tqdm(jobs, desc="agents", unit="agent"):
+            yield key, fn(*args)
+        return
+    import ray
 
     # A fresh local instance, never a cluster another job started on this machine (it would refuse num_cpus).
     ray.init(address="local", num_cpus=workers, include_dashboard=False, log_to_driver=False)
