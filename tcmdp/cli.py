@@ -69,7 +69,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     top.parse_args(argv[:1])
     name = argv[0]
     try:
-        return _run(name, argv)
+        return _run(top, name, argv)
     except KeyboardInterrupt:
         # Every file tcmdp writes is written atomically, so an interrupt loses at most the work in flight.
         top.exit(130, f"tcmdp {name}: interrupted; what was written is kept: {RESUME.get(name, RESUME[''])}\n")
@@ -82,9 +82,9 @@ RESUME = {
 }
 
 
-def _run(name: str, argv: list[str]) -> int:
-    """The subcommand ``name`` on ``argv``: its module imported, its options parsed, its errors one line."""
-    top = _top_parser()
+def _run(top: argparse.ArgumentParser, name: str, argv: list[str]) -> int:
+    """The subcommand ``name`` on ``argv``: its module imported, its options parsed, its errors one line (a missing
+    extra through ``top``, the ``tcmdp`` parser)."""
     try:
         with _interrupt_after():
             module = importlib.import_module(SUBCOMMANDS[name][0])
