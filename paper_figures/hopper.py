@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from paper_figures.pendulum import archive_sweep
-from tcmdp.deep.train.metrics import read_metrics
+from tcmdp.deep.train.metrics import training_windows
 from tcmdp.io import atomic_write_json, atomic_write_text
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -43,16 +43,15 @@ def training_rates(runs: Path, keys: Sequence[str]) -> dict[str, dict[str, float
     the rows past the first update, each row's seconds its window over its ``sps``)."""
     out: dict[str, dict[str, float]] = {}
     for key in keys:
-        rows = read_metrics(runs / key)
-        config = json.loads((runs / key / "config.json").read_text())
-        starts = config["td3"]["learning_starts"]
-        last, steps, seconds = 0, 0, 0.0
-        for row in rows:
-            if last >= starts:
-                steps, seconds = steps + row["step"] - last, seconds + (row["step"] - last) / row["sps"]
-            last = row["step"]
-        method = key.split("/")[1]
-        out[method] = {"steps": float(last), "learning_sps": steps / seconds if seconds else float("nan")}
+        windows = training_windows(runs / key)
+        starts = json.loads((runs / key / "config.json").read_text())["td3"]["learning_starts"]
+        learning = [(start, end, sps) for start, end, sps in windows if start >= starts]
+        steps = sum(end - start for start, end, _ in learning)
+        seconds = sum((end - start) / sps for start, end, sps in learning)
+        out[key.split("/")[1]] = {
+            "steps": float(windows[-1][1] if windows else 0),
+            "learning_sps": steps / seconds if seconds else float("nan"),
+        }
     return out
 
 

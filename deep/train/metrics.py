@@ -200,11 +200,30 @@ def training_seconds(run_dir: str | os.PathLike) -> float:
         Seconds over every row logged, across every resumption (each row's ``sps`` is its own window's rate);
         0 without metrics.
     """
-    seconds, last = 0.0, 0
-    for row in read_metrics(run_dir):
-        seconds += (row["step"] - last) / row["sps"]
-        last = row["step"]
+    seconds = 0.0
+    for start, end, sps in training_windows(run_dir):
+        seconds += (end - start) / sps
     return seconds
+
+
+def training_windows(run_dir: str | os.PathLike) -> list[tuple[int, int, float]]:
+    """A run's logged windows ``(step_{k-1}, step_k, sps_k)``, from step 0: each row's steps and their rate.
+
+    Parameters
+    ----------
+    run_dir
+        A run directory written by ``tcmdp train``.
+
+    Returns
+    -------
+    list of (int, int, float)
+        The start and end step of each window and its env steps per second; empty without metrics.
+    """
+    windows, last = [], 0
+    for row in read_metrics(run_dir):
+        windows.append((last, row["step"], row["sps"]))
+        last = row["step"]
+    return windows
 
 
 class MetricsWindow:
