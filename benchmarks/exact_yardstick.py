@@ -4,7 +4,7 @@
 
 For every vanilla and oracle agent of the archive (stacked agents have no policy on ``(s, psi)``) and each psi
 dimension ``k`` (mass, length), nature is restricted to ``k``, the other dimension held at the static grid's
-``--held``-th value: :class:`paper_figures.restricted_nature.RestrictedExactNature` solves its problem exactly
+``--held``-th value: :class:`tcmdp.bridge.restricted.RestrictedExactNature` solves its problem exactly
 on a 1-D grid whose step is at most the study's L (783 points at L = 0.00128) and plays it in Pendulum-v1 from the
 env's true state; our natures restricted the same way (``horizon`` and ``search`` with ``dims=(k,)``) and the
 zero nature play the same episodes, in an env whose ball is one grid step: the static protocol's episodes at the
@@ -44,8 +44,7 @@ def play_agent(run: str, held_index: int) -> dict:
     """Every restricted nature on the agent's episodes, for each psi dimension."""
     import torch
 
-    sys.path.insert(0, str(records.ROOT))  # paper_figures is read from the checkout
-    from paper_figures.restricted_nature import RestrictedExactNature
+    from tcmdp.bridge.restricted import RestrictedExactNature
     from tcmdp.deep.envs import make_env
     from tcmdp.deep.evaluation.horizon import HorizonConfig, HorizonNature
     from tcmdp.deep.evaluation.natures import ZeroNature, nature_episodes
@@ -127,7 +126,7 @@ def markdown(rows: list[dict], results: list[dict], args: argparse.Namespace) ->
         f"(mass or length), the other held at the static grid's {args.held}-th value, and its problem is solved "
         f"exactly on a 1-D psi grid of {n_points} points (one step {1 / (n_points - 1):.6f}, at most L) against each "
         "agent's actor on a 25 x 25 state grid, then played in the gym env from its true state "
-        "(`paper_figures/restricted_nature.py`). Our natures are restricted the same way and play the same 10 "
+        "(`tcmdp/bridge/restricted.py`). Our natures are restricted the same way and play the same 10 "
         "episodes per dimension (the static protocol's at the grid points with the held value, its seeds), in an "
         "env whose ball is one grid step. Harm: the zero nature's mean return minus the nature's.",
         "",

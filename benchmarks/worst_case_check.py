@@ -8,7 +8,7 @@ For every trained agent the TC worst-case protocol (:func:`tcmdp.deep.evaluation
 plays, on the same evaluation episodes (seeds ``seed + 10_000 + e``), its natures at one radius (``--natures``
 among the learned adversary, trained until its held-out score stops falling or to the cap, the planning, horizon
 and search natures), the exact TC
-nature of the discretised pendulum (:class:`paper_figures.exact_nature.ExactNature`, 200-step solution) and the
+nature of the discretised pendulum (:class:`tcmdp.bridge.exact_nature.ExactNature`, 200-step solution) and the
 zero nature (psi fixed at psi_0). The episodes are shared, so each nature's gap to the exact one is a paired
 difference: its mean over episodes with a Student t interval at the Bonferroni level ``1 - 0.05 / m`` for the
 ``m`` comparisons (each nature and the protocol's worst case, the lowest of them and zero, per agent),
@@ -33,21 +33,19 @@ import records
 import torch
 from scipy import stats
 
-sys.path.insert(0, str(records.ROOT))  # paper_figures is imported from the checkout, not installed
-
-from paper_figures.analysis import agent_tabular_policy, to_gym_return  # noqa: E402
-from paper_figures.exact_nature import ExactNature  # noqa: E402
-from paper_figures.pendulum import mean_ci  # noqa: E402
-from tcmdp import Ball  # noqa: E402
-from tcmdp.ball import DEFAULT_RADIUS, DEFAULT_UNITS, UNITS  # noqa: E402
-from tcmdp.deep.agents import TD3Config  # noqa: E402
-from tcmdp.deep.evaluation.natures import ZeroNature  # noqa: E402
-from tcmdp.deep.evaluation.policy import rowwise_policy  # noqa: E402
-from tcmdp.deep.evaluation.tc_worst import AdversaryConfig, evaluate_tc_worst  # noqa: E402
-from tcmdp.deep.train.checkpoint import load_run_agent  # noqa: E402
-from tcmdp.io import atomic_write_text  # noqa: E402
-from tcmdp.plotting import save_figure  # noqa: E402
-from tcmdp.theory import PendulumConfig, make_pendulum  # noqa: E402
+from tcmdp import Ball
+from tcmdp.ball import DEFAULT_RADIUS, DEFAULT_UNITS, UNITS
+from tcmdp.bridge.exact_nature import ExactNature
+from tcmdp.bridge.policy import agent_tabular_policy, to_gym_return
+from tcmdp.deep.agents import TD3Config
+from tcmdp.deep.evaluation.natures import ZeroNature
+from tcmdp.deep.evaluation.policy import rowwise_policy
+from tcmdp.deep.evaluation.tc_worst import AdversaryConfig, evaluate_tc_worst
+from tcmdp.deep.report.stats import mean_ci
+from tcmdp.deep.train.checkpoint import load_run_agent
+from tcmdp.io import atomic_write_text
+from tcmdp.plotting import save_figure
+from tcmdp.theory import PendulumConfig, make_pendulum
 
 DOC = records.ROOT / "docs" / "worst_case_check.md"
 FIGURE = records.ROOT / "docs" / "figures" / "worst_case_check"

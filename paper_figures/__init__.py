@@ -1,5 +1,6 @@
-"""The paper's figures and the notebooks' analysis helpers (:mod:`paper_figures.analysis`).
+"""The studies' scripts: the Pendulum-v1 and Hopper-v5 answers, the exact bridge and the exact nature's runs.
 
-Not part of the installed ``tcmdp`` package: it is imported from a checkout, with the repository root on the
-Python path (pytest puts it there; for Jupyter, ``PYTHONPATH=.`` from the root, see docs/notebooks.md).
+Thin command lines over the installed library (``tcmdp.deep.report.answer``, ``tcmdp.deep.sweep.archive``,
+``tcmdp.bridge``), run from a checkout as ``python -m paper_figures.NAME``; a study of one's own can copy them.
+Not part of the installed ``tcmdp`` package.
 """

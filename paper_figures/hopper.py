@@ -21,7 +21,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from paper_figures.pendulum import archive_sweep
+from tcmdp.deep.sweep.archive import archive_sweep
 from tcmdp.deep.train.metrics import training_windows
 from tcmdp.io import atomic_write_json, atomic_write_text
 
@@ -121,9 +121,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     # The CPUs of earlier waves, which this archive's run.json recorded before this one rewrites it.
     saved = json.loads(previous.read_text()) if previous.is_file() else {}
     cpus, notes = saved.get("cpus", []), saved.get("notes", [])
-    options = argparse.Namespace(command=None, commit=None, wall_seconds=None, bridge=None)
     try:
-        record = archive_sweep(args.sweep, args.out, options)
+        record = archive_sweep(args.sweep, args.out)
     except ValueError as exc:
         parser.exit(2, f"hopper: error: {exc}\n")
     record["training_rates"] = training_rates(args.out / "runs", record["runs"])

@@ -33,8 +33,17 @@ def test_theory_and_deep_never_import_each_other(folder, other):
 
 
 def test_core_imports_neither_half():
-    bad = sorted(m for m in _imported_modules(REPO / "tcmdp") if m.startswith(("tcmdp.theory", "tcmdp.deep")))
+    core = _imported_modules(REPO / "tcmdp", skip="bridge")
+    bad = sorted(m for m in core if m.startswith(("tcmdp.theory", "tcmdp.deep", "tcmdp.bridge")))
     assert bad == [], f"tcmdp/ imports {bad} at module level; subcommands must load lazily"
+
+
+def test_the_bridge_alone_imports_both_halves_and_neither_half_imports_it():
+    bridge = _imported_modules(REPO / "tcmdp" / "bridge")
+    assert any(m.startswith("tcmdp.theory") for m in bridge) and any(m.startswith("tcmdp.deep") for m in bridge)
+    for folder in ("theory", "deep"):
+        bad = sorted(m for m in _imported_modules(REPO / folder) if m.startswith("tcmdp.bridge"))
+        assert bad == [], f"{folder}/ imports {bad}: only the bridge may depend on both halves"
 
 
 def test_no_top_level_theory_or_deep_imports():
@@ -102,7 +111,9 @@ def _top_level(modules: set[str]) -> set[str]:
     return {m.split(".")[0] for m in modules}
 
 
-@pytest.mark.parametrize(("group", "folders"), [(None, ("tcmdp", "theory")), ("deep", ("deep",)), ("sweep", ("deep",))])
+@pytest.mark.parametrize(
+    ("group", "folders"), [(None, ("tcmdp", "theory")), ("deep", ("deep", "tcmdp/bridge")), ("sweep", ("deep",))]
+)
 def test_every_dependency_is_imported_by_the_part_that_needs_it(group, folders):
     used = set().union(*(_imported_modules(REPO / f) for f in folders))
     for dist in _requirements(group):
@@ -117,9 +128,11 @@ def test_every_dependency_is_imported_by_the_part_that_needs_it(group, folders):
 def test_the_bare_install_imports_only_its_own_dependencies():
     # tcmdp and tcmdp.theory must work with `pip install tcmdp` alone: numpy, scipy, matplotlib, tqdm.
     # The one exception: tcmdp.theory.batched, behind the jax extra (it says so in one line when jax is missing).
-    allowed = {_IMPORT_NAMES.get(d, d) for d in _requirements()} | _STDLIB | {"tcmdp"}
-    for folder in ("tcmdp", "theory"):
-        extra = sorted(_top_level(_imported_modules(REPO / folder, skip="batched")) - allowed)
+    # IPython: tcmdp.notebooks.show_figure displays a figure in the notebook kernel calling it, which has IPython.
+    allowed = {_IMPORT_NAMES.get(d, d) for d in _requirements()} | _STDLIB | {"tcmdp", "IPython"}
+    # tcmdp.bridge needs the deep extra: it is the part where theory meets the deep agents.
+    for folder, skip in (("tcmdp", "bridge"), ("theory", "batched")):
+        extra = sorted(_top_level(_imported_modules(REPO / folder, skip=skip)) - allowed)
         assert extra == [], f"{folder}/ imports {extra}, which the bare install does not have"
     batched = _top_level(_imported_modules(REPO / "theory" / "batched")) - allowed
     assert batched == {"jax"}, batched

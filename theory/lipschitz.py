@@ -17,6 +17,7 @@ the theorem is stated for, where nature picks the worst time-constrained sequenc
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -495,3 +496,53 @@ def robust_theorem2_check(
     # The sparse solve is exact to round-off: allow a few ulps of the values' size.
     tol = 1e-9 * max(1.0, float(np.abs(J).max()))
     return RobustTheorem2Check(J_R, np.array(first_step), gaps, drift, float(L_prime) * gaps, float(L_prime), tol)
+
+
+def lipschitz_rows(models: dict[str, ParametricMDP], radii: list[float]) -> list[dict[str, Any]]:
+    """``L_P(L)``, ``L_r(L)`` (exact on each model's grid) and Theorem 2's ``L'`` for each model and L."""
+    rows = []
+    for name, mdp in models.items():
+        for L in radii:
+            L_P, L_r = lipschitz_constants(mdp, Ball(L))
+            rows.append(
+                {
+                    "model": name,
+                    "gamma": mdp.gamma,
+                    "L": L,
+                    "L_P": L_P,
+                    "L_r": L_r,
+                    "L'": lipschitz_prime(mdp.gamma, L_P, L_r),
+                    "J range": 1 / (1 - mdp.gamma),
+                }
+            )
+    return rows
+
+
+def theorem2_summary(label: str, check: Any, horizon_value: float) -> dict[str, Any]:
+    """One row: does the bound hold, its tightness ``max_t drift/bound``, the ratio at ``t = 1``, and the first
+    gap where the bound exceeds the range of J (``1/(1-gamma)``: beyond it the bound says nothing)."""
+    vacuous = np.nonzero(check.bound >= horizon_value)[0]
+    ratio = np.divide(check.drift, check.bound, out=np.zeros_like(check.drift), where=check.bound > 0)
+    return {
+        "sequence": label,
+        "L'": check.L_prime,
+        "holds": check.holds,
+        "max ratio": check.tightness,
+        "ratio t=1": float(ratio[0]),
+        "ratio last t": float(ratio[-1]),
+        "max drift": float(check.drift.max()),
+        "vacuous from t": int(check.gaps[vacuous[0]]) if vacuous.size else None,
+    }
+
+
+def extremal_sequence(gamma: float, L_P: float, L_r: float, horizon: int):
+    """A two-state sequence built to push Theorem 2's bound: from the start state (reward ``1 - t L_r``) the
+    chance of falling for ever into a zero-reward absorbing state grows by ``L_P / 2`` per step, so each step
+    moves that kernel row by exactly ``L_P`` in L1 and the reward by exactly ``L_r``."""
+    t = np.arange(horizon + 1)
+    fall = np.minimum(1.0, t * L_P / 2)
+    kernels = np.zeros((horizon + 1, 2, 1, 2))
+    kernels[:, 0, 0, 0], kernels[:, 0, 0, 1], kernels[:, 1, 0, 1] = 1 - fall, fall, 1.0
+    rewards = np.zeros((horizon + 1, 2, 1))
+    rewards[:, 0, 0] = np.clip(1.0 - t * L_r, 0.0, 1.0)
+    return MDPSequence(kernels, rewards, gamma, np.array([1.0, 0.0]), L_P, L_r)

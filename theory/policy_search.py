@@ -11,12 +11,13 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 
 from tcmdp import Ball
-from tcmdp.theory.formulations import TC, PsiRect
+from tcmdp.theory.formulations import TC, PerPsi, PsiRect
 from tcmdp.theory.mdp import ParametricMDP
 from tcmdp.theory.neighbourhood import PsiNeighbourhood
 from tcmdp.theory.solvers import SolveResult, solve
@@ -229,3 +230,34 @@ def _stacked_occupancy(problem: StackedWorstCase, nature: np.ndarray, d0: np.nda
         d = (step_t @ moved).reshape(G, S, S, A)
         weight *= m.gamma
     return total
+
+
+def information_rows(
+    mdp: ParametricMDP, radii: list[float], start_psi: str = "mean", tol: float = 1e-8, max_policies: int = 4096
+) -> list[dict[str, Any]]:
+    """Exact worst-case values under the optimal TC adversary of the best oracle (Theorem 1's fixed point), the
+    best stacked and the best vanilla deterministic policies (brute force when small, else the heuristic of
+    ``tcmdp.theory.policy_search``), with the psi-rect and static optima for reference, at each L. ``start_psi``:
+    how psi_0 is drawn (``"mean"``: uniform on the grid, deep's reset; ``"worst"``: nature's choice)."""
+    psi_rect = start_value(mdp, solve(PsiRect(mdp), tol=tol).v)
+    static = start_value(mdp, solve(PerPsi(mdp), tol=tol).v, start_psi)
+    rows = []
+    for L in radii:
+        ball = Ball(L)
+        oracle = start_value(mdp, solve(TC(mdp, ball), tol=tol).v, start_psi)
+        stacked = best_stacked_policy(mdp, ball, start_psi, max_policies=max_policies, tol=tol)
+        vanilla = best_vanilla_policy(mdp, ball, start_psi, max_policies=max_policies, tol=tol)
+        rows.append(
+            {
+                "L": L,
+                "oracle": oracle,
+                "stacked": stacked.value,
+                "vanilla": vanilla.value,
+                "psi-rect": psi_rect,
+                "static": static,
+                "oracle - vanilla": oracle - vanilla.value,
+                "stacked search": stacked.method,
+                "vanilla search": vanilla.method,
+            }
+        )
+    return rows

@@ -13,19 +13,24 @@ are recorded done (``done.json``), their results name the archived agent (the ac
 agent file it was cut from), so only runs the archive lacks train and evaluate, and no archived file is
 rewritten. The archive's ``sweep.json`` (:func:`archive_state`) keeps the archived tasks' records, so a sweep
 folder made of the archive's ``runs/`` and that file extends the study without running them again.
+
+:func:`archive_sweep` does all of it for a sweep folder and writes the study's record ``run.json``: commands,
+commits, wall times, worker-seconds and the cost per method (:func:`study_cost`).
 """
 
 from __future__ import annotations
 
 import json
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-from tcmdp.deep.sweep.engine import RESULT_FILE
+from tcmdp.deep.sweep.engine import RESULT_FILE, count_tasks, read_state
+from tcmdp.deep.sweep.grid_reports import REFERENCES
 from tcmdp.deep.train.checkpoint import AGENTS, agent_digest, agent_file, write_actor_file
+from tcmdp.deep.train.metrics import training_seconds
 from tcmdp.deep.train.rundir import DONE
-from tcmdp.io import atomic_write, atomic_write_json, file_sha256
+from tcmdp.io import atomic_write, atomic_write_json, file_sha256, git_commit, portable_path
 
 SMALL_FILES = ("config.json", DONE, "metrics.csv", "metrics.jsonl")
 
@@ -166,3 +171,116 @@ def _put(data: bytes, dst: Path, src: Path) -> list[Path]:
         return []
     atomic_write(dst, lambda f: f.write(data))
     return [dst]
+
+
+def archive_sweep(
+    sweep_dir: Path,
+    out: Path,
+    command: str | None = None,
+    commit: str | None = None,
+    wall_seconds: float | None = None,
+    bridge: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Archive the finished runs of a sweep into ``out/runs`` and write the study's record ``out/run.json``.
+
+    Parameters
+    ----------
+    sweep_dir : Path
+        The folder of ``tcmdp sweep SPEC --out SWEEP_DIR`` (its ``sweep.json`` and ``runs/``).
+    out : Path
+        The archive.
+    command, commit, wall_seconds
+        The sweep's command line, commit and measured wall time, when its ``sweep.json`` lacks them (by
+        default the last invocation's command and commit, and the sum of the invocations' wall times).
+    bridge : dict or None
+        The settings of the exact bridge (:func:`tcmdp.bridge.tables.run_bridge`) the study's rebuild solves.
+
+    Returns
+    -------
+    dict
+        The record written to ``run.json``: the command, commit and wall time, every invocation, the
+        worker-seconds summed from ``sweep.json``, the cost per method (:func:`study_cost`), the task counts,
+        the main runs, the runs of each report (:func:`report_runs`), the bridge's settings and the warnings
+        (runs the sweep had not trained).
+    """
+    state = sweep_dir / "sweep.json"
+    if not state.is_file():
+        raise ValueError(f"{str(sweep_dir)!r} has no sweep.json (is it a 'tcmdp sweep' output?)")
+    sweep = read_state(state, "run the sweep again to rewrite it")
+    keys = sorted({t["run"] for t in sweep["tasks"].values() if t.get("run")})
+    # A sweep stopped early: the runs it had not trained are named and left out.
+    trained = [k for k in keys if (sweep_dir / "runs" / k / DONE).is_file()]
+    main_runs = [k for k in trained if "=" not in k]
+    untrained = [k for k in keys if "=" not in k and k not in trained]
+    warnings = [f"not trained, left out: {', '.join(untrained)}"] if untrained else []
+    archive_runs(trained, sweep_dir, out)
+    worker_s = sum(t.get("wall_s") or 0.0 for t in sweep["tasks"].values())
+    cost = study_cost(out / "runs", trained, sweep["tasks"])
+    # The sweep records each invocation that ran tasks (command, commit, wall time); options override them.
+    # Their command lines name the sweep folder as this machine has it: committed, they name it portably.
+    invocations = [
+        {**i, "command": portable_command(i.get("command"), sweep_dir)} for i in sweep.get("invocations") or []
+    ]
+    archive_state({**sweep, "invocations": invocations}, trained, out)
+    walls = [i["wall_s"] for i in invocations if i.get("wall_s") is not None]
+    record = {
+        "command": command or (invocations[-1]["command"] if invocations else None),
+        "commit": commit
+        or (invocations[-1].get("commit") if invocations else None)
+        or git_commit(Path(__file__).resolve().parent)["commit"],
+        "wall_seconds": wall_seconds if wall_seconds is not None else (sum(walls) if walls else None),
+        "invocations": invocations,
+        "worker_seconds": worker_s,
+        "cost": cost,
+        "tasks": count_tasks(sweep["tasks"].values()),  # every wave's
+        "runs": main_runs,
+        "reports": report_runs(trained),
+        "bridge": bridge,
+        "warnings": warnings,
+    }
+    atomic_write_json(out / "run.json", record)
+    return record
+
+
+def portable_command(command: str | None, sweep_dir: Path) -> str | None:
+    """``command`` with every word that names ``sweep_dir`` (absolute or not) replaced by its
+    :func:`~tcmdp.io.portable_path` from the current directory: ``--out /home/me/runs/pendulum`` becomes ``--out
+    .../runs/pendulum``, ``--out runs/pendulum`` stays as it is."""
+    if command is None:
+        return None
+    target = Path(sweep_dir).resolve()
+    words = command.split(" ")
+    return " ".join(portable_path(w, Path.cwd()) if w and Path(w).resolve() == target else w for w in words)
+
+
+def study_cost(runs: Path, keys: Sequence[str], tasks: dict[str, dict]) -> dict[str, Any]:
+    """What the study cost, in worker-seconds, per method and in all: each run's training from its metrics
+    (:func:`~tcmdp.deep.train.metrics.training_seconds`, so a run trained by an earlier sweep and reused, or
+    trained on from a shorter one, counts whole) and its evaluation from ``tasks`` (``sweep.json``'s records)."""
+    eval_s: dict[str, float] = {}  # run key -> the wall time of its evaluation tasks
+    for t in tasks.values():
+        if t.get("run") and t.get("kind") != "train":
+            eval_s[t["run"]] = eval_s.get(t["run"], 0.0) + (t.get("wall_s") or 0.0)
+    per_method: dict[str, dict[str, float]] = {}
+    for key in keys:
+        row = per_method.setdefault(key.split("/")[1], {"runs": 0, "train_s": 0.0, "eval_s": 0.0})
+        row["runs"] += 1
+        row["train_s"] += training_seconds(runs / key)
+        row["eval_s"] += eval_s.get(key, 0.0)
+    total = {k: sum(r[k] for r in per_method.values()) for k in ("runs", "train_s", "eval_s")}
+    return {"per_method": dict(sorted(per_method.items())), "total": total}
+
+
+def report_runs(keys: Sequence[str]) -> dict[str, list[str]]:
+    """The runs of each report: ``report`` the main runs (no swept field in the key), ``report-FIELD-ablation``
+    the runs of each swept field (``radius=...``) with the main grid's runs of the normalised scores'
+    references (TD3, M2TD3), as the sweep's own reports borrow them."""
+    main_runs = [k for k in keys if "=" not in k]
+    reports = {"report": main_runs}
+    for key in keys:
+        for part in key.split("/"):
+            if "=" in part:
+                name = f"report-{part.partition('=')[0]}-ablation"
+                reports.setdefault(name, [k for k in main_runs if k.split("/")[1] in REFERENCES])
+                reports[name].append(key)
+    return reports

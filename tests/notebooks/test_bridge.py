@@ -1,4 +1,4 @@
-"""paper_figures/bridge.py: exact TC worst cases of tabular policies beside the exact optima."""
+"""tcmdp.bridge.tables: exact TC worst cases of tabular policies beside the exact optima."""
 
 from __future__ import annotations
 
@@ -8,8 +8,10 @@ import json
 import numpy as np
 import pytest
 
-from paper_figures import analysis, bridge
+from paper_figures import bridge as bridge_cli
 from tcmdp import Ball
+from tcmdp.bridge import policy as analysis
+from tcmdp.bridge import tables as bridge
 from tcmdp.theory import TC, PendulumConfig, PsiRect, make_pendulum, solve
 
 TINY = PendulumConfig(n_theta=5, n_thdot=5, n_torque=3, n_psi=3)
@@ -131,7 +133,7 @@ def test_bridge_on_a_tiny_trained_run(tmp_path, mdp, one_torch_thread):
     run = analysis.train_pendulum_agent("TC-RARL", 300, tmp_path / "run", radius=0.5, learning_starts=150)
     out = tmp_path / "bridge"
     args = [str(run), "--out", str(out), "--n-theta", "5", "--n-thdot", "5", "--n-torque", "3", "--n-psi", "3"]
-    assert bridge.main([*args, "--tol", "1e-4"]) == 0
+    assert bridge_cli.main([*args, "--tol", "1e-4"]) == 0
     rows = list(csv.DictReader((out / "bridge.csv").open()))
     assert [float(r["L"]) for r in rows] == [0.0, 0.5, 1.0]
     assert {r["method"] for r in rows} == {"TC-RARL"}
@@ -144,28 +146,28 @@ def test_bridge_on_a_tiny_trained_run(tmp_path, mdp, one_torch_thread):
     # A second run with the same settings reads the cached rows; other radii are solved again, here on Ray.
     (cache,) = (out / "agents").iterdir()
     before = cache.stat().st_mtime_ns
-    assert bridge.main([*args, "--tol", "1e-4"]) == 0 and cache.stat().st_mtime_ns == before
+    assert bridge_cli.main([*args, "--tol", "1e-4"]) == 0 and cache.stat().st_mtime_ns == before
     # Kept rows whose optima were solved elsewhere take this bridge's, and are kept so; the agent's own stay.
     stale = json.loads(cache.read_text())
     for row in stale["rows"]:
         row["tc_optimum_J"], row["psi_rect_J"], row["agent_J"] = row["tc_optimum_J"] + 0.5, -1.0, row["agent_J"] - 0.25
     cache.write_text(json.dumps(stale))
-    assert bridge.main([*args, "--tol", "1e-4"]) == 0
+    assert bridge_cli.main([*args, "--tol", "1e-4"]) == 0
     patched = list(csv.DictReader((out / "bridge.csv").open()))
     for key in ("tc_optimum_J", "psi_rect_J", "tc_optimum_gym", "psi_rect_gym"):
         assert [r[key] for r in patched] == [r[key] for r in rows], key
     assert [float(r["agent_J"]) for r in patched] == pytest.approx([float(r["agent_J"]) - 0.25 for r in rows], abs=2e-3)
     assert json.loads(cache.read_text())["rows"] == json.loads((out / "bridge.json").read_text())["rows"]
-    assert bridge.main([*args, "--tol", "1e-4", "--radii", "0.5,0", "--workers", "2"]) == 0
+    assert bridge_cli.main([*args, "--tol", "1e-4", "--radii", "0.5,0", "--workers", "2"]) == 0
     again = {float(r["L"]): r for r in csv.DictReader((out / "bridge.csv").open())}
     assert sorted(again) == [0.0, 0.5]
     assert float(again[0.5]["agent_J"]) == pytest.approx(float(rows[1]["agent_J"]), abs=1e-9)
     for flag, value in (("--radii", "-1"), ("--radii", "a,b"), ("--workers", "0")):
         with pytest.raises(SystemExit) as exc:
-            bridge.main([*args, flag, value])
+            bridge_cli.main([*args, flag, value])
         assert exc.value.code == 2
     with pytest.raises(SystemExit) as exc:
-        bridge.main([str(tmp_path), "--out", str(out)])  # not a run directory
+        bridge_cli.main([str(tmp_path), "--out", str(out)])  # not a run directory
     assert exc.value.code == 2
 
 

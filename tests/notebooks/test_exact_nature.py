@@ -1,4 +1,4 @@
-"""paper_figures/exact_nature.py: the exact TC nature of the discretised pendulum, on the model and in Pendulum-v1."""
+"""tcmdp.bridge.exact_nature: the exact TC nature of the discretised pendulum, on the model and in Pendulum-v1."""
 
 from __future__ import annotations
 
@@ -9,9 +9,11 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from paper_figures import bridge, exact_nature
-from paper_figures.exact_nature import ExactNature, exact_episodes, exact_values
+from paper_figures import exact_nature as exact_nature_cli
 from tcmdp import Ball, neighbours
+from tcmdp.bridge import exact_nature
+from tcmdp.bridge import tables as bridge
+from tcmdp.bridge.exact_nature import ExactNature, exact_episodes, exact_values
 from tcmdp.deep.envs import make_env
 from tcmdp.deep.evaluation.natures import nature_episodes
 from tcmdp.theory import PendulumConfig, make_pendulum, tabular_policy, worst_case_oracle
@@ -219,13 +221,13 @@ def test_evaluate_runs_keeps_one_json_per_run_and_skips_what_is_done(tmp_path, m
 def test_the_cli_on_a_tiny_trained_run(tmp_path):
     import torch
 
-    from paper_figures import analysis
+    from tcmdp.bridge import policy as analysis
 
     torch.set_num_threads(1)
     run = analysis.train_pendulum_agent("TD3", 300, tmp_path / "run", radius=STEP, learning_starts=150)
     grid = ["--n-theta", "11", "--n-thdot", "11", "--n-torque", "5", "--n-psi", "5"]
     args = [str(run), "--out", str(tmp_path / "out"), "--radius", str(STEP), "--episodes", "3", *grid]
-    assert exact_nature.main(args) == 0
+    assert exact_nature_cli.main(args) == 0
     (kept,) = (tmp_path / "out" / "agents").iterdir()
     result = json.loads(kept.read_text())
     assert len(result["exact"]["returns"]) == len(result["zero"]["returns"]) == 3

@@ -8,7 +8,6 @@ assertions read the ``results.json`` of key numbers each notebook writes next to
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import nbformat
@@ -25,8 +24,8 @@ def run_notebook(name: str, out: Path, monkeypatch: pytest.MonkeyPatch) -> tuple
     monkeypatch.setenv("TCMDP_NOTEBOOK_SIZE", "small")
     monkeypatch.setenv("TCMDP_NOTEBOOK_OUT", str(out))
     monkeypatch.setenv("MPLBACKEND", "Agg")
-    # The kernel runs in notebooks/ and imports paper_figures from the checkout, as docs/notebooks.md says.
-    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(p for p in (str(REPO), os.environ.get("PYTHONPATH")) if p))
+    # The kernel runs in notebooks/ and imports only the installed library: no repository path is set.
+    monkeypatch.delenv("PYTHONPATH", raising=False)
     nb = nbformat.read(NOTEBOOKS / f"{name}.ipynb", as_version=4)
     NotebookClient(
         nb, timeout=TIMEOUT_S, kernel_name="python3", resources={"metadata": {"path": str(NOTEBOOKS)}}

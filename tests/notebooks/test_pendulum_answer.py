@@ -5,7 +5,6 @@ from __future__ import annotations
 import csv
 import json
 
-import numpy as np
 import pytest
 import torch
 
@@ -16,78 +15,6 @@ from tcmdp.deep.train import TrainConfig, Trainer, prepare_run_dir
 from tcmdp.deep.train.rundir import mark_done
 from tcmdp.io import atomic_write_json, atomic_write_sealed, file_sha256
 from tests.fake_runs import make_run
-
-
-def test_intervals_by_hand():
-    # Welch: s^2 = 2.5 on both sides, se = sqrt(0.5 + 0.5) = 1, nu = 1 / (2 * 0.5^2 / 4) = 8, t_{0.975, 8} = 2.306.
-    diff, low, high = pendulum.difference_ci(np.arange(5.0), np.arange(5.0) + 10)
-    assert diff == -10.0 and (low, high) == pytest.approx((-10 - 2.306004, -10 + 2.306004))
-    assert pendulum.difference_ci([1.0, 1.0, 1.0], [0.0, 0.0]) == (1.0, 1.0, 1.0)  # no spread
-    assert np.isnan(pendulum.difference_ci([1.0], [0.0, 2.0])[1])  # one seed: no interval
-    # Student t: mean 2, s = 1, n = 3, t_{0.975, 2} = 4.303.
-    mean, low, high = pendulum.mean_ci([1.0, 2.0, 3.0])
-    assert mean == 2.0 and (low, high) == pytest.approx((2 - 4.302653 / np.sqrt(3), 2 + 4.302653 / np.sqrt(3)))
-    with pytest.raises(ValueError, match="scores on both sides, got 0 and 2"):
-        pendulum.difference_ci([], [1.0, 2.0])
-    verdicts = [pendulum.verdict(*x) for x in ((5.0, 0.01), (-5.0, 0.01), (5.0, 0.2), (5.0, np.nan))]
-    assert verdicts == ["better", "worse", "not resolved", "too few seeds"]
-
-
-def test_runs_whose_tc_worst_case_beats_their_static_average_are_counted():
-    scores = {"tc_worst": {"A": [-1.0, -5.0], "B": [-2.0]}, "static_average": {"A": [-3.0, -4.0], "B": [-2.0]}}
-    assert pendulum.above_static_average(scores) == {"runs": 3, "above": 1, "per_method": {"A": 1, "B": 0}}
-
-
-def test_the_harm_is_the_zero_natures_mean_minus_the_tc_worst_case_per_run():
-    scores = {
-        "tc_worst": {"A": [-10.0, -20.0, -30.0], "B": [-5.0], "C": [-1.0, -2.0]},
-        pendulum.ZERO: {"A": [-10.0, -15.0, -24.0], "B": [-5.0], "C": [-1.0]},  # C's seeds do not pair
-    }
-    harm = pendulum.nature_harm(scores)
-    a = harm["methods"]["A"]  # harms 0, 5, 6: mean 11/3, s = sqrt(31/3), t_{0.975, 2} = 4.303
-    half = 4.302653 * np.sqrt(31 / 3) / np.sqrt(3)
-    assert a["harm"] == pytest.approx(11 / 3) and (a["low"], a["high"]) == pytest.approx((11 / 3 - half, 11 / 3 + half))
-    assert (a["n"], a["zero"], a["worst"], a["unharmed"]) == (3, pytest.approx(-49 / 3), -20.0, 1)
-    assert harm["methods"]["B"]["unharmed"] == 1 and np.isnan(harm["methods"]["B"]["low"])
-    assert harm["left_out"] == ["C"] and (harm["runs"], harm["unharmed"]) == (4, 2)
-    md = pendulum.harm_markdown(harm)
-    assert "(2 of 4 runs)" in md and "| A | 3 | -16.3 | -20.0 | 3.7 |" in md
-    assert "Left out, some runs without the zero nature: C." in md
-
-
-def test_a_recorded_command_names_the_sweep_folder_portably(tmp_path):
-    study = tmp_path / "scratch" / "study"
-    line = f"tcmdp sweep pendulum --out {study} --seeds 0-2"
-    assert (
-        pendulum.portable_command(line, study)
-        == "tcmdp sweep pendulum --out .../" + "/".join(study.parts[-4:]) + " --seeds 0-2"
-    )
-    assert pendulum.portable_command("tcmdp sweep demo --out other", study) == "tcmdp sweep demo --out other"
-
-
-def test_holm_by_hand_and_against_bonferroni():
-    # Sorted 0.01, 0.03, 0.04 times 3, 2, 1: 0.03, 0.06, 0.04 -> running max 0.03, 0.06, 0.06.
-    np.testing.assert_allclose(pendulum.holm([0.01, 0.04, 0.03]), [0.03, 0.06, 0.06])
-    adjusted = pendulum.holm([0.2, np.nan, 0.01])
-    assert np.isnan(adjusted[1]) and adjusted.tolist()[::2] == pytest.approx([0.2, 0.02])  # m = 2
-    rng = np.random.default_rng(0)
-    for _ in range(50):
-        p = rng.uniform(0, 0.2, size=6)
-        h = pendulum.holm(p)
-        assert np.all(h >= p) and np.all(h <= np.minimum(1, 6 * p) + 1e-12)  # between raw and Bonferroni
-        assert np.all(np.diff(h[np.argsort(p)]) >= 0)  # monotone in p
-
-
-def test_welch_p_and_probability_of_improvement():
-    a, b = [1.0, 2.0, 3.0, 4.0], [2.0, 3.0, 4.0, 5.0, 6.0]
-    from scipy import stats
-
-    assert pendulum.welch_p(a, b) == pytest.approx(stats.ttest_ind(a, b, equal_var=False).pvalue)
-    assert np.isnan(pendulum.welch_p([1.0], b)) and pendulum.welch_p([1.0, 1.0], [0.0, 0.0]) == 0.0
-    # Pairs (x, y): x > y in 3 of 20 ((3, 2), (4, 2), (4, 3)), ties in 3 ((2, 2), (3, 3), (4, 4)): (3 + 1.5) / 20.
-    assert pendulum.probability_of_improvement(a, b) == pytest.approx(4.5 / 20)
-    assert pendulum.probability_of_improvement(b, a) == pytest.approx(1 - 4.5 / 20)
-
 
 # A sweep where TC-M2TD3 beats M2TD3 by far under the TC worst case, loses to it in the static worst case, and
 # overlaps DR everywhere; RARL is absent (its pairs are then not made).
@@ -295,7 +222,7 @@ def test_a_slice_of_real_runs_rebuilds_with_its_bridge_byte_for_byte(tmp_path, c
     )
     assert len(list((again / "bridge" / "agents").iterdir())) == 3  # solved again, not read from the archive
     # Archived again with the rows the first archive kept: none solved, the same bridge.
-    from paper_figures import bridge as exact_bridge
+    from tcmdp.bridge import tables as exact_bridge
 
     def solved(*args):
         raise AssertionError("solved again")

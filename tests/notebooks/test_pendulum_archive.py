@@ -81,7 +81,7 @@ def test_the_committed_answer_and_reports_rebuild_from_the_archive(tmp_path):
 
 
 def test_one_agents_exact_bridge_solves_again_to_the_committed_rows():
-    from paper_figures.bridge import _run_rows, exact_references
+    from tcmdp.bridge.tables import _run_rows, exact_references
     from tcmdp.theory import PendulumConfig, make_pendulum
     from tcmdp.theory.models.pendulum import MAX_COST
 
@@ -111,7 +111,7 @@ def test_one_agents_exact_bridge_solves_again_to_the_committed_rows():
 def test_the_kept_bridge_rows_are_the_committed_bridges_for_the_archived_agents():
     # An archive extended later reads these instead of solving every agent again: each must be its run's, for
     # the agent archived there, with the bridge's settings and the very rows of bridge.json.
-    from paper_figures.bridge import agent_id, run_cache_path
+    from tcmdp.bridge.tables import agent_id, run_cache_path
 
     bridge = json.loads((RESULTS / "bridge" / "bridge.json").read_text())
     names = sorted({r["agent"] for r in bridge["rows"]})
@@ -130,7 +130,7 @@ def test_an_agent_solved_in_this_process_has_a_ray_workers_rows_to_the_bit():
     # another number of cores.
     import ray
 
-    from paper_figures.bridge import _run_rows, exact_references
+    from tcmdp.bridge.tables import _run_rows, exact_references
     from tcmdp.theory import PendulumConfig, make_pendulum
 
     settings = json.loads((RESULTS / "bridge" / "bridge.json").read_text())["settings"]

@@ -4,8 +4,8 @@ nature that moves only its dimension, one grid step at most."""
 import numpy as np
 import pytest
 
-from paper_figures.restricted_nature import RestrictedExactNature, grid_points, state_grid
 from tcmdp import Ball, param_space
+from tcmdp.bridge.restricted import RestrictedExactNature, grid_points, state_grid
 from tcmdp.deep.envs import make_env
 from tcmdp.deep.evaluation.horizon import HorizonNature
 from tcmdp.deep.evaluation.natures import ZeroNature, nature_episodes

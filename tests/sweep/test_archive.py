@@ -10,7 +10,7 @@ import pytest
 
 from tcmdp.deep.agents import TD3Config
 from tcmdp.deep.evaluation.policy import rowwise_policy
-from tcmdp.deep.sweep.archive import archive_run
+from tcmdp.deep.sweep.archive import archive_run, portable_command
 from tcmdp.deep.train import TrainConfig, Trainer, prepare_run_dir
 from tcmdp.deep.train.checkpoint import agent_file, load_agent_file, write_actor_file
 from tcmdp.deep.train.rundir import mark_done
@@ -88,3 +88,12 @@ def test_archived_results_are_compact_and_leave_out_the_psi_paths(tmp_path):
     del schedule["psi_path_episode0"]
     assert json.loads(kept) == fixed  # everything else, as it was
     assert archive_run(run, dest) == []  # the same archive again: nothing written
+
+
+def test_a_recorded_command_names_the_sweep_folder_portably(tmp_path):
+    study = tmp_path / "scratch" / "study"
+    line = f"tcmdp sweep pendulum --out {study} --seeds 0-2"
+    assert (
+        portable_command(line, study) == "tcmdp sweep pendulum --out .../" + "/".join(study.parts[-4:]) + " --seeds 0-2"
+    )
+    assert portable_command("tcmdp sweep demo --out other", study) == "tcmdp sweep demo --out other"

@@ -1,6 +1,6 @@
 """An exact TC nature at a small radius: nature restricted to one psi dimension, on a 1-D psi grid whose step is L.
 
-The 2-D psi grid of :mod:`paper_figures.exact_nature` resolves L = 0.1 normalised (11 points a dimension); at the
+The 2-D psi grid of :mod:`tcmdp.bridge.exact_nature` resolves L = 0.1 normalised (11 points a dimension); at the
 Pendulum study's L = 0.00128 it would need 783 points a dimension, 613,089 psi points. Restricted to one psi
 dimension ``k`` (the other held at its psi_0), nature's problem needs only a 1-D grid: ``n`` points
 ``u_j = j / (n - 1)`` in dimension ``k``, with ``n - 1 = ceil(1 / L)`` so that one grid step ``L_g = 1 / (n - 1)``
@@ -17,7 +17,7 @@ backward induction from ``V_T = 0``:
 
 ``(s_i, w_i)`` the bilinear spread of Pendulum-v1's successor of ``(s, a(g, s))`` under psi ``g'``, ``r``
 gymnasium's reward ``-(angle^2 + 0.1 thdot^2 + 0.001 u^2)`` (so ``V`` is in gym units). Timing as in
-:mod:`paper_figures.exact_nature`: the agent acts on psi_t, nature picks psi_{t+1}, the physics steps under it.
+:mod:`tcmdp.bridge.exact_nature`: the agent acts on psi_t, nature picks psi_{t+1}, the physics steps under it.
 
 The play. In the gym env, from its true continuous state ``(th, thdot)``, its psi (on the grid) and the agent's
 actual torque, each of the three moves is scored by one model step valued by ``V_{t+1}``, and nature moves to the

@@ -1,0 +1,156 @@
+"""A deep agent as a tabular policy of the discretised pendulum, and its values there.
+
+The discretised pendulum (:func:`tcmdp.theory.make_pendulum`) has exactly Pendulum-v1's dynamics with psi =
+(mass, length) over the Psi of :mod:`tcmdp.deep.envs`. A trained agent's deterministic actor, read on its grid
+(:func:`agent_tabular_policy`), is a policy the exact solvers evaluate: its static values over the psi grid and
+its worst case against the optimal TC adversary (:func:`deep_against_theory`). :func:`to_gym_return` converts
+the model's values to gymnasium returns.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tcmdp import Ball
+from tcmdp.theory.formulations import TC, PsiRect
+from tcmdp.theory.mdp import ParametricMDP
+from tcmdp.theory.solvers import policy_value, solve
+from tcmdp.theory.worst_case import start_value, worst_case_oracle
+
+
+def to_gym_return(mdp: ParametricMDP, J: float, horizon: int | None = None) -> float:
+    """A discretised-pendulum value (rewards ``r = 1 - c / c_max``) as a sum of gymnasium's reward ``-c``:
+    ``-c = c_max (r - 1)``, so a discounted ``J`` is the return ``c_max (J - 1 / (1 - gamma))``, and an undiscounted
+    sum ``J`` over ``horizon`` steps is the episode return ``c_max (J - horizon)`` (both always <= 0)."""
+    from tcmdp.theory.models.pendulum import MAX_COST
+
+    steps = 1.0 / (1.0 - mdp.gamma) if horizon is None else float(horizon)
+    return float(MAX_COST * (J - steps))
+
+
+def train_pendulum_agent(
+    method: str,
+    steps: int,
+    out: Path,
+    radius: float,
+    seed: int = 0,
+    learning_starts: int = 1000,
+    progress: bool = False,
+    radius_units: str = "normalized",
+) -> Path:
+    """Train ``method`` on Pendulum-v1 for ``steps`` env steps in ``out`` (reused when a finished run with the
+    same config is there: ``done.json``). Returns the run directory. ``radius`` is in normalised units by default,
+    the units of the theory side's ``Ball``, so that the run's L is the exact solvers' L."""
+    from tcmdp.deep.agents import TD3Config
+    from tcmdp.deep.train import TrainConfig, Trainer, prepare_run_dir
+    from tcmdp.deep.train.rundir import is_done, mark_done
+
+    cfg = TrainConfig(
+        env="Pendulum-v1",
+        method=method,
+        steps=steps,
+        seed=seed,
+        radius=radius,
+        radius_units=radius_units,
+        checkpoint_every=steps,
+        log_every=max(200, steps // 20),
+        td3=TD3Config(learning_starts=min(learning_starts, steps // 2)),
+    )
+    if is_done(out, cfg):
+        return out
+    if Trainer(cfg, prepare_run_dir(out, cfg, overwrite=True), progress=progress).run() != "done":
+        raise RuntimeError(f"training {method} in {out} was interrupted")
+    mark_done(out, cfg)
+    return out
+
+
+def deep_tabular_policy(run_dir: Path, mdp: ParametricMDP) -> tuple[np.ndarray, str]:
+    """A trained agent's deterministic actor as a tabular policy on the pendulum grid (``tcmdp.theory.tabular_policy``,
+    torque split between the two nearest grid torques); returns ``(pi, variant)``."""
+    from tcmdp.deep.train import load_agent
+
+    agent, _ = load_agent(run_dir)
+    return agent_tabular_policy(agent, mdp, str(run_dir)), agent.method.variant
+
+
+def agent_tabular_policy(agent: Any, mdp: ParametricMDP, name: str = "the agent") -> np.ndarray:
+    """A loaded deep agent's deterministic actor as a tabular policy on the pendulum grid (``(S, A)`` for a vanilla
+    agent, ``(G, S, A)`` for an oracle one); a stacked agent, whose policy needs the previous step, is refused."""
+    from tcmdp.deep.evaluation.policy import rowwise_policy
+    from tcmdp.theory import tabular_policy
+
+    variant = agent.method.variant
+    if variant == "stacked":
+        raise ValueError(f"a stacked agent has no tabular policy on (s, psi): {name}")
+    return tabular_policy(mdp, rowwise_policy(agent.core.actor), oracle=variant == "oracle")
+
+
+def deep_against_theory(mdp: ParametricMDP, policies: dict[str, np.ndarray], L: float, tol: float = 1e-2):
+    """Each tabular policy's exact static values and exact worst case against the optimal TC adversary at L,
+    next to the exact TC optimum at L (rows in both units: model value J and gymnasium discounted return)."""
+    opt = solve(TC(mdp, Ball(L)), tol=tol)
+    rows = [_theory_row(mdp, "exact TC optimum (oracle)", start_value(mdp, opt.v), opt.v, None)]
+    pr = solve(PsiRect(mdp), tol=tol)
+    policies = {"exact psi-rect policy (vanilla)": pr.decision[0], **policies}
+    for name, pi in policies.items():
+        res = worst_case_oracle(mdp, Ball(L), pi, tol=tol)
+        rows.append(_theory_row(mdp, name, start_value(mdp, res.v), res.v, policy_value(mdp, pi) @ mdp.start))
+    return rows, opt
+
+
+def _theory_row(mdp: ParametricMDP, name: str, worst: float, v: np.ndarray, static: np.ndarray | None):
+    row = {
+        "agent": name,
+        "TC worst J": worst,
+        "TC worst (gym)": to_gym_return(mdp, worst),
+        "TC mean-psi0 J": start_value(mdp, v, "mean"),
+    }
+    if static is not None:
+        row |= {"static worst J": float(static.min()), "static mean J": float(static.mean())}
+    return row
+
+
+def rollout_theory_adversary(
+    mdp: ParametricMDP,
+    act: Any,
+    nature: np.ndarray | None,
+    L: float,
+    variant: str,
+    episodes: int,
+    seed: int = 0,
+) -> np.ndarray:
+    """Undiscounted Pendulum-v1 returns (200 steps) of ``act(obs, g) -> torque`` when psi is driven by the exact
+    worst-case adversary of the theory solution: at each step the continuous state is mapped to its nearest grid
+    state ``s``, the torque to its nearest grid torque ``a``, and nature moves psi from grid point ``g`` to
+    ``nature[g, s, a]`` (a move within ``B(0, L)``, played through deep's TC nature). ``nature=None``: psi stays
+    at psi_0. psi_0 is drawn uniformly from the grid (one per episode, seeded)."""
+    from tcmdp.deep.envs import make_env
+
+    grid = mdp.info["grid"]
+    ball = Ball(L) if L > 0 else Ball(1.0)  # L = 0: nature never moves (x = 0)
+    env = make_env("Pendulum-v1", nature="tc", variant=variant, ball=ball)
+    u = mdp.space.normalize(mdp.points)
+    n_torque = len(grid.torque)
+    rng = np.random.default_rng(seed)
+    returns = np.zeros(episodes)
+    for ep in range(episodes):
+        g = int(rng.integers(mdp.G))
+        obs, _ = env.reset(seed=int(rng.integers(2**31)), options={"psi": mdp.points[g]})
+        done = False
+        while not done:
+            torque = np.clip(np.asarray(act(obs, g), dtype=np.float32).reshape(1), -2.0, 2.0)
+            x = np.zeros(mdp.space.d, dtype=np.float32)
+            if nature is not None:
+                s = int(grid.state_index(np.arctan2(obs[1], obs[0]), obs[2]))
+                a = int(np.rint((torque[0] + 2.0) / 4.0 * (n_torque - 1)))
+                g_next = int(nature[g, s, a] if nature.ndim == 3 else nature[g, s])
+                x = ((u[g_next] - u[g]) / ball.radius).astype(np.float32)
+                g = g_next
+            obs, r, terminated, truncated, _ = env.step((torque, x))
+            returns[ep] += r
+            done = terminated or truncated
+    env.close()
+    return returns
