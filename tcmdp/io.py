@@ -34,6 +34,7 @@ import re
 import stat
 import subprocess
 import tempfile
+import time
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import IO, Any
@@ -342,6 +343,31 @@ class RunLock:
 
     def __exit__(self, *exc: object) -> None:
         self.release()
+
+
+def when_unlocked(fn: Callable[[], Any], wait: float) -> Any:
+    """``fn()``, called again each second while it raises :class:`RunLocked`, for at most ``wait`` seconds.
+
+    Parameters
+    ----------
+    fn : callable
+        What takes a lock (``RunLock(...).acquire`` or a function that does).
+    wait : float
+        Seconds to keep trying (a retried task whose killed predecessor the kernel has not released yet).
+
+    Returns
+    -------
+    object
+        What ``fn`` returns; after ``wait`` seconds, the last :class:`RunLocked` is raised.
+    """
+    deadline = time.monotonic() + wait
+    while True:
+        try:
+            return fn()
+        except RunLocked:
+            if time.monotonic() >= deadline:
+                raise
+            time.sleep(1.0)
 
 
 def _open_lock_file(path: Path) -> int:

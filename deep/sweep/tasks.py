@@ -10,23 +10,19 @@ partial file left it.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 import socket
 import time
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any
 
-from tcmdp.io import RunLock, RunLocked, atomic_write_json
+from tcmdp.io import atomic_write_json, when_unlocked
 
 # How long a retried task waits for the lock of its run directory (a training) or of its eval/ (an evaluation):
 # the attempt it replaces may still hold it, a worker of a lost node dying, or (on NFS) a dead client's lock that
 # the server keeps until its lease ends.
 RETRY_LOCK_WAIT_S = 180.0
-
-T = TypeVar("T")
 
 
 class OutNotWritable(RuntimeError):
@@ -145,6 +141,7 @@ def train(out: str, task_id: str, run_key: str, config: dict[str, Any], token: s
     a trained run (its ``done.json`` records this config) is left as it is. Returns ``{"steps": ...}``, the env
     steps this attempt took. ``token``: the driver's invocation (:func:`begin`)."""
     from tcmdp.deep.train import TrainConfig
+    from tcmdp.deep.train.api import train_run
 
     out_dir = Path(out)
     record = begin(out_dir, task_id, token)
@@ -153,62 +150,20 @@ def train(out: str, task_id: str, run_key: str, config: dict[str, Any], token: s
     run_dir = out_dir / "runs" / run_key
     # As 'tcmdp train' does: one writer per run directory (the kernel drops the lock of a killed worker).
     wait = RETRY_LOCK_WAIT_S if record["attempt"] > 1 else 0.0
-    with lock_run(run_dir, wait):
-        result = _train(out_dir, task_id, record, cfg, run_dir)
-    end(out_dir, task_id, record)
-    return result
 
-
-def lock_run(run_dir: Path, wait: float) -> RunLock:
-    """The training lock of ``run_dir``, taken; if another holder has it, tried again each second for ``wait``
-    seconds, then :class:`~tcmdp.io.RunLocked` naming the holder."""
-    return when_unlocked(RunLock(run_dir, "tcmdp sweep train", scratch=("agents",)).acquire, wait)
-
-
-def when_unlocked(fn: Callable[[], T], wait: float) -> T:
-    """``fn()``, called again each second while it raises :class:`~tcmdp.io.RunLocked`, for ``wait`` seconds;
-    then that error."""
-    deadline = time.monotonic() + wait
-    while True:
-        try:
-            return fn()
-        except RunLocked:
-            if time.monotonic() >= deadline:
-                raise
-            time.sleep(1.0)
-
-
-def _train(out_dir: Path, task_id: str, record: dict[str, Any], cfg: Any, run_dir: Path) -> dict[str, Any]:
-    """:func:`train`'s work, under the run directory's lock."""
-    from tcmdp.deep.train import TrainConfig, Trainer
-    from tcmdp.deep.train.rundir import DONE, is_done, mark_done, restart_unfinished
-
-    if is_done(run_dir, cfg):  # also when its checkpoints were removed to save disk
-        record["resumed_from"] = cfg.steps
-        return {"steps": 0}
-    saved = TrainConfig.from_json(run_dir / "config.json") if (run_dir / "config.json").is_file() else None
-    resume = (run_dir / "checkpoint.pt").is_file()
-    if saved is not None and resume:
-        mine, theirs = dataclasses.asdict(cfg), dataclasses.asdict(saved)
-        differ = sorted(k for k in mine if k not in ("steps", "device") and mine[k] != theirs[k])
-        if differ or cfg.steps < saved.steps:
-            what = differ or [f"steps {cfg.steps} < {saved.steps}"]
-            raise ValueError(f"{run_dir} holds a run of another config ({what}); move it away or use another --out")
-    if not resume:  # a run killed before its first checkpoint starts over; one with results is refused
-        restart_unfinished(run_dir, cfg)
-    (run_dir / DONE).unlink(missing_ok=True)
-    trainer = Trainer(cfg, run_dir, resume=resume, progress=False)
-    first = record["resumed_from"] = trainer.step
-
-    def heartbeat(trainer: Trainer, row: dict[str, Any]) -> None:
+    def heartbeat(trainer: Any, row: dict[str, Any]) -> None:
         record["step"] = trainer.step
         atomic_write_json(record_path(out_dir, task_id), record)
 
-    status = trainer.run(callback=heartbeat)
-    if status != "done":
-        raise Preempted(f"training of {run_dir} stopped at step {trainer.step} ({status}); it resumes when retried")
-    mark_done(run_dir, cfg)
-    return {"steps": trainer.step - first}
+    done = train_run(
+        cfg, run_dir, "auto", progress=False, callback=heartbeat, holder="tcmdp sweep train", lock_wait=wait
+    )
+    record["resumed_from"] = done.started_at
+    if done.status == "interrupted":
+        raise Preempted(f"training of {run_dir} stopped at step {done.step} ({done.status}); it resumes when retried")
+    result = {"steps": done.step - done.started_at}
+    end(out_dir, task_id, record)
+    return result
 
 
 def evaluate(

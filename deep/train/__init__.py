@@ -1,5 +1,7 @@
 """Training: one TD3-family method on a parametric env, kept in a resumable run directory (``tcmdp train``).
 
+- :mod:`~tcmdp.deep.train.api`: :func:`train_run`, a run directory trained end to end (lock, prepare or resume,
+  train, ``done.json``), what ``tcmdp train`` and the sweep's tasks call;
 - :mod:`~tcmdp.deep.train.config`: :class:`TrainConfig` and its validation;
 - :mod:`~tcmdp.deep.train.rundir`: :func:`prepare_run_dir`, the explicit step that makes a fresh run directory;
 - :mod:`~tcmdp.deep.train.loop`: :class:`Trainer`, the training loop;
@@ -7,10 +9,10 @@
 - :mod:`~tcmdp.deep.train.checkpoint`: checkpoints, agent files and :func:`load_agent`;
 - :mod:`~tcmdp.deep.train.cli`: the ``tcmdp train`` command line.
 
-A fresh run from Python::
+A run from Python (called again after any stop, it continues; once done, it does nothing)::
 
     cfg = TrainConfig(env="Pendulum-v1", method="TC-RARL", steps=10_000)
-    Trainer(cfg, prepare_run_dir("runs/x", cfg)).run()
+    train_run(cfg, "runs/x")
 
 Every name is imported on first use: loading an agent (``from tcmdp.deep.train import load_agent``) does not
 import the trainer, and reading metrics (:func:`read_metrics`) does not import torch.
@@ -22,6 +24,7 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:  # what static tools (type checkers, API docs) see; at run time __getattr__ imports on use
+    from tcmdp.deep.train.api import TrainOutcome, train_run
     from tcmdp.deep.train.checkpoint import agent_file, load_agent
     from tcmdp.deep.train.cli import add_arguments, main
     from tcmdp.deep.train.config import TrainConfig
@@ -30,6 +33,8 @@ if TYPE_CHECKING:  # what static tools (type checkers, API docs) see; at run tim
     from tcmdp.deep.train.rundir import prepare_run_dir
 
 _LAZY = {
+    "train_run": "api",
+    "TrainOutcome": "api",
     "TrainConfig": "config",
     "prepare_run_dir": "rundir",
     "Trainer": "loop",
@@ -51,6 +56,7 @@ def __getattr__(name: str) -> Any:
 __all__ = [
     "NonFiniteLoss",
     "TrainConfig",
+    "TrainOutcome",
     "Trainer",
     "add_arguments",
     "agent_file",
@@ -58,4 +64,5 @@ __all__ = [
     "main",
     "prepare_run_dir",
     "read_metrics",
+    "train_run",
 ]

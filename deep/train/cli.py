@@ -14,12 +14,10 @@ from tcmdp.ball import UNITS
 from tcmdp.deep.agents import TD3Config
 from tcmdp.deep.envs import ENV_NAMES
 from tcmdp.deep.methods import METHODS, TC_BASES, VARIANT_NAMES, resolve_method
-from tcmdp.deep.train.checkpoint import AGENTS
+from tcmdp.deep.train.api import train_run
 from tcmdp.deep.train.config import TrainConfig
-from tcmdp.deep.train.loop import NonFiniteLoss, Trainer
+from tcmdp.deep.train.loop import NonFiniteLoss
 from tcmdp.deep.train.metrics import METRIC_FORMATS
-from tcmdp.deep.train.rundir import prepare_run_dir
-from tcmdp.io import RunLock
 from tcmdp.options import add_options, given_options
 
 
@@ -136,22 +134,18 @@ def main(args: argparse.Namespace) -> int:
         raise ValueError(f"--threads must be >= 1, got {command.threads}")
     torch.set_num_threads(command.threads)
     print(json.dumps(asdict(cfg), indent=2))
-    # One writer per run directory: a second 'tcmdp train' on it stops here, before it deletes or appends anything
-    # (and the emptiness test of prepare_run_dir cannot race with another process writing there).
-    with RunLock(out, "tcmdp train", scratch=(AGENTS,)):
-        if args.resume is None:
-            cfg.check_learns()
-            prepare_run_dir(out, cfg, overwrite=command.overwrite)
-        trainer = Trainer(cfg, out, resume=args.resume is not None, progress=command.progress)
-        try:
-            status = trainer.run()
-        except NonFiniteLoss as exc:
-            print(f"tcmdp train: error: {exc}")
-            return 1
-    if status == "interrupted":
-        print(f"interrupted at step {trainer.step}; checkpoint saved; continue with: tcmdp train --resume {out}")
-        return 128 + int(trainer._stop or signal.SIGINT)
-    print(f"finished {trainer.step} steps; run directory: {out}")
+    # One writer per run directory: a second 'tcmdp train' on it stops at the lock, before it deletes or appends
+    # anything (and the emptiness test of a fresh run cannot race with another process writing there).
+    mode = "fresh" if args.resume is None else "resume"
+    try:
+        done = train_run(cfg, out, mode, overwrite=command.overwrite, progress=command.progress, holder="tcmdp train")
+    except NonFiniteLoss as exc:
+        print(f"tcmdp train: error: {exc}")
+        return 1
+    if done.status == "interrupted":
+        print(f"interrupted at step {done.step}; checkpoint saved; continue with: tcmdp train --resume {out}")
+        return 128 + int(done.signal or signal.SIGINT)
+    print(f"finished {done.step} steps; run directory: {out}")
     print(next_commands(out))
     return 0
 

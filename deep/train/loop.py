@@ -177,6 +177,11 @@ class Trainer:
         """Ask the loop to stop after the current step (what SIGINT/SIGTERM do)."""
         self._stop = signum
 
+    @property
+    def stop_signal(self) -> int | None:
+        """The signal that stopped (or is stopping) the loop; ``None`` when none did."""
+        return self._stop
+
     def _on_signal(self, signum: int, frame: Any) -> None:
         self.stop(signum)
 

@@ -45,8 +45,8 @@ def train_pendulum_agent(
     same config is there: ``done.json``). Returns the run directory. ``radius`` is in normalised units by default,
     the units of the theory side's ``Ball``, so that the run's L is the exact solvers' L."""
     from tcmdp.deep.agents import TD3Config
-    from tcmdp.deep.train import TrainConfig, Trainer, prepare_run_dir
-    from tcmdp.deep.train.rundir import is_done, mark_done
+    from tcmdp.deep.train import TrainConfig
+    from tcmdp.deep.train.api import train_run
 
     cfg = TrainConfig(
         env="Pendulum-v1",
@@ -59,11 +59,10 @@ def train_pendulum_agent(
         log_every=max(200, steps // 20),
         td3=TD3Config(learning_starts=min(learning_starts, steps // 2)),
     )
-    if is_done(out, cfg):
-        return out
-    if Trainer(cfg, prepare_run_dir(out, cfg, overwrite=True), progress=progress).run() != "done":
+    # A run of another config there (an earlier notebook size, say) is replaced; one of this config is reused.
+    done = train_run(cfg, out, "auto", overwrite=True, progress=progress)
+    if done.status == "interrupted":
         raise RuntimeError(f"training {method} in {out} was interrupted")
-    mark_done(out, cfg)
     return out
 
 

@@ -85,7 +85,8 @@ def test_overwrite_replaces_the_run_and_keeps_the_users_files(finished, tmp_path
     old = run_id(out)
     assert main([*TRAIN, "--out", str(out), "--steps", "120", "--checkpoint-every", "1000", "--overwrite"]) == 0
     assert (out / "notes.txt").read_text() == "mine"
-    assert not (out / "eval").exists() and not (out / DONE).exists()
+    # The old run's results went with it; the done.json there now is the new run's (trained to 120 steps).
+    assert not (out / "eval").exists() and json.loads((out / DONE).read_text())["steps"] == 120
     assert not (out / "checkpoint.prev.pt").exists()  # the old run's previous checkpoint went with it
     assert sorted(p.name for p in (out / "agents").iterdir()) == ["agent-000000120.pt"]
     assert run_id(out) != old and torch.load(out / "checkpoint.pt", weights_only=True)["run_id"] == run_id(out)
