@@ -171,3 +171,9 @@ def test_machine_paths_are_caught():
         assert MACHINE_PATH.search(text), text
     for text in ("runs/pendulum/runs/Pendulum-v1", ".../lsrec", "docs/protocol.md", "https://example.org/home/"):
         assert not MACHINE_PATH.search(text), text
+
+
+def test_the_readme_is_a_front_page():
+    # At most a screenful or three: what the project is, the two commands, a tour, the status, pointers into docs/.
+    lines = (ROOT / "README.md").read_text().splitlines()
+    assert len(lines) <= 160, f"README.md has {len(lines)} lines; move detail into docs/"
