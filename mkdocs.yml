@@ -26,6 +26,7 @@ nav:
   - Protocol: protocol.md
   - Report: report.md
   - Sweeps: sweep.md
+  - Studies: studies.md
   - Notebooks: notebooks.md
   - Installing: install.md
   - Reproducibility: reproducibility.md
