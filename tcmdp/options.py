@@ -9,12 +9,13 @@ under the field, as PEP 257 describes and the API reference (griffe) reads::
         \"\"\"Env steps in total.\"\"\"
 
 :func:`add_options` turns every field into the option ``--steps`` (underscores become dashes). Its type comes
-from the annotation: ``int``, ``float``, ``str`` or ``Path``, each optionally ``| None``; a ``bool`` is a
-switch, ``--name`` for a field that defaults to ``False`` and the pair ``--name/--no-name`` for one that
-defaults to ``True``. Its help is the first paragraph of the docstring, ending with the field's default as
-``argparse.ArgumentDefaultsHelpFormatter`` would show it. A field added to the dataclass is an option of the
-command at once. The options themselves default to ``None`` (switches excepted), so :func:`given_options` tells
-the options given on the command line from those left unset, and the dataclass alone holds the defaults.
+from the annotation: ``int``, ``float``, ``str`` or ``Path``, each optionally ``| None``; a ``tuple[X, ...]`` of
+one of them takes one or more values (``--radii 0 0.1``); a ``bool`` is a switch, ``--name`` for a field that
+defaults to ``False`` and the pair ``--name/--no-name`` for one that defaults to ``True``. Its help is the first
+paragraph of the docstring, ending with the field's default as ``argparse.ArgumentDefaultsHelpFormatter`` would
+show it. A field added to the dataclass is an option of the command at once. The options themselves default to
+``None`` (switches excepted), so :func:`given_options` tells the options given on the command line from those left
+unset, and the dataclass alone holds the defaults.
 
 The docstrings are read with :mod:`ast` from the class source; this module needs only the standard library.
 """
@@ -84,8 +85,18 @@ def scalar_type(annotation: Any, where: str) -> type:
     raise TypeError(f"{where}: a command-line option needs int, float, str, Path or bool, got {annotation!r}")
 
 
+def many_type(annotation: Any) -> type | None:
+    """``X`` of a ``tuple[X, ...]`` annotation (a field that takes one or more values), else ``None``."""
+    args = typing.get_args(annotation)
+    if typing.get_origin(annotation) is tuple and len(args) == 2 and args[1] is Ellipsis and args[0] in _TYPES:
+        return args[0]
+    return None
+
+
 def _shown(value: Any) -> str:
-    return str(value).replace("%", "%%")  # argparse %-formats help strings
+    # Several values as one types them after the option; argparse %-formats help strings.
+    text = " ".join(map(str, value)) if isinstance(value, tuple) else str(value)
+    return text.replace("%", "%%")
 
 
 def plain(doc: str) -> str:
@@ -118,8 +129,9 @@ def add_options(
         Fields to leave out (the command sets them another way).
     extra
         ``{field: argparse keyword arguments}`` merged into a field's ``add_argument`` call, for what the dataclass
-        cannot say: ``choices`` drawn from a registry, a ``type`` that normalises (``str.lower``), a ``help`` that
-        lists the registry. The help still ends with the field's default.
+        cannot say: ``choices`` drawn from a registry, a ``type`` that normalises (``str.lower``) or that picks
+        the one form a command takes of a field annotated with several (``int`` of ``int | tuple[int, int]``), a
+        ``help`` that lists the registry. The help still ends with the field's default.
 
     Returns
     -------
@@ -138,14 +150,16 @@ def add_options(
         f = fields[name]
         if name in exclude or dataclasses.is_dataclass(hints[name]):
             continue
-        kind = scalar_type(hints[name], f"{cls.__name__}.{name}")
+        given = dict((extra or {}).get(name, {}))
+        many = many_type(hints[name])
+        kind = given.get("type") or many or scalar_type(hints[name], f"{cls.__name__}.{name}")
         kwargs: dict[str, Any] = {"dest": name, "help": plain(docs.get(name, ""))}
         if kind is bool:  # a switch: --name turns a False default on; a True one gets --name/--no-name
             action = argparse.BooleanOptionalAction if f.default else "store_true"
             kwargs |= {"action": action, "default": f.default is True}
         else:
-            kwargs |= {"type": kind, "default": None}
-        kwargs |= dict((extra or {}).get(name, {}))
+            kwargs |= {"type": kind, "default": None} | ({"nargs": "+"} if many else {})
+        kwargs |= given
         kwargs["help"] = _shown(kwargs["help"])
         if f.default is not dataclasses.MISSING and f.default is not None and f.default is not False:
             kwargs["help"] += f" (default: {_shown(f.default)})"
@@ -169,7 +183,9 @@ def given_options(cls: type, args: argparse.Namespace, exclude: Iterable[str] = 
     Returns
     -------
     dict
-        ``{field: value}``, ready for ``cls(**given)``: every field left out keeps the dataclass's default.
+        ``{field: value}``, ready for ``cls(**given)``: every field left out keeps the dataclass's default, and the
+        values of a ``tuple[X, ...]`` field come as a tuple, as the field holds them.
     """
     names = (f.name for f in dataclasses.fields(cls) if f.name not in exclude)
-    return {n: getattr(args, n) for n in names if getattr(args, n, None) is not None}
+    given = {n: getattr(args, n) for n in names if getattr(args, n, None) is not None}
+    return {n: tuple(v) if isinstance(v, list) else v for n, v in given.items()}

@@ -80,6 +80,31 @@ def test_only_exclude_and_extra():
         parser_for(exclude=("nope",))
 
 
+def test_a_tuple_field_takes_one_or_more_values_and_comes_back_a_tuple():
+    @dataclasses.dataclass(frozen=True)
+    class Many:
+        radii: tuple[float, ...] = (0.0, 0.1)
+        """TC radii L."""
+
+    parser = parser_for(Many)
+    assert "--radii RADII [RADII ...] TC radii L. (default: 0.0 0.1)" in " ".join(parser.format_help().split())
+    assert given_options(Many, parser.parse_args([])) == {}
+    given = given_options(Many, parser.parse_args(["--radii", "0.5", "2"]))
+    assert given == {"radii": (0.5, 2.0)} and Many(**given) == Many(radii=(0.5, 2.0))
+
+
+def test_an_extra_type_picks_the_form_a_command_takes_of_a_field_of_several():
+    @dataclasses.dataclass
+    class Grid:
+        n_psi: int | tuple[int, int] = 11
+        """Grid points per dimension."""
+
+    with pytest.raises(TypeError, match="Grid.n_psi: a command-line option needs"):
+        parser_for(Grid)
+    args = parser_for(Grid, extra={"n_psi": {"type": int}}).parse_args(["--n-psi", "5"])
+    assert given_options(Grid, args) == {"n_psi": 5}
+
+
 def test_a_field_of_a_type_the_command_line_cannot_parse_is_an_error():
     @dataclasses.dataclass
     class Bad:
