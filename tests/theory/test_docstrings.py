@@ -2,8 +2,9 @@
 
 A summary line, a ``Parameters`` section when it takes arguments, a ``Returns`` (or ``Yields``) section when it
 returns something, and for a class with constructor arguments or fields a ``Parameters`` or ``Attributes``
-section. Properties are documented like attributes (a summary), and a method that overrides a documented base
-method inherits the base's docstring, so neither needs sections of its own.
+section (or, for a dataclass, an attribute docstring under every field, as :mod:`tcmdp.options` reads them).
+Properties are documented like attributes (a summary), and a method that overrides a documented base method
+inherits the base's docstring, so neither needs sections of its own.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import inspect
 import pkgutil
 
 import tcmdp.theory
+from tcmdp.options import field_docs
 
 
 def public_modules() -> list[str]:
@@ -41,6 +43,10 @@ def problems_of_function(name: str, fn, doc: str | None) -> list[str]:
     return out
 
 
+def every_field_documented(cls: type) -> bool:
+    return dataclasses.is_dataclass(cls) and set(field_docs(cls)) >= {f.name for f in dataclasses.fields(cls)}
+
+
 def overrides(cls: type, attr: str) -> bool:
     return any(attr in vars(base) for base in cls.__mro__[1:] if base is not object)
 
@@ -62,7 +68,7 @@ def problems() -> list[str]:
                 takes = fields or (inspect.isfunction(init) and len(inspect.signature(init).parameters) > 1)
                 if not doc.strip():
                     out.append(f"{where}: no docstring")
-                elif takes and not section(doc, "Parameters", "Attributes"):
+                elif takes and not section(doc, "Parameters", "Attributes") and not every_field_documented(obj):
                     out.append(f"{where}: no Parameters or Attributes section")
                 for attr, member in vars(obj).items():
                     if attr.startswith("_") or overrides(obj, attr):

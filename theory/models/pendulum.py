@@ -54,26 +54,22 @@ MAX_COST = np.pi**2 + 0.1 * MAX_SPEED**2 + 0.001 * MAX_TORQUE**2
 class PendulumConfig:
     """Grid sizes of the discretised pendulum (the benchmark's setting by default).
 
-    Parameters
-    ----------
-    n_theta : int
-        Angles (periodic grid).
-    n_thdot : int
-        Speeds, ``linspace(-8, 8, n_thdot)``.
-    n_torque : int
-        Torques (actions), ``linspace(-2, 2, n_torque)``.
-    n_psi : int or tuple of int
-        Grid points per psi dimension (mass, length), ``linspace(0.5, 2, n_psi)``. The default 11 misses the
-        nominal ``(1, 1)`` (its nearest grid point is ``(0.95, 0.95)``); 10 or 13 contain it.
-    gamma : float
-        Discount factor.
+    Each field's docstring is also its ``tcmdp theory solve`` option's help (:mod:`tcmdp.options`).
     """
 
     n_theta: int = 41
+    """Angle grid points (a periodic grid)."""
     n_thdot: int = 41
+    """Speed grid points, ``linspace(-8, 8, n_thdot)``."""
     n_torque: int = 9
+    """Torque grid points (the actions), ``linspace(-2, 2, n_torque)``."""
     n_psi: int | tuple[int, int] = 11
+    """Grid points per psi dimension (the pendulum's mass and length: ``linspace(0.5, 2, n_psi)``).
+
+    The default 11 misses the nominal ``(1, 1)`` (its nearest grid point is ``(0.95, 0.95)``); 10 or 13 contain
+    it."""
     gamma: float = 0.99
+    """Discount factor."""
 
 
 @dataclass(frozen=True)
