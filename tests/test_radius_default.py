@@ -29,6 +29,7 @@ def entry_points():
     from tcmdp.deep.train import TrainConfig
     from tcmdp.deep.train.cli import config_from_args
     from tcmdp.options import given_options
+    from tcmdp.theory.cli import command_of
 
     def ball_of(env):
         ball = env.get_wrapper_attr("ball")
@@ -54,7 +55,7 @@ def entry_points():
     yield "tcmdp evaluate --fixed-*", (evaluate.fixed_radius, evaluate.fixed_units)
     yield "tcmdp evaluate --adversary-*", (evaluate.adversary_radius, evaluate.adversary_units)
     # tcmdp theory solve takes a list of radii; its units default is the shared one.
-    yield "tcmdp theory solve", (DEFAULT_RADIUS, parsed("theory", ["solve"]).units)
+    yield "tcmdp theory solve", (DEFAULT_RADIUS, command_of(parsed("theory", ["solve"])).units)
 
 
 @pytest.mark.parametrize(("name", "default"), list(entry_points()))

@@ -1,10 +1,42 @@
+import argparse
 import csv
+import dataclasses
 import json
 import re
 
 import pytest
 
 from tcmdp.cli import main
+from tcmdp.theory.cli import SolveCommand, add_arguments, command_of
+from tcmdp.theory.models import PendulumConfig
+
+
+def solve_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    return parser._subparsers._group_actions[0].choices["solve"]
+
+
+def test_theory_solve_has_an_option_for_every_field_and_no_default_of_its_own():
+    # The dataclasses alone hold the defaults: every option left out parses to None and takes its field's default.
+    args = solve_parser().parse_args([])
+    names = [f.name for cls in (SolveCommand, PendulumConfig) for f in dataclasses.fields(cls) if f.name != "pendulum"]
+    assert {n: getattr(args, n) for n in names} == dict.fromkeys(names)
+    assert command_of(args) == SolveCommand()
+    given = command_of(solve_parser().parse_args(["--gamma", "0.5", "--n-psi", "3", "--radii", "0.3", "1"]))
+    assert given == SolveCommand(pendulum=PendulumConfig(n_psi=3, gamma=0.5), radii=(0.3, 1.0))
+
+
+def test_theory_solve_help_shows_each_fields_docstring_and_default():
+    help_ = " ".join(solve_parser().format_help().split())
+    radii = " ".join(map(str, SolveCommand().radii))
+    assert f"--radii L [L ...] TC radii L. (default: {radii})" in help_
+    assert f"--n-theta N_THETA Angle grid points (a periodic grid). (default: {PendulumConfig().n_theta})" in help_
+    assert (
+        "--kl-budget KL_BUDGET sa-rect KL budget (largest KL divergence from the nominal rows). (default: 0.05)"
+        in help_
+    )
+    assert "--solver {auto,mpi,pi,vi}" in help_ and "--model {machine,pendulum,river_swim}" in help_
 
 
 def test_theory_solve_writes_a_consistent_table(tmp_path, capsys):
@@ -39,6 +71,8 @@ def test_theory_solve_writes_a_consistent_table(tmp_path, capsys):
     assert all(float(r["error_bound"]) <= 1e-6 for r in rows.values())
     data = json.load(open(out / "theory_solve.json"))
     assert data["args"]["model"] == "river_swim" and len(data["rows"]) == 7
+    # The settings solved under, the defaults of the options left out among them.
+    assert (data["args"]["radii"], data["args"]["tol"], data["args"]["n_psi"]) == ([0, 0.2, 1], 1e-6, 6)
 
 
 @pytest.mark.parametrize("tol", ["0", "-1e-6", "inf", "-inf", "nan"])
