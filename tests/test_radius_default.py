@@ -54,8 +54,10 @@ def entry_points():
     yield "AdversaryConfig", (adversary.radius, adversary.units)
     yield "tcmdp evaluate --fixed-*", (evaluate.fixed_radius, evaluate.fixed_units)
     yield "tcmdp evaluate --adversary-*", (evaluate.adversary_radius, evaluate.adversary_units)
-    # tcmdp theory solve takes a list of radii; its units default is the shared one.
-    yield "tcmdp theory solve", (DEFAULT_RADIUS, command_of(parsed("theory", ["solve"])).units)
+    # tcmdp theory solve solves at a list of radii by default: the shared default L must be among them (the
+    # list itself, when it is not, fails the comparison), in the shared units.
+    theory = command_of(parsed("theory", ["solve"]))
+    yield "tcmdp theory solve", (DEFAULT_RADIUS if DEFAULT_RADIUS in theory.radii else theory.radii, theory.units)
 
 
 @pytest.mark.parametrize(("name", "default"), list(entry_points()))
