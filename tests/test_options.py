@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from tcmdp.options import add_options, field_docs, given_options, plain
+from tcmdp.options import Nest, add_options, field_docs, flat_fields, flatten, given_options, nest, plain, unflatten
 
 
 @dataclasses.dataclass
@@ -105,6 +105,84 @@ def test_an_extra_type_picks_the_form_a_command_takes_of_a_field_of_several():
     assert given_options(Grid, args) == {"n_psi": 5}
 
 
+@dataclasses.dataclass(frozen=True)
+class Inner:
+    """A nested config."""
+
+    rate: float = 0.5
+    """Step size."""
+    seed: int = 0
+    """Seed."""
+
+    def __post_init__(self) -> None:
+        if not self.rate > 0:
+            raise ValueError(f"rate must be > 0, got {self.rate!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Middle:
+    """A config holding one in turn."""
+
+    steps: int = 10
+    """Steps in total."""
+    episodes: int = 2
+    """Evaluation episodes."""
+    kinds: tuple[str, ...] = ("a", "b")
+    """Kinds played."""
+    inner: Inner = dataclasses.field(default_factory=lambda: Inner(rate=0.25))
+    """The inner settings."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Outer:
+    """Settings nesting a config under flat names."""
+
+    size: int = 3
+    """Grid points."""
+    middle: Middle = dataclasses.field(
+        default_factory=Middle,
+        metadata=nest(
+            Nest(
+                "mid_",
+                names={"episodes": "mid_evals", "kinds": "kinds"},
+                joined=("kinds",),
+                nests={"inner": Nest("inner_", exclude=("seed",))},
+            )
+        ),
+    )
+    """The nested config."""
+
+
+def test_a_nested_config_is_options_under_its_flat_names_with_its_own_docs_and_defaults():
+    assert list(flat_fields(Outer)) == ["size", "mid_steps", "mid_evals", "kinds", "inner_rate"]
+    parser = parser_for(Outer)
+    help_ = " ".join(parser.format_help().split())
+    assert "--mid-evals MID_EVALS Evaluation episodes. (default: 2)" in help_
+    assert "--kinds KINDS Kinds played. (default: a,b)" in help_
+    assert "--inner-rate INNER_RATE Step size. (default: 0.25)" in help_  # the nested default's value
+    assert "--inner-seed" not in help_
+    args = parser.parse_args(["--mid-evals", "5", "--kinds", "b,a", "--inner-rate", "2"])
+    outer = Outer(**given_options(Outer, args))
+    assert outer == Outer(middle=Middle(episodes=5, kinds="b,a", inner=Inner(rate=2.0)))
+    assert Outer(**given_options(Outer, parser.parse_args([]))) == Outer()
+
+
+def test_flat_names_map_to_the_nested_settings_and_back():
+    values = {"size": 4, "mid_steps": 7, "kinds": "a", "inner_rate": 1.5}
+    outer = Outer(**unflatten(Outer, values))
+    assert outer == Outer(size=4, middle=Middle(steps=7, kinds="a", inner=Inner(rate=1.5)))
+    assert Outer(**unflatten(Outer, {"size": 4})).middle == Middle()  # a nested config given nothing keeps its default
+    assert flatten(Outer()) == {"size": 3, "mid_steps": 10, "mid_evals": 2, "kinds": "a,b", "inner_rate": 0.25}
+    assert Outer(**unflatten(Outer, flatten(outer))) == outer
+
+
+def test_a_nested_configs_error_names_the_flat_name():
+    with pytest.raises(ValueError, match=r"^inner_rate must be > 0, got -1$"):
+        unflatten(Outer, {"inner_rate": -1})
+    with pytest.raises(ValueError, match=r"Outer has no settings \['middle'\]"):
+        unflatten(Outer, {"middle": Middle()})
+
+
 def test_a_field_of_a_type_the_command_line_cannot_parse_is_an_error():
     @dataclasses.dataclass
     class Bad:
@@ -126,5 +204,6 @@ def test_the_deep_commands_have_an_option_for_every_field():
         parser = argparse.ArgumentParser()
         module.add_arguments(parser)
         dests = {a.dest for a in parser._actions}
-        fields = {f.name for cls in classes for f in dataclasses.fields(cls)} - {"td3"}
+        fields = {name for cls in classes for name in flat_fields(cls)}
         assert fields <= dests, fields - dests
+    assert {"adversary_steps", "adversary_episodes", "natures", "planning_horizon", "search_rollouts"} <= dests
