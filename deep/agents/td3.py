@@ -85,6 +85,8 @@ class TD3Config:
             raise ValueError(f"batch_size must be > 0, got {self.batch_size!r}")
         if not 0 <= self.gamma < 1:
             raise ValueError(f"gamma must be in [0, 1), got {self.gamma!r}")
+        if isinstance(self.learning_starts, bool) or not isinstance(self.learning_starts, int):
+            raise ValueError(f"learning_starts must be an integer, got {self.learning_starts!r}")
         if self.learning_starts < 0:
             raise ValueError(f"learning_starts must be >= 0, got {self.learning_starts!r}")
 

@@ -10,7 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from tcmdp import PARAM_SPACES, Ball
-from tcmdp.deep.agents import ReplayBuffer
+from tcmdp.deep.agents import ReplayBuffer, TD3Config
 from tcmdp.deep.agents.nets import TwinCritic
 from tcmdp.deep.agents.tc_step import TorchStep
 from tcmdp.deep.agents.td3 import FusedAdam, PublicAdam, make_adam
@@ -210,3 +210,12 @@ def test_m2td3_candidate_steps_are_torch_adam_on_each_candidate(tmp_path):
             if k != worst:
                 assert torch.equal(agent.logits[k].detach(), before[k])
     assert agent._t.sum() == 12
+
+
+@pytest.mark.parametrize(
+    ("bad", "message"),
+    [(1.5, "must be an integer, got 1.5"), (True, "must be an integer, got True"), (-1, "must be >= 0, got -1")],
+)
+def test_td3_config_refuses_a_learning_starts_that_is_not_a_count_of_steps(bad, message):
+    with pytest.raises(ValueError, match=f"learning_starts {message}"):
+        TD3Config(learning_starts=bad)
