@@ -272,7 +272,7 @@ def measure_protocol(run_dir: str, protocol: str, sizes: dict) -> float:
 
     torch.set_num_threads(1)
     t0 = time.perf_counter()
-    evaluate_run(Evaluation(run_dir=Path(run_dir), protocol=protocol), ProtocolSizes(**sizes), progress=False)
+    evaluate_run(Evaluation(run_dir=Path(run_dir), protocol=protocol), ProtocolSizes.from_flat(sizes), progress=False)
     return time.perf_counter() - t0
 
 

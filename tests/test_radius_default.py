@@ -25,7 +25,6 @@ def entry_points():
     from tcmdp.deep.envs import make_env
     from tcmdp.deep.evaluation.api import ProtocolSizes
     from tcmdp.deep.evaluation.fixed import evaluate_fixed
-    from tcmdp.deep.evaluation.tc_worst import AdversaryConfig
     from tcmdp.deep.train import TrainConfig
     from tcmdp.deep.train.cli import config_from_args
     from tcmdp.options import given_options
@@ -40,7 +39,7 @@ def entry_points():
     # The CLIs build their configs as their main() does: an option left out takes the field's default.
     train = config_from_args(parsed("train", []))
     evaluate = ProtocolSizes(**given_options(ProtocolSizes, parsed("evaluate", ["run"])))
-    sizes, adversary = ProtocolSizes(), AdversaryConfig()
+    sizes = ProtocolSizes()
     yield "Ball", (DEFAULT_RADIUS, Ball(DEFAULT_RADIUS).units)
     yield "make_env", ball_of(make_env("Pendulum-v1", nature="tc"))
     yield "gymnasium id", ball_of(gymnasium.make("tcmdp/Pendulum-v1", nature="tc"))
@@ -50,10 +49,10 @@ def entry_points():
     yield "tcmdp train", (train.radius, train.radius_units)
     yield "evaluate_fixed", (fixed["radius"].default, fixed["units"].default)
     yield "ProtocolSizes.fixed", (sizes.fixed_radius, sizes.fixed_units)
-    yield "ProtocolSizes.adversary", (sizes.adversary_radius, sizes.adversary_units)
-    yield "AdversaryConfig", (adversary.radius, adversary.units)
+    # ProtocolSizes holds an AdversaryConfig: its default is the adversary's own.
+    yield "ProtocolSizes.adversary", (sizes.adversary.radius, sizes.adversary.units)
     yield "tcmdp evaluate --fixed-*", (evaluate.fixed_radius, evaluate.fixed_units)
-    yield "tcmdp evaluate --adversary-*", (evaluate.adversary_radius, evaluate.adversary_units)
+    yield "tcmdp evaluate --adversary-*", (evaluate.adversary.radius, evaluate.adversary.units)
     # tcmdp theory solve solves at a list of radii by default: the shared default L must be among them (the
     # list itself, when it is not, fails the comparison), in the shared units.
     theory = command_of(parsed("theory", ["solve"]))

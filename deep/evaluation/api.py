@@ -18,10 +18,12 @@ paper's: on a MuJoCo env, thousands of 1000-step episodes and a 5M-step adversar
 >>> import tempfile
 >>> import numpy as np
 >>> from tcmdp.deep.evaluation.api import ProtocolSizes, evaluate_policy
+>>> from tcmdp.deep.evaluation.planning import PlanningConfig
+>>> from tcmdp.deep.evaluation.tc_worst import AdversaryConfig
 >>> def policy(obs):
 ...     return np.clip(-2.0 * obs[:, 1:2], -2.0, 2.0)
->>> sizes = ProtocolSizes(grid_size=2, episodes=1, n_envs=4, horizon=20, fixed_episodes=1, adversary_steps=40,
-...                       adversary_episodes=1, planning_samples=0)
+>>> adversary = AdversaryConfig(steps=40, eval_episodes=1, planning=PlanningConfig(samples=0))
+>>> sizes = ProtocolSizes(grid_size=2, episodes=1, n_envs=4, horizon=20, fixed_episodes=1, adversary=adversary)
 >>> results = evaluate_policy(policy, "Pendulum-v1", tempfile.mkdtemp(), sizes=sizes, progress=False)
 >>> sorted(results)
 ['fixed', 'static', 'tc-worst']
@@ -34,29 +36,36 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from tcmdp import Ball
 from tcmdp.ball import DEFAULT_RADIUS, DEFAULT_UNITS
-from tcmdp.deep.agents import TD3Config
 from tcmdp.deep.envs import ENV_NAMES, VARIANTS, make_env
-from tcmdp.deep.evaluation.horizon import HorizonConfig
-from tcmdp.deep.evaluation.planning import PlanningConfig
 from tcmdp.deep.evaluation.protocol import PROTOCOLS, positive
-from tcmdp.deep.evaluation.search import SearchConfig
-from tcmdp.deep.evaluation.tc_worst import (
-    DEFAULT_NATURES,
-    AdversaryConfig,
-    check_start_grid,
-    evaluate_tc_worst,
-    nature_names,
-)
+from tcmdp.deep.evaluation.tc_worst import AdversaryConfig, evaluate_tc_worst
 from tcmdp.io import RunLock, atomic_write_json, file_sha256
+from tcmdp.options import Nest, flatten, nest, unflatten
 
 Policy = Callable[[np.ndarray], np.ndarray]
+
+# The flat names of the adversary's settings (tcmdp evaluate's options, a sweep spec's [eval] keys): its own fields
+# after "adversary_", its natures' after their own prefixes; the seeds are the protocols' seed.
+ADVERSARY_OPTIONS = Nest(
+    "adversary_",
+    exclude=("checkpoint_every", "seed"),
+    names={"eval_episodes": "adversary_episodes", "natures": "natures"},
+    joined=("natures",),
+    nests={
+        "td3": Nest("adversary_", only=("learning_starts",)),
+        "planning": Nest("planning_", exclude=("seed",)),
+        "horizon": Nest("horizon_", exclude=("seed",)),
+        "search": Nest("search_", only=("segments", "rollouts")),
+    },
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -64,8 +73,10 @@ class ProtocolSizes:
     """How large each protocol is; the sizes default to the paper's, the radii to the L of every entry point
     (docs/protocol.md#one-unit-for-l; the paper preset evaluates at the paper's 0.001 raw).
 
-    Each field's docstring is also its ``tcmdp evaluate`` option's help (:mod:`tcmdp.options`), and a sweep spec's
-    ``[eval]`` table takes the same names.
+    Each field's docstring is also its ``tcmdp evaluate`` option's help (:mod:`tcmdp.options`). The adversary's
+    settings are those of its :class:`~tcmdp.deep.evaluation.tc_worst.AdversaryConfig`, which the options and a
+    sweep spec's ``[eval]`` table name flat (``adversary_steps``, ``adversary_episodes``, ``natures``,
+    ``planning_horizon``, ...: :data:`ADVERSARY_OPTIONS`); :meth:`from_flat` and :meth:`flat` map those names.
     """
 
     grid_size: int = 10
@@ -82,49 +93,8 @@ class ProtocolSizes:
     """Fixed adversaries: episode length."""
     fixed_episodes: int = 10
     """Fixed adversaries: episodes per schedule."""
-    adversary_steps: int = AdversaryConfig.steps
-    """TC worst case: the cap on the adversary's training steps (the paper's 5M); it stops earlier once its
-    held-out score has stopped falling."""
-    adversary_learning_starts: int = TD3Config.learning_starts
-    """TC worst case: the adversary's random steps before it learns (at most a quarter of adversary_steps)."""
-    adversary_score_every: int = AdversaryConfig.score_every
-    """TC worst case: K, steps between held-out scorings of the adversary (docs/evaluation.md)."""
-    adversary_score_episodes: int = AdversaryConfig.score_episodes
-    """TC worst case: held-out episodes per scoring, the same seeds every time."""
-    adversary_patience: int = AdversaryConfig.patience
-    """TC worst case: W, the adversary stops when its last W held-out scores fell by no more than the tolerance."""
-    adversary_tolerance: float = AdversaryConfig.tolerance
-    """TC worst case: the relative fall of the held-out score that counts as no progress."""
-    adversary_radius: float = AdversaryConfig.radius
-    """TC worst case: L of the adversary's ball."""
-    adversary_units: str = AdversaryConfig.units
-    """TC worst case: units of that L, normalized or raw (docs/protocol.md#one-unit-for-l)."""
-    adversary_episodes: int = AdversaryConfig.eval_episodes
-    """TC worst case: evaluation episodes, the same for every nature (with adversary_start_grid, per start)."""
-    adversary_start_grid: int = AdversaryConfig.start_grid
-    """TC worst case: 0 draws each episode's psi_0 from U(Psi) (the paper's); k >= 2 plays the static protocol's
-    first adversary_episodes episodes at each point of its k^d grid (its psi_0 and seeds), the same for every
-    nature."""
-    natures: str = ",".join(DEFAULT_NATURES)
-    """TC worst case: the natures played, comma-separated, among learned (the adversary above, trained first),
-    planning (a short lookahead each step), horizon (held moves scored by simulating the rest of the episode,
-    re-planned every few steps), search (a search over piecewise-constant schedules, each scored by simulating
-    the episode) and zero (psi held at psi_0, the static value of the same episodes); the lowest mean is the worst
-    case (docs/evaluation.md#the-natures)."""
-    planning_horizon: int = PlanningConfig.horizon
-    """TC worst case: H, the planning nature's lookahead steps per candidate move."""
-    planning_samples: int = PlanningConfig.samples
-    """TC worst case: random candidate moves per step of the planning nature, beside the ball's corners, zero and
-    face centres."""
-    horizon_replan_every: int = HorizonConfig.replan_every
-    """TC worst case: m, steps between the horizon nature's re-plans (0: four re-plans an episode)."""
-    horizon_samples: int = HorizonConfig.samples
-    """TC worst case: random candidate moves per re-plan of the horizon nature, beside the move being played,
-    zero, the corners and the face centres."""
-    search_segments: int = SearchConfig.segments
-    """TC worst case: K, segments of the search nature's schedules (each a move held over a K-th of the episode)."""
-    search_rollouts: int = SearchConfig.rollouts
-    """TC worst case: the search nature's budget, simulated episodes per evaluation episode."""
+    adversary: AdversaryConfig = dataclasses.field(default_factory=AdversaryConfig, metadata=nest(ADVERSARY_OPTIONS))
+    """TC worst case: the adversary and the natures, their seeds the protocols' seed."""
     seed: int = 0
     """Seed of every protocol."""
 
@@ -135,41 +105,40 @@ class ProtocolSizes:
             n_envs=self.n_envs,
             horizon=self.horizon,
             fixed_episodes=self.fixed_episodes,
-            adversary_steps=self.adversary_steps,
-            adversary_episodes=self.adversary_episodes,
-            adversary_score_every=self.adversary_score_every,
-            adversary_score_episodes=self.adversary_score_episodes,
-            adversary_patience=self.adversary_patience,
         )
-        if isinstance(self.adversary_learning_starts, bool) or not isinstance(self.adversary_learning_starts, int):
-            raise ValueError(f"adversary_learning_starts must be an integer, got {self.adversary_learning_starts!r}")
-        if self.adversary_learning_starts < 0:
-            raise ValueError(f"adversary_learning_starts must be >= 0, got {self.adversary_learning_starts}")
-        check_start_grid(self.adversary_start_grid, "adversary_start_grid")
-        # One spelling of each choice ("learned,planning"), so that equal choices give equal settings.
-        object.__setattr__(self, "natures", ",".join(nature_names(self.natures)))
-        for prefix, make in (
-            ("planning_", lambda: PlanningConfig(self.planning_horizon, self.planning_samples)),
-            ("horizon_", lambda: HorizonConfig(self.horizon_replan_every, self.horizon_samples)),
-            ("search_", lambda: SearchConfig(self.search_segments, self.search_rollouts)),
-        ):
-            try:
-                make()
-            except ValueError as exc:
-                raise ValueError(f"{prefix}{exc}") from exc
-        if not self.adversary_tolerance >= 0:
-            raise ValueError(f"adversary_tolerance must be >= 0, got {self.adversary_tolerance!r}")
         if isinstance(self.seed, bool) or int(self.seed) != self.seed or not 0 <= self.seed < 2**63:
             raise ValueError(f"seed must be an integer in [0, 2**63), got {self.seed!r}")
         if self.horizon < 2:
             raise ValueError(f"horizon must be >= 2 (a schedule needs two steps), got {self.horizon}")
         if self.fixed_units != "normalized":
             raise ValueError(f"fixed_units must be 'normalized' (the schedules' units), got {self.fixed_units!r}")
-        for name, units in (("fixed_radius", self.fixed_units), ("adversary_radius", self.adversary_units)):
-            try:
-                Ball(getattr(self, name), units=units)
-            except ValueError as exc:
-                raise ValueError(f"{name}: {exc}") from exc
+        try:
+            Ball(self.fixed_radius, units=self.fixed_units)
+        except ValueError as exc:
+            raise ValueError(f"fixed_radius: {exc}") from exc
+        a = self.adversary
+        seeded = {k: dataclasses.replace(getattr(a, k), seed=self.seed) for k in ("planning", "horizon", "search")}
+        object.__setattr__(self, "adversary", dataclasses.replace(a, seed=self.seed, **seeded))
+
+    @classmethod
+    def from_flat(cls, values: Mapping[str, Any]) -> ProtocolSizes:
+        """The sizes of flat ``values``, as a sweep spec's ``[eval]`` table and ``tcmdp evaluate`` name them.
+
+        Parameters
+        ----------
+        values
+            ``{name: value}``: a field of this class, or a flat name of the adversary's settings
+            (``adversary_steps``, ``adversary_episodes``, ``natures``, ``planning_horizon``, ...).
+
+        Returns
+        -------
+        ProtocolSizes
+        """
+        return cls(**unflatten(cls, values))
+
+    def flat(self) -> dict[str, Any]:
+        """These sizes under their flat names, the inverse of :meth:`from_flat`."""
+        return flatten(self)
 
 
 def protocols_of(name: str | tuple[str, ...] | list[str]) -> tuple[str, ...]:
@@ -283,25 +252,8 @@ def evaluate_policy(
                 agent=agent,
             )
         else:
-            adversary = AdversaryConfig(
-                steps=sizes.adversary_steps,
-                radius=sizes.adversary_radius,
-                units=sizes.adversary_units,
-                eval_episodes=sizes.adversary_episodes,
-                start_grid=sizes.adversary_start_grid,
-                score_every=sizes.adversary_score_every,
-                score_episodes=sizes.adversary_score_episodes,
-                patience=sizes.adversary_patience,
-                tolerance=sizes.adversary_tolerance,
-                seed=sizes.seed,
-                td3=TD3Config(learning_starts=sizes.adversary_learning_starts),
-                natures=nature_names(sizes.natures),
-                planning=PlanningConfig(sizes.planning_horizon, sizes.planning_samples, sizes.seed),
-                horizon=HorizonConfig(sizes.horizon_replan_every, sizes.horizon_samples, sizes.seed),
-                search=SearchConfig(sizes.search_segments, sizes.search_rollouts, seed=sizes.seed),
-            )
             results[protocol] = evaluate_tc_worst(
-                env_name, variant, policy, out / "tc_worst.json", adversary, device, progress, agent
+                env_name, variant, policy, out / "tc_worst.json", sizes.adversary, device, progress, agent
             )
     return results
 

@@ -72,7 +72,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
             group,
             ProtocolSizes,
             only=names,
-            extra={"adversary_units": {"choices": UNITS}, "fixed_units": {"choices": ("normalized",)}},
+            extra={
+                "adversary_units": {"choices": UNITS},
+                "fixed_units": {"choices": ("normalized",)},
+                # TD3Config's own help speaks of the agent's training.
+                "adversary_learning_starts": {
+                    "help": "The adversary's random steps before it learns (at most a quarter of its steps)."
+                },
+            },
         )
         if title == "static":
             add_options(group, Evaluation, only=("static_chunk",), extra={"static_chunk": {"metavar": "START"}})

@@ -180,21 +180,24 @@ def converged(scores: Sequence[float], window: int, tolerance: float) -> bool:
 class AdversaryConfig:
     """The evaluation adversary. The paper trains it for 5M steps with L = 0.001 raw (its appendix figure).
 
-    Each field's docstring is also its ``tcmdp evaluate`` option's help where :class:`ProtocolSizes` exposes it.
+    Each field's docstring is also its ``tcmdp evaluate`` option's help where
+    :class:`~tcmdp.deep.evaluation.api.ProtocolSizes` names it (``--adversary-steps``, ``--natures``, ...).
     """
 
     steps: int = 5_000_000
-    """The cap on the adversary's training steps (the paper's 5M); training stops earlier once converged."""
+    """The cap on the adversary's training steps (the paper's 5M); it stops earlier once its held-out score has
+    stopped falling."""
     radius: float = DEFAULT_RADIUS
-    """L of the adversary's ball, in ``units`` (the default of every entry point; the paper's is 0.001 raw)."""
+    """L of the adversary's ball, in its units (the default of every entry point; the paper's is 0.001 raw)."""
     units: str = DEFAULT_UNITS
-    """Units of ``radius``: ``normalized`` or ``raw`` (docs/protocol.md#one-unit-for-l)."""
+    """Units of that L: ``normalized`` or ``raw`` (docs/protocol.md#one-unit-for-l)."""
     eval_episodes: int = 10
-    """Episodes of the final evaluation (with ``start_grid``, episodes per start)."""
+    """Evaluation episodes, the same for every nature (with a start grid, episodes per start)."""
     start_grid: int = 0
     """psi_0 of the evaluation's episodes: 0 draws it from U(Psi) with each episode's seed (the paper's); k >= 2
-    plays the static protocol's first ``eval_episodes`` episodes at each point of its k^d grid, psi_0 the point and
-    the seeds its own, so that the ``zero`` nature's returns are the static protocol's (same seed and k)."""
+    plays the static protocol's first episodes, as many as the evaluation's, at each point of its k^d grid, psi_0
+    the point and the seeds its own, so that the ``zero`` nature's returns are the static protocol's (same seed and
+    k)."""
     checkpoint_every: int = 50_000
     """Steps between checkpoints of the adversary's training."""
     score_every: int = 1_000

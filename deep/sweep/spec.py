@@ -11,7 +11,7 @@ A TOML spec (every key but ``envs``, ``methods`` and ``seeds`` optional)::
     radius = [0.001, 0.1]
     [td3]                        # any TD3Config field; a list sweeps it
     learning_starts = 1000
-    [eval]                       # any ProtocolSizes field ('tcmdp evaluate' sizes, underscored)
+    [eval]                       # any 'tcmdp evaluate' size, underscored (ProtocolSizes.from_flat)
     protocols = ["static", "fixed", "tc-worst"]
     grid_size = 10
     episodes = 5
@@ -57,7 +57,7 @@ from tcmdp.deep.evaluation.protocol import PROTOCOLS
 from tcmdp.deep.methods import resolve_method
 from tcmdp.deep.train import TrainConfig
 from tcmdp.env_registry import ENV_NAMES
-from tcmdp.options import scalar_type
+from tcmdp.options import flat_fields, scalar_type
 
 # Fields of TrainConfig a spec does not set as such: its grid's axes, and the sweep's --device option.
 SET_ELSEWHERE = {"env": "envs", "method": "methods", "seed": "seeds", "device": "the --device option of tcmdp sweep"}
@@ -154,9 +154,10 @@ def value_problems(where: str, key: str, value: Any, hint: Any, sweepable: bool 
 
 
 def eval_defaults() -> dict[str, Any]:
-    """The evaluation sizes a spec's ``[eval]`` table may set, with their defaults: the fields of
-    :class:`~tcmdp.deep.evaluation.api.ProtocolSizes` (the sweep decides the other options per task)."""
-    return dataclasses.asdict(ProtocolSizes())
+    """The evaluation sizes a spec's ``[eval]`` table may set, with their defaults: the settings of
+    :class:`~tcmdp.deep.evaluation.api.ProtocolSizes` under their flat names, ``tcmdp evaluate``'s options (the
+    sweep decides the other options per task)."""
+    return ProtocolSizes().flat()
 
 
 @dataclass(frozen=True)
@@ -301,20 +302,20 @@ def eval_problems(evaluation: Any, protocols: Any) -> list[str]:
     unknown = sorted(set(evaluation) - set(known))
     if unknown:
         problems.append(f"eval: {unknown} are not options of 'tcmdp evaluate'; known: {sorted(known)}")
-    hints = typing.get_type_hints(ProtocolSizes)
+    flats = flat_fields(ProtocolSizes)
     for key in [k for k in evaluation if k in known]:
-        problems += value_problems("eval", key, evaluation[key], hints[key], sweepable=False)
+        problems += value_problems("eval", key, evaluation[key], flats[key].hint, sweepable=False)
     bad = [p for p in protocols if p not in PROTOCOLS] if isinstance(protocols, list | tuple) else [protocols]
     if bad:
         problems.append(f"eval.protocols must be a list of {list(PROTOCOLS)} (or []), got {bad}")
     for key in [k for k in evaluation if k in known] if not problems else []:
         try:  # each size alone over the defaults, so that every bad one is named
-            ProtocolSizes(**{key: evaluation[key]})
+            ProtocolSizes.from_flat({key: evaluation[key]})
         except ValueError as exc:
             problems.append(f"eval: {exc}")
     if not problems:
         try:  # then together (a radius in its units)
-            ProtocolSizes(**evaluation)
+            ProtocolSizes.from_flat(evaluation)
         except ValueError as exc:
             problems.append(f"eval: {exc}")
     return problems

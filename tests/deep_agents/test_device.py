@@ -76,8 +76,8 @@ def test_an_agent_trained_on_the_device_acts_alike_on_the_cpu(tmp_path, device):
 
 def test_the_tc_worst_case_adversary_trains_on_the_device(tmp_path, device):
     torch.set_num_threads(1)
-    sizes = ProtocolSizes(
-        horizon=20, adversary_steps=60, adversary_learning_starts=20, adversary_episodes=2, planning_samples=0
+    sizes = ProtocolSizes.from_flat(
+        dict(horizon=20, adversary_steps=60, adversary_learning_starts=20, adversary_episodes=2, planning_samples=0)
     )
 
     def policy(obs):

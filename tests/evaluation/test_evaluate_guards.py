@@ -16,7 +16,7 @@ def run(tmp_path_factory):
 @pytest.mark.parametrize(
     ("bad", "message"),
     [
-        (["--adversary-radius", "-1"], "adversary_radius: radius must be finite and >= 0, got -1.0"),
+        (["--adversary-radius", "-1"], "adversary_radius must be finite and >= 0, got -1.0"),
         (["--fixed-radius", "nan"], "fixed_radius: radius must be finite and >= 0"),
         (["--horizon", "1"], "horizon must be >= 2"),
         (["--seed", "-3"], "seed must be an integer in [0, 2**63), got -3"),

@@ -10,7 +10,9 @@ from test_evaluation import one_episode, pd_policy
 
 from tcmdp.cli import main as cli_main
 from tcmdp.deep.evaluation.api import ProtocolSizes, check_policy, evaluate_policy
+from tcmdp.deep.evaluation.planning import PlanningConfig
 from tcmdp.deep.evaluation.sb3 import load_sb3_policy, sb3_algorithm, sb3_policy
+from tcmdp.deep.evaluation.tc_worst import AdversaryConfig
 
 TINY = ProtocolSizes(
     grid_size=2,
@@ -18,10 +20,7 @@ TINY = ProtocolSizes(
     n_envs=4,
     horizon=20,
     fixed_episodes=1,
-    adversary_steps=40,
-    adversary_episodes=1,
-    planning_horizon=1,
-    planning_samples=0,
+    adversary=AdversaryConfig(steps=40, eval_episodes=1, planning=PlanningConfig(horizon=1, samples=0)),
 )
 TINY_ARGS = "--grid-size 2 --episodes 1 --n-envs 4 --horizon 20 --fixed-episodes 1"
 TINY_ARGS += " --adversary-steps 40 --adversary-episodes 1 --planning-horizon 1 --planning-samples 0"

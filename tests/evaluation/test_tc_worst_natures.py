@@ -127,14 +127,14 @@ def test_the_command_line_and_protocol_sizes_choose_the_natures():
     add_arguments(parser)
     args = parser.parse_args(["run", "--natures", "planning, learned", "--planning-horizon", "3"])
     sizes = ProtocolSizes(**given_options(ProtocolSizes, args))
-    assert (sizes.natures, sizes.planning_horizon, sizes.planning_samples) == ("planning,learned", 3, 4)
-    assert ProtocolSizes().natures == "learned,planning,horizon,search,zero"
+    assert (sizes.adversary.natures, sizes.adversary.planning) == (("planning", "learned"), PlanningConfig(3, 4))
+    assert ProtocolSizes().flat()["natures"] == "learned,planning,horizon,search,zero"
     with pytest.raises(ValueError, match="natures must .*got 'learned,exact'"):
-        ProtocolSizes(natures="learned,exact")
+        ProtocolSizes.from_flat({"natures": "learned,exact"})
     with pytest.raises(ValueError, match="planning_horizon must be a positive integer, got 0"):
-        ProtocolSizes(planning_horizon=0)
+        ProtocolSizes.from_flat({"planning_horizon": 0})
     with pytest.raises(ValueError, match="planning_samples must be a non-negative integer, got -2"):
-        ProtocolSizes(planning_samples=-2)
+        ProtocolSizes.from_flat({"planning_samples": -2})
 
 
 class Starts(ZeroNature):
@@ -188,7 +188,7 @@ def test_a_bad_start_grid_is_refused(value):
     ):
         AdversaryConfig(start_grid=value)
     with pytest.raises(ValueError, match=f"adversary_start_grid must be 0 .* got {value!r}"):
-        ProtocolSizes(adversary_start_grid=value)
+        ProtocolSizes.from_flat({"adversary_start_grid": value})
 
 
 def test_a_start_grid_whose_seeds_reach_the_held_out_ones_is_refused_before_training(tmp_path):
@@ -205,7 +205,7 @@ def test_the_command_line_takes_a_start_grid():
     add_arguments(parser)
     args = parser.parse_args(["run", "--adversary-start-grid", "10", "--adversary-episodes", "1"])
     sizes = ProtocolSizes(**given_options(ProtocolSizes, args))
-    assert (sizes.adversary_start_grid, sizes.adversary_episodes) == (10, 1)
+    assert (sizes.adversary.start_grid, sizes.adversary.eval_episodes) == (10, 1)
 
 
 def test_the_simulating_natures_play_the_same_episodes_and_their_settings_are_kept(tmp_path):
@@ -242,10 +242,11 @@ def test_the_default_natures_and_their_options():
     add_arguments(parser)
     args = parser.parse_args(["run", "--horizon-replan-every", "7", "--search-rollouts", "48"])
     sizes = ProtocolSizes(**given_options(ProtocolSizes, args))
-    assert (sizes.horizon_replan_every, sizes.horizon_samples, sizes.search_rollouts) == (7, 2, 48)
+    assert (sizes.adversary.horizon.replan_every, sizes.adversary.horizon.samples) == (7, 2)
+    assert sizes.adversary.search.rollouts == 48
     with pytest.raises(ValueError, match="horizon_replan_every must be an integer >= 0, got -1"):
-        ProtocolSizes(horizon_replan_every=-1)
+        ProtocolSizes.from_flat({"horizon_replan_every": -1})
     with pytest.raises(ValueError, match="search_rollouts must be at least population \\(16\\), got 8"):
-        ProtocolSizes(search_rollouts=8)
+        ProtocolSizes.from_flat({"search_rollouts": 8})
     with pytest.raises(ValueError, match="search_segments must be an integer >= 1, got 0"):
-        ProtocolSizes(search_segments=0)
+        ProtocolSizes.from_flat({"search_segments": 0})

@@ -57,7 +57,7 @@ def test_the_papers_radius_in_raw_units_is_given_with_its_units():
     assert cfg.ball() == Ball(0.001, units="raw")
     argv = ["run", "--adversary-radius", "0.001", "--adversary-units", "raw"]
     sizes = ProtocolSizes(**given_options(ProtocolSizes, parse(evaluate_arguments, argv)))
-    assert (sizes.adversary_radius, sizes.adversary_units) == (0.001, "raw")
+    assert (sizes.adversary.radius, sizes.adversary.units) == (0.001, "raw")
     assert AdversaryConfig().units == "normalized"
     with pytest.raises(ValueError, match="units must be one of"):
         AdversaryConfig(units="metres")
@@ -125,7 +125,8 @@ def test_the_pendulum_deviations_table_is_the_presets():
     assert f"at most {cap} steps, `learning_starts` {starts}" in rows["TC adversary"]
     # The archive's natures, pinned in the preset; the default has since gained the natures that plan to the end.
     assert (
-        ev["natures"] == "learned,planning,zero" and ProtocolSizes().natures == "learned,planning,horizon,search,zero"
+        ev["natures"] == "learned,planning,zero"
+        and ProtocolSizes().flat()["natures"] == "learned,planning,horizon,search,zero"
     )
     points = ev["adversary_start_grid"] ** 2
     assert rows["TC evaluation episodes"].startswith(f"{points * ev['adversary_episodes']}: the static grid's first")

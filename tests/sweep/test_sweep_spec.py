@@ -3,14 +3,17 @@ configs, an unwritable --out, and the trainer's exact resume between episodes th
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import signal
 import types
+from pathlib import Path
 
 import pytest
 import torch
 
 from tcmdp.deep.agents import TD3Config
+from tcmdp.deep.evaluation.api import ProtocolSizes
 from tcmdp.deep.sweep import PRESETS, Grid, SweepSpec, spec_from_toml
 from tcmdp.deep.sweep.engine import build_tasks
 from tcmdp.deep.sweep.grid_reports import report_dir
@@ -279,3 +282,22 @@ report = "main"
     grids = (Grid("a", ("Pendulum-v1",), ("TD3",), (0,)), Grid("b", ("Pendulum-v1",), ("DR",), (0,), report="mian"))
     with pytest.raises(ValueError, match=r"report 'mian' must name an earlier grid with its own report, one of \['a"):
         SweepSpec("x", grids)
+
+
+ARCHIVE = Path(__file__).resolve().parents[2] / "paper_figures" / "results" / "pendulum"
+
+
+@pytest.mark.skipif(not (ARCHIVE / "runs").is_dir(), reason="no committed archive of the pendulum study")
+def test_the_pendulum_presets_eval_table_builds_the_adversary_its_archive_recorded():
+    # The flat [eval] keys (adversary_steps, natures, planning_horizon, ...) nest into ProtocolSizes.adversary; the
+    # adversary they build is the one whose settings each archived TC worst case recorded, so none is recomputed.
+    assert json.loads((ARCHIVE / "sweep.json").read_text())["spec"] == "pendulum"
+    built = json.loads(
+        json.dumps(dataclasses.asdict(ProtocolSizes.from_flat(PRESETS["pendulum"].evaluation()).adversary))
+    )
+    files = sorted((ARCHIVE / "runs").rglob("tc_worst.json"))
+    for path in files:
+        recorded = json.loads(path.read_text())["settings"]
+        same = {k: recorded[k] for k in built if k in recorded}
+        assert len(same) >= 12 and same == {k: built[k] for k in same}, path
+    assert files
