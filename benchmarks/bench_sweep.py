@@ -268,11 +268,12 @@ def measure_training(env: str, method: str, steps: int, starts: int, out: str) -
 
 def measure_protocol(run_dir: str, protocol: str, sizes: dict) -> float:
     """Seconds of one protocol of a trained run, as a sweep task runs it."""
-    from tcmdp.deep.evaluation.api import Evaluation, ProtocolSizes, evaluate_run
+    from tcmdp.deep.evaluation.api import Evaluation, ProtocolSettings, evaluate_run
 
     torch.set_num_threads(1)
     t0 = time.perf_counter()
-    evaluate_run(Evaluation(run_dir=Path(run_dir), protocol=protocol), ProtocolSizes.from_flat(sizes), progress=False)
+    settings = ProtocolSettings.from_flat(sizes)
+    evaluate_run(Evaluation(run_dir=Path(run_dir), protocol=protocol), settings, progress=False)
     return time.perf_counter() - t0
 
 

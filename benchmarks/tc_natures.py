@@ -45,7 +45,7 @@ DOC = records.ROOT / "docs" / "tc_natures.md"
 FIGURE = records.ROOT / "docs" / "figures" / "tc_natures"
 ARCHIVED = ("learned", "planning", "zero")
 PLAYED = ("zero", "horizon", "search")
-NATURES = ("learned", "planning", "horizon", "search")  # the harmful ones, in the tables' order
+HARMFUL = ("learned", "planning", "horizon", "search")  # the harmful ones, in the tables' order
 CONFIDENCE = 0.95
 
 
@@ -268,12 +268,12 @@ def markdown(rows: list[dict], cost: dict, replan: dict, args: argparse.Namespac
         "|---|---|---|---|---|---|---|---|",
     ]
     for method, group in methods.items():
-        cells = [fmt(t_interval([g["harm"][k][0] for g in group])) for k in NATURES]
+        cells = [fmt(t_interval([g["harm"][k][0] for g in group])) for k in HARMFUL]
         before = fmt(t_interval([g["zero"] - g["old_worst"] for g in group]))
         now = fmt(t_interval([g["zero"] - g["new_worst"] for g in group]))
         lines.append(f"| {method} | {len(group)} | " + " | ".join(cells) + f" | {before} | {now} |")
     resolved = sum(r["gap"][1] > 0 for r in rows)
-    by = {k: sum(r["new_worst_nature"] == k for r in rows) for k in (*NATURES, "zero")}
+    by = {k: sum(r["new_worst_nature"] == k for r in rows) for k in (*HARMFUL, "zero")}
     lines += [
         "",
         f"The worst case with the new natures is lower than the archived protocol's on {resolved} of {m} agents by an "
@@ -318,7 +318,7 @@ def markdown(rows: list[dict], cost: dict, replan: dict, args: argparse.Namespac
         "|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-        cells = " | ".join(fmt(r["harm"][k]) for k in NATURES)
+        cells = " | ".join(fmt(r["harm"][k]) for k in HARMFUL)
         lines.append(f"| {r['agent']} | {r['zero']:.1f} | {cells} | {fmt(r['gap'])} |")
     lines += [
         "",
@@ -333,7 +333,7 @@ def plot(rows: list[dict]):
 
     fig, ax = plt.subplots(figsize=(11, 3.6))
     x = np.arange(len(rows))
-    for k, marker in zip(NATURES, "ov^s"):
+    for k, marker in zip(HARMFUL, "ov^s"):
         ax.scatter(x, [r["harm"][k][0] for r in rows], s=12, marker=marker, label=k)
     ax.axhline(0, color="grey", lw=0.8)
     ax.set_xticks(x[::10], [r["agent"] for r in rows][::10], rotation=30, ha="right", fontsize=7)

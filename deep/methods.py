@@ -66,7 +66,7 @@ METHODS: dict[str, Method] = {
     **_tc("tc-m2td3", "TC-M2TD3"),
 }
 FAMILIES = ("td3", "m2td3", "rarl", "tc-m2td3")
-VARIANT_NAMES = ("vanilla", "stacked", "oracle")
+VARIANTS = ("vanilla", "stacked", "oracle")
 _PREFIX = {"vanilla": "", "stacked": "Stacked-", "oracle": "Oracle-"}
 # The time-constrained methods by their vanilla name, which a variant turns into the stacked or oracle one.
 TC_BASES = tuple(name for name, m in METHODS.items() if m.nature == "tc" and m.variant == "vanilla")
@@ -102,8 +102,8 @@ def resolve_method(method: str, variant: str | None = None) -> Method:
         Its entry of :data:`METHODS`. An unknown name raises ``ValueError`` listing the valid ones; so does a
         variant that contradicts the method.
     """
-    if variant is not None and variant not in VARIANT_NAMES:
-        raise ValueError(f"variant must be one of {list(VARIANT_NAMES)}, got {variant!r}")
+    if variant is not None and variant not in VARIANTS:
+        raise ValueError(f"variant must be one of {list(VARIANTS)}, got {variant!r}")
     name = _BY_LOWER.get(method.lower()) if isinstance(method, str) else None
     if name is None:
         raise ValueError(f"method must be one of {list(METHODS)} (any letter case), got {method!r}")

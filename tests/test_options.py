@@ -196,11 +196,11 @@ def test_the_deep_commands_have_an_option_for_every_field():
     pytest.importorskip("torch")
     from tcmdp.deep.agents import TD3Config
     from tcmdp.deep.evaluation import cli as evaluate_cli
-    from tcmdp.deep.evaluation.api import Evaluation, ProtocolSizes
+    from tcmdp.deep.evaluation.api import Evaluation, ProtocolSettings
     from tcmdp.deep.train import TrainConfig
     from tcmdp.deep.train import cli as train_cli
 
-    for module, classes in ((train_cli, (TrainConfig, TD3Config)), (evaluate_cli, (Evaluation, ProtocolSizes))):
+    for module, classes in ((train_cli, (TrainConfig, TD3Config)), (evaluate_cli, (Evaluation, ProtocolSettings))):
         parser = argparse.ArgumentParser()
         module.add_arguments(parser)
         dests = {a.dest for a in parser._actions}

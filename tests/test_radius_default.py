@@ -23,7 +23,7 @@ def parsed(subcommand, argv):
 def entry_points():
     """(name, (radius, units)) of every entry point's default radius."""
     from tcmdp.deep.envs import make_env
-    from tcmdp.deep.evaluation.api import ProtocolSizes
+    from tcmdp.deep.evaluation.api import ProtocolSettings
     from tcmdp.deep.evaluation.fixed import evaluate_fixed
     from tcmdp.deep.train import TrainConfig
     from tcmdp.deep.train.cli import config_from_args
@@ -38,8 +38,8 @@ def entry_points():
     fixed = inspect.signature(evaluate_fixed).parameters
     # The CLIs build their configs as their main() does: an option left out takes the field's default.
     train = config_from_args(parsed("train", []))
-    evaluate = ProtocolSizes(**given_options(ProtocolSizes, parsed("evaluate", ["run"])))
-    sizes = ProtocolSizes()
+    evaluate = ProtocolSettings(**given_options(ProtocolSettings, parsed("evaluate", ["run"])))
+    sizes = ProtocolSettings()
     yield "Ball", (DEFAULT_RADIUS, Ball(DEFAULT_RADIUS).units)
     yield "make_env", ball_of(make_env("Pendulum-v1", nature="tc"))
     yield "gymnasium id", ball_of(gymnasium.make("tcmdp/Pendulum-v1", nature="tc"))
@@ -48,9 +48,9 @@ def entry_points():
     yield "TrainConfig", (TrainConfig().radius, TrainConfig().radius_units)
     yield "tcmdp train", (train.radius, train.radius_units)
     yield "evaluate_fixed", (fixed["radius"].default, fixed["units"].default)
-    yield "ProtocolSizes.fixed", (sizes.fixed_radius, sizes.fixed_units)
-    # ProtocolSizes holds an AdversaryConfig: its default is the adversary's own.
-    yield "ProtocolSizes.adversary", (sizes.adversary.radius, sizes.adversary.units)
+    yield "ProtocolSettings.fixed", (sizes.fixed_radius, sizes.fixed_units)
+    # ProtocolSettings holds an AdversaryConfig: its default is the adversary's own.
+    yield "ProtocolSettings.adversary", (sizes.adversary.radius, sizes.adversary.units)
     yield "tcmdp evaluate --fixed-*", (evaluate.fixed_radius, evaluate.fixed_units)
     yield "tcmdp evaluate --adversary-*", (evaluate.adversary.radius, evaluate.adversary.units)
     # tcmdp theory solve solves at a list of radii by default: the shared default L must be among them (the
@@ -97,9 +97,9 @@ def test_the_pendulum_preset_matches_the_papers_reach_per_episode():
 
 def test_the_schedules_refuse_a_radius_in_raw_units():
     from tcmdp import param_space
-    from tcmdp.deep.evaluation.api import ProtocolSizes
+    from tcmdp.deep.evaluation.api import ProtocolSettings
 
     with pytest.raises(ValueError, match="fixed_units must be 'normalized'"):
-        ProtocolSizes(fixed_units="raw")
+        ProtocolSettings(fixed_units="raw")
     with pytest.raises(ValueError, match="ball units must be 'normalized' for the cosine schedule"):
         make_schedule("cosine", param_space("Pendulum-v1"), ball=Ball(0.1, units="raw"))

@@ -15,7 +15,7 @@ from tcmdp.deep.agents.m2td3 import M2TD3Agent
 from tcmdp.deep.agents.rarl import RARLAgent
 from tcmdp.deep.agents.tc_m2td3 import TCM2TD3Agent
 from tcmdp.deep.agents.td3 import TD3Config, TD3Core
-from tcmdp.deep.methods import FAMILIES, METHODS, VARIANT_NAMES, Method, resolve_method
+from tcmdp.deep.methods import FAMILIES, METHODS, VARIANTS, Method, resolve_method
 
 AGENT_CLASSES: dict[str, type[Agent]] = {"td3": Agent, "m2td3": M2TD3Agent, "rarl": RARLAgent, "tc-m2td3": TCM2TD3Agent}
 assert set(AGENT_CLASSES) == set(FAMILIES)
@@ -39,7 +39,17 @@ __all__ = [
     "TCM2TD3Agent",
     "TD3Core",
     "TD3Config",
-    "VARIANT_NAMES",
+    "VARIANTS",
     "make_agent",
     "resolve_method",
 ]
+
+
+def __getattr__(name: str) -> object:
+    # The observation variants had two names, VARIANT_NAMES here and VARIANTS in tcmdp.deep.envs.
+    if name == "VARIANT_NAMES":
+        import warnings
+
+        warnings.warn("tcmdp.deep.agents.VARIANT_NAMES is VARIANTS now", DeprecationWarning, stacklevel=2)
+        return VARIANTS
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -20,19 +20,31 @@ package registers the gymnasium ids ``tcmdp/<name>`` (``gymnasium.make("tcmdp/Ho
 :mod:`tcmdp.deep.envs.registration`.
 """
 
-from tcmdp.deep.envs.factory import ENV_NAMES, NATURES, make_env
-from tcmdp.deep.envs.natures import RARLNature, ScheduleNature, TCNature
-from tcmdp.deep.envs.observations import VARIANTS, OracleObs, StackedObs, VanillaObs
+from tcmdp.deep.envs.factory import ENV_NAMES, NATURE_KINDS, make_env
+from tcmdp.deep.envs.nature_wrappers import RARLNature, ScheduleNature, TCNature
+from tcmdp.deep.envs.observations import OracleObs, StackedObs, VanillaObs
 from tcmdp.deep.envs.parametric import PSI0_RULES, ParametricEnv
 from tcmdp.deep.envs.registration import ENV_IDS, make_registered, register_envs
 from tcmdp.deep.envs.vector import evaluate_psis, make_vector_env, pin_psis
+from tcmdp.deep.methods import VARIANTS
 
 register_envs()
+
+
+def __getattr__(name: str) -> object:
+    # The env's nature kinds were named NATURES, the name the TC protocol's nature policies also had.
+    if name == "NATURES":
+        import warnings
+
+        warnings.warn("tcmdp.deep.envs.NATURES is NATURE_KINDS now", DeprecationWarning, stacklevel=2)
+        return NATURE_KINDS
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "ENV_IDS",
     "ENV_NAMES",
-    "NATURES",
+    "NATURE_KINDS",
     "PSI0_RULES",
     "VARIANTS",
     "OracleObs",

@@ -8,12 +8,13 @@ import gymnasium as gym
 
 from tcmdp import ENV_NAMES, PARAM_SPACES, Ball
 from tcmdp.ball import DEFAULT_RADIUS, DEFAULT_UNITS
-from tcmdp.deep.envs.natures import RARLNature, ScheduleNature, TCNature
-from tcmdp.deep.envs.observations import OBS_WRAPPERS, VARIANTS
+from tcmdp.deep.envs.nature_wrappers import RARLNature, ScheduleNature, TCNature
+from tcmdp.deep.envs.observations import OBS_WRAPPERS
 from tcmdp.deep.envs.parametric import PSI0_RULES, ParametricEnv
+from tcmdp.deep.methods import VARIANTS
 from tcmdp.schedules import Schedule, make_schedule
 
-NATURES = ("none", "schedule", "tc", "rarl")
+NATURE_KINDS = ("none", "schedule", "tc", "rarl")  # who moves psi in an env (its nature= argument)
 DEFAULT_BALL = Ball(DEFAULT_RADIUS, units=DEFAULT_UNITS)
 
 
@@ -48,7 +49,7 @@ def make_env(
     ``ball`` is ignored by natures "none" and "rarl" (a trainer may pass its configured ball to any method).
     """
     _choice("name", name, ENV_NAMES)
-    _choice("nature", nature, NATURES)
+    _choice("nature", nature, NATURE_KINDS)
     _choice("variant", variant, VARIANTS)
     _choice("psi0", psi0, PSI0_RULES)
     if ball is not None and not isinstance(ball, Ball):

@@ -14,8 +14,6 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-VARIANTS = ("vanilla", "stacked", "oracle")
-
 
 def _state_box(env: gym.Env) -> gym.spaces.Box:
     space = env.observation_space

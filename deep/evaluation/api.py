@@ -12,18 +12,18 @@ policy in those settings: give each policy its own ``agent`` string or its own `
 
 Examples
 --------
-A hand-written controller on Pendulum-v1 at small sizes. The default sizes (:class:`ProtocolSizes`) are the
+A hand-written controller on Pendulum-v1 at small sizes. The default sizes (:class:`ProtocolSettings`) are the
 paper's: on a MuJoCo env, thousands of 1000-step episodes and a 5M-step adversary, hours on one core.
 
 >>> import tempfile
 >>> import numpy as np
->>> from tcmdp.deep.evaluation.api import ProtocolSizes, evaluate_policy
+>>> from tcmdp.deep.evaluation.api import ProtocolSettings, evaluate_policy
 >>> from tcmdp.deep.evaluation.planning import PlanningConfig
 >>> from tcmdp.deep.evaluation.tc_worst import AdversaryConfig
 >>> def policy(obs):
 ...     return np.clip(-2.0 * obs[:, 1:2], -2.0, 2.0)
 >>> adversary = AdversaryConfig(steps=40, eval_episodes=1, planning=PlanningConfig(samples=0))
->>> sizes = ProtocolSizes(grid_size=2, episodes=1, n_envs=4, horizon=20, fixed_episodes=1, adversary=adversary)
+>>> sizes = ProtocolSettings(grid_size=2, episodes=1, n_envs=4, horizon=20, fixed_episodes=1, adversary=adversary)
 >>> results = evaluate_policy(policy, "Pendulum-v1", tempfile.mkdtemp(), sizes=sizes, progress=False)
 >>> sorted(results)
 ['fixed', 'static', 'tc-worst']
@@ -69,8 +69,10 @@ ADVERSARY_OPTIONS = Nest(
 
 
 @dataclasses.dataclass(frozen=True)
-class ProtocolSizes:
-    """How large each protocol is; the sizes default to the paper's, the radii to the L of every entry point
+class ProtocolSettings:
+    """Every protocol's settings: its sizes, seed, radii and units, and the TC worst case's adversary and natures.
+
+    The sizes default to the paper's, the radii to the L of every entry point
     (docs/protocol.md#one-unit-for-l; the paper preset evaluates at the paper's 0.001 raw).
 
     Each field's docstring is also its ``tcmdp evaluate`` option's help (:mod:`tcmdp.options`). The adversary's
@@ -121,7 +123,7 @@ class ProtocolSizes:
         object.__setattr__(self, "adversary", dataclasses.replace(a, seed=self.seed, **seeded))
 
     @classmethod
-    def from_flat(cls, values: Mapping[str, Any]) -> ProtocolSizes:
+    def from_flat(cls, values: Mapping[str, Any]) -> ProtocolSettings:
         """The sizes of flat ``values``, as a sweep spec's ``[eval]`` table and ``tcmdp evaluate`` name them.
 
         Parameters
@@ -132,7 +134,7 @@ class ProtocolSizes:
 
         Returns
         -------
-        ProtocolSizes
+        ProtocolSettings
         """
         return cls(**unflatten(cls, values))
 
@@ -176,7 +178,7 @@ def evaluate_policy(
     out: Path | str,
     variant: str = "vanilla",
     protocols: str | tuple[str, ...] = "all",
-    sizes: ProtocolSizes | None = None,
+    sizes: ProtocolSettings | None = None,
     device: str = "cpu",
     progress: bool = True,
     agent: str = "",
@@ -196,7 +198,7 @@ def evaluate_policy(
     protocols
         ``"all"``, one of ``"static"``, ``"fixed"``, ``"tc-worst"``, or a tuple of them.
     sizes
-        The protocols' sizes (default: the paper's, :class:`ProtocolSizes`).
+        The protocols' sizes (default: the paper's, :class:`ProtocolSettings`).
     device
         Where the TC worst-case adversary trains.
     progress
@@ -219,7 +221,7 @@ def evaluate_policy(
     if variant not in VARIANTS:
         raise ValueError(f"variant must be one of {list(VARIANTS)}, got {variant!r}")
     names = protocols_of(protocols)
-    sizes = ProtocolSizes() if sizes is None else sizes
+    sizes = ProtocolSettings() if sizes is None else sizes
     check_policy(policy, env_name, variant)
     out = Path(out)
     results: dict[str, dict] = {}
@@ -293,7 +295,7 @@ class Evaluation:
 
 def evaluate_run(
     evaluation: Evaluation,
-    sizes: ProtocolSizes | None = None,
+    sizes: ProtocolSettings | None = None,
     progress: bool = True,
     log: Callable[[str], None] | None = None,
 ) -> dict[str, dict]:
@@ -323,7 +325,7 @@ def evaluate_run(
 
     say = log or (lambda line: None)
     protocols = protocols_of(evaluation.protocol)
-    sizes = ProtocolSizes() if sizes is None else sizes
+    sizes = ProtocolSettings() if sizes is None else sizes
     policy, env_name, variant, out, agent_id = (
         _saved_policy(evaluation) if evaluation.policy else _run_policy(evaluation, say)
     )
@@ -444,3 +446,13 @@ def record_step(path: Path, result: dict, step: int) -> dict:
         result["agent_step"] = step
         atomic_write_json(path, result)
     return result
+
+
+def __getattr__(name: str) -> object:
+    # ProtocolSettings was named ProtocolSizes while it held more than sizes (seeds, units, natures).
+    if name == "ProtocolSizes":
+        import warnings
+
+        warnings.warn("ProtocolSizes is ProtocolSettings now", DeprecationWarning, stacklevel=2)
+        return ProtocolSettings
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

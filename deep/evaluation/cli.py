@@ -7,7 +7,7 @@
 Results go to ``{static,fixed,tc_worst}.json`` (with the settings they were computed under); each protocol
 resumes from its partial results, and a protocol already finished with the same settings is not redone. The
 options are the fields of :class:`~tcmdp.deep.evaluation.api.Evaluation` and
-:class:`~tcmdp.deep.evaluation.api.ProtocolSizes` (:mod:`tcmdp.options`); the work is
+:class:`~tcmdp.deep.evaluation.api.ProtocolSettings` (:mod:`tcmdp.options`); the work is
 :func:`tcmdp.deep.evaluation.api.evaluate_run`, the Python API.
 """
 
@@ -18,20 +18,20 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from tcmdp.ball import UNITS
-from tcmdp.deep.evaluation.api import Evaluation, ProtocolSizes, evaluate_run
+from tcmdp.deep.evaluation.api import Evaluation, ProtocolSettings, evaluate_run
 from tcmdp.deep.evaluation.protocol import PROTOCOLS
 from tcmdp.options import add_options, field_docs, given_options, plain
 
 
 @dataclass(frozen=True)
 class EvaluateCommand:
-    """The options of ``tcmdp evaluate`` beside :class:`Evaluation` and :class:`ProtocolSizes`."""
+    """The options of ``tcmdp evaluate`` beside :class:`Evaluation` and :class:`ProtocolSettings`."""
 
     progress: bool = True
     """Progress bars (--no-progress for logs)."""
 
 
-# The help's groups of ProtocolSizes fields; a field in none of them is listed with the general options.
+# The help's groups of ProtocolSettings fields; a field in none of them is listed with the general options.
 _GROUPS = {
     "static": ("grid_size", "episodes", "n_envs"),
     "fixed adversaries": ("fixed_radius", "fixed_units", "horizon", "fixed_episodes"),
@@ -58,19 +58,19 @@ _GROUPS = {
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add the ``tcmdp evaluate`` options: one per field of ``Evaluation`` and of ``ProtocolSizes``."""
+    """Add the ``tcmdp evaluate`` options: one per field of ``Evaluation`` and of ``ProtocolSettings``."""
     parser.add_argument("run_dir", type=Path, nargs="?", help=plain(field_docs(Evaluation)["run_dir"]))
     add_options(
         parser, Evaluation, exclude=("run_dir", "static_chunk"), extra={"protocol": {"choices": (*PROTOCOLS, "all")}}
     )
     add_options(parser, EvaluateCommand)
     grouped = [name for names in _GROUPS.values() for name in names]
-    add_options(parser, ProtocolSizes, exclude=grouped)
+    add_options(parser, ProtocolSettings, exclude=grouped)
     for title, names in _GROUPS.items():
         group = parser.add_argument_group(title)
         add_options(
             group,
-            ProtocolSizes,
+            ProtocolSettings,
             only=names,
             extra={
                 "adversary_units": {"choices": UNITS},
@@ -87,7 +87,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     # Every size is checked, whichever protocols run, so a bad one is an error before any work starts.
-    sizes = ProtocolSizes(**given_options(ProtocolSizes, args))
+    sizes = ProtocolSettings(**given_options(ProtocolSettings, args))
     command = EvaluateCommand(**given_options(EvaluateCommand, args))
     evaluate_run(Evaluation(**given_options(Evaluation, args)), sizes, progress=command.progress, log=print)
     return 0

@@ -181,7 +181,7 @@ class AdversaryConfig:
     """The evaluation adversary. The paper trains it for 5M steps with L = 0.001 raw (its appendix figure).
 
     Each field's docstring is also its ``tcmdp evaluate`` option's help where
-    :class:`~tcmdp.deep.evaluation.api.ProtocolSizes` names it (``--adversary-steps``, ``--natures``, ...).
+    :class:`~tcmdp.deep.evaluation.api.ProtocolSettings` names it (``--adversary-steps``, ``--natures``, ...).
     """
 
     steps: int = 5_000_000

@@ -30,7 +30,7 @@ from tcmdp.io import atomic_write_json, atomic_write_text
 from tcmdp.markdown import markdown_table
 from tcmdp.plotting import save_figure
 
-PROTOCOLS = {
+PROTOCOL_TITLES = {
     "tc_worst": "TC worst case (paper's Table 1)",
     "static_worst": "static worst case (Table 2)",
     "static_average": "static average (Table 3)",
@@ -44,9 +44,9 @@ ZERO = "tc_zero"  # scores' key of each run's zero-nature mean on the TC protoco
 def scores_by_method(run_dirs: Sequence[Path]) -> tuple[dict[str, dict[str, list[float]]], list[str]]:
     """``{protocol: {method: per-seed mean returns}}`` from evaluated run directories, and the report's warnings."""
     runs, warnings = collect_runs(run_dirs)
-    scores: dict[str, dict[str, list[float]]] = {p: {} for p in PROTOCOLS}
+    scores: dict[str, dict[str, list[float]]] = {p: {} for p in PROTOCOL_TITLES}
     for run in sorted(runs, key=lambda r: (r.label, r.seed)):
-        for protocol in PROTOCOLS:
+        for protocol in PROTOCOL_TITLES:
             if protocol in run.metrics:
                 scores[protocol].setdefault(run.label, []).append(float(run.metrics[protocol]))
         zero = ((run.evals.get("tc_worst.json") or {}).get("natures") or {}).get("zero")
@@ -58,7 +58,7 @@ def scores_by_method(run_dirs: Sequence[Path]) -> tuple[dict[str, dict[str, list
 def answer(scores: dict[str, dict[str, list[float]]]) -> dict[str, Any]:
     """Per protocol: each method's mean, interval and IQM, and each TC method against each baseline."""
     out: dict[str, Any] = {}
-    for protocol, by_method in ((p, scores[p]) for p in PROTOCOLS if p in scores):
+    for protocol, by_method in ((p, scores[p]) for p in PROTOCOL_TITLES if p in scores):
         methods = {}
         for method, values in by_method.items():
             mean, low, high = mean_ci(values)
@@ -151,7 +151,7 @@ def above_static_average(scores: dict[str, dict[str, list[float]]]) -> dict[str,
 def answer_markdown(result: dict[str, Any], env: str) -> str:
     """The answer on ``env`` as Markdown: one table of methods and one of comparisons per protocol."""
     parts = [f"# {env}: the TC methods against M2TD3, RARL, DR and TD3\n"]
-    for protocol, title in PROTOCOLS.items():
+    for protocol, title in PROTOCOL_TITLES.items():
         if protocol not in result:
             continue
         res = result[protocol]
@@ -239,7 +239,7 @@ def plot_answer(result: dict[str, Any], env: str):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    shown = [p for p in PROTOCOLS if p in result]
+    shown = [p for p in PROTOCOL_TITLES if p in result]
     fig, axes = plt.subplots(1, len(shown), figsize=(5 * len(shown), 4.8), sharey=True, squeeze=False)
     order = sorted(result[shown[0]]["methods"])
     for ax, protocol in zip(axes[0], shown):
@@ -252,7 +252,7 @@ def plot_answer(result: dict[str, Any], env: str):
         ax.barh(y, mean, xerr=[mean - low, high - mean], color=colours, capsize=3)
         ax.set_yticks(y, order)
         ax.invert_yaxis()
-        ax.set_title(PROTOCOLS[protocol], fontsize=10)
+        ax.set_title(PROTOCOL_TITLES[protocol], fontsize=10)
         ax.set_xlabel("mean return over seeds")
     fig.suptitle(f"{env} (red: TC methods, grey: M2TD3, RARL, DR; 95% t intervals)")
     fig.tight_layout()
@@ -267,7 +267,7 @@ def plot_profiles(scores: dict[str, dict[str, list[float]]], env: str):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    shown = [p for p in PROTOCOLS if scores.get(p)]
+    shown = [p for p in PROTOCOL_TITLES if scores.get(p)]
     fig, axes = plt.subplots(1, len(shown), figsize=(5 * len(shown), 4.2), sharey=True, squeeze=False)
     for ax, protocol in zip(axes[0], shown):
         by_method = scores[protocol]
@@ -279,7 +279,7 @@ def plot_profiles(scores: dict[str, dict[str, list[float]]], env: str):
             style = ":" if method.startswith(("Oracle-", "Stacked-")) else "-"
             fraction = (v[None, :] > taus[:, None]).mean(axis=1)
             ax.step(taus, fraction, where="post", color=colour, linestyle=style, alpha=0.7, label=method)
-        ax.set_title(PROTOCOLS[protocol], fontsize=10)
+        ax.set_title(PROTOCOL_TITLES[protocol], fontsize=10)
         ax.set_xlabel("return tau")
     axes[0][0].set_ylabel("fraction of seeds with return > tau")
     axes[0][-1].legend(fontsize=6, ncol=2, loc="upper right")

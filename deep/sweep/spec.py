@@ -11,7 +11,7 @@ A TOML spec (every key but ``envs``, ``methods`` and ``seeds`` optional)::
     radius = [0.001, 0.1]
     [td3]                        # any TD3Config field; a list sweeps it
     learning_starts = 1000
-    [eval]                       # any 'tcmdp evaluate' size, underscored (ProtocolSizes.from_flat)
+    [eval]                       # any 'tcmdp evaluate' size, underscored (ProtocolSettings.from_flat)
     protocols = ["static", "fixed", "tc-worst"]
     grid_size = 10
     episodes = 5
@@ -52,7 +52,7 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 from tcmdp.deep.agents import TD3Config
-from tcmdp.deep.evaluation.api import ProtocolSizes
+from tcmdp.deep.evaluation.api import ProtocolSettings
 from tcmdp.deep.evaluation.protocol import PROTOCOLS
 from tcmdp.deep.methods import resolve_method
 from tcmdp.deep.train import TrainConfig
@@ -155,9 +155,9 @@ def value_problems(where: str, key: str, value: Any, hint: Any, sweepable: bool 
 
 def eval_defaults() -> dict[str, Any]:
     """The evaluation sizes a spec's ``[eval]`` table may set, with their defaults: the settings of
-    :class:`~tcmdp.deep.evaluation.api.ProtocolSizes` under their flat names, ``tcmdp evaluate``'s options (the
+    :class:`~tcmdp.deep.evaluation.api.ProtocolSettings` under their flat names, ``tcmdp evaluate``'s options (the
     sweep decides the other options per task)."""
-    return ProtocolSizes().flat()
+    return ProtocolSettings().flat()
 
 
 @dataclass(frozen=True)
@@ -294,7 +294,7 @@ class SweepRun:
 
 def eval_problems(evaluation: Any, protocols: Any) -> list[str]:
     """The problems of a spec's ``[eval]`` table and its ``protocols``: unknown names, types, and the ranges
-    :class:`~tcmdp.deep.evaluation.api.ProtocolSizes` checks. One line each, empty when all is well."""
+    :class:`~tcmdp.deep.evaluation.api.ProtocolSettings` checks. One line each, empty when all is well."""
     if not isinstance(evaluation, dict):
         return [f"eval must be a table ([eval]), got {evaluation!r}"]
     problems = []
@@ -302,7 +302,7 @@ def eval_problems(evaluation: Any, protocols: Any) -> list[str]:
     unknown = sorted(set(evaluation) - set(known))
     if unknown:
         problems.append(f"eval: {unknown} are not options of 'tcmdp evaluate'; known: {sorted(known)}")
-    flats = flat_fields(ProtocolSizes)
+    flats = flat_fields(ProtocolSettings)
     for key in [k for k in evaluation if k in known]:
         problems += value_problems("eval", key, evaluation[key], flats[key].hint, sweepable=False)
     bad = [p for p in protocols if p not in PROTOCOLS] if isinstance(protocols, list | tuple) else [protocols]
@@ -310,12 +310,12 @@ def eval_problems(evaluation: Any, protocols: Any) -> list[str]:
         problems.append(f"eval.protocols must be a list of {list(PROTOCOLS)} (or []), got {bad}")
     for key in [k for k in evaluation if k in known] if not problems else []:
         try:  # each size alone over the defaults, so that every bad one is named
-            ProtocolSizes.from_flat({key: evaluation[key]})
+            ProtocolSettings.from_flat({key: evaluation[key]})
         except ValueError as exc:
             problems.append(f"eval: {exc}")
     if not problems:
         try:  # then together (a radius in its units)
-            ProtocolSizes.from_flat(evaluation)
+            ProtocolSettings.from_flat(evaluation)
         except ValueError as exc:
             problems.append(f"eval: {exc}")
     return problems
@@ -349,7 +349,8 @@ class SweepSpec:
             raise SpecError(problems)
 
     def evaluation(self) -> dict[str, Any]:
-        """Every evaluation size, the spec's values over :class:`~tcmdp.deep.evaluation.api.ProtocolSizes`' defaults."""
+        """Every evaluation setting: the spec's values over the defaults of
+        :class:`~tcmdp.deep.evaluation.api.ProtocolSettings`."""
         return {**eval_defaults(), **self.eval}
 
     def runs(self) -> list[SweepRun]:

@@ -177,9 +177,9 @@ def evaluate(
     token: str | None = None,
 ) -> dict[str, Any]:
     """Evaluate ``DIR/runs/RUN_KEY`` under ``protocol`` with the sweep's evaluation ``sizes`` (flat names,
-    ``ProtocolSizes.from_flat``), as ``tcmdp evaluate`` would (for a shard, its ``--static-chunk CHUNK``). Returns
+    ``ProtocolSettings.from_flat``), as ``tcmdp evaluate`` would (for a shard, its ``--static-chunk CHUNK``). Returns
     the protocol's headline numbers. ``token``: the driver's invocation (:func:`begin`)."""
-    from tcmdp.deep.evaluation.api import Evaluation, ProtocolSizes, evaluate_run
+    from tcmdp.deep.evaluation.api import Evaluation, ProtocolSettings, evaluate_run
 
     out_dir = Path(out)
     record = begin(out_dir, task_id, token)
@@ -188,7 +188,7 @@ def evaluate(
     # A retry waits for the eval/ lock as a retried training waits for its run's; evaluate_run takes the lock
     # before any work, so a refused call has done none.
     wait = RETRY_LOCK_WAIT_S if record["attempt"] > 1 else 0.0
-    result = when_unlocked(lambda: evaluate_run(evaluation, ProtocolSizes.from_flat(sizes), progress=False), wait)[
+    result = when_unlocked(lambda: evaluate_run(evaluation, ProtocolSettings.from_flat(sizes), progress=False), wait)[
         protocol
     ]
     end(out_dir, task_id, record)

@@ -13,7 +13,7 @@ import torch
 from tcmdp.ball import UNITS
 from tcmdp.deep.agents import TD3Config
 from tcmdp.deep.envs import ENV_NAMES
-from tcmdp.deep.methods import METHODS, TC_BASES, VARIANT_NAMES, resolve_method
+from tcmdp.deep.methods import METHODS, TC_BASES, VARIANTS, resolve_method
 from tcmdp.deep.train.api import train_run
 from tcmdp.deep.train.config import TrainConfig
 from tcmdp.deep.train.loop import NonFiniteLoss
@@ -58,7 +58,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_options(
         parser,
         TrainCommand,
-        extra={"variant": {"type": str.lower, "choices": VARIANT_NAMES}, "resume": {"metavar": "DIR"}},
+        extra={"variant": {"type": str.lower, "choices": VARIANTS}, "resume": {"metavar": "DIR"}},
     )
 
 

@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from tcmdp.deep.agents import TD3Config
-from tcmdp.deep.evaluation.api import ProtocolSizes, evaluate_policy
+from tcmdp.deep.evaluation.api import ProtocolSettings, evaluate_policy
 from tcmdp.deep.evaluation.policy import rowwise_policy
 from tcmdp.deep.train import TrainConfig, Trainer, prepare_run_dir
 from tcmdp.deep.train.checkpoint import load_run_agent
@@ -76,7 +76,7 @@ def test_an_agent_trained_on_the_device_acts_alike_on_the_cpu(tmp_path, device):
 
 def test_the_tc_worst_case_adversary_trains_on_the_device(tmp_path, device):
     torch.set_num_threads(1)
-    sizes = ProtocolSizes.from_flat(
+    sizes = ProtocolSettings.from_flat(
         dict(horizon=20, adversary_steps=60, adversary_learning_starts=20, adversary_episodes=2, planning_samples=0)
     )
 

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tcmdp import PARAM_SPACES, SCHEDULES, Ball, make_schedule
-from tcmdp.deep.envs import ENV_NAMES, NATURES, VARIANTS, make_env
+from tcmdp.deep.envs import ENV_NAMES, NATURE_KINDS, VARIANTS, make_env
 from tcmdp.deep.envs.parametric import stream_rng
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
@@ -18,7 +18,7 @@ SCHEDULE_NAMES = sorted(SCHEDULES)
 def _combinations():
     i = 0
     for name in ENV_NAMES:
-        for nature in NATURES:
+        for nature in NATURE_KINDS:
             for variant in VARIANTS:
                 # Cycle through the schedules so that every one is checked somewhere.
                 schedule = SCHEDULE_NAMES[i % len(SCHEDULE_NAMES)] if nature == "schedule" else None

@@ -6,7 +6,7 @@ import pytest
 from tcmdp import Ball, make_schedule, param_space
 from tcmdp.deep.envs import make_env
 from tcmdp.deep.envs.parametric import stream_rng
-from tcmdp.deep.evaluation.api import Evaluation, ProtocolSizes, evaluate_run
+from tcmdp.deep.evaluation.api import Evaluation, ProtocolSettings, evaluate_run
 from tcmdp.deep.evaluation.fixed import evaluate_fixed, run_schedule
 from tcmdp.deep.evaluation.protocol import Partial
 from tcmdp.deep.evaluation.static import evaluate_static
@@ -173,7 +173,7 @@ def eval_args(run_dir, protocol="all", step=None, **sizes):
         planning_horizon=1,
         planning_samples=0,
     )
-    return Evaluation(run_dir=run_dir, protocol=protocol, step=step), ProtocolSizes.from_flat(tiny | sizes)
+    return Evaluation(run_dir=run_dir, protocol=protocol, step=step), ProtocolSettings.from_flat(tiny | sizes)
 
 
 def test_an_evaluation_beside_a_static_shard_leaves_the_shards_temporary_file(tmp_path):
@@ -240,7 +240,7 @@ def test_the_adversarys_learning_starts_is_checked_recorded_and_not_served_stale
         (True, "must be an integer, got True"),
     ):
         with pytest.raises(ValueError, match=f"adversary_learning_starts {message}"):
-            ProtocolSizes.from_flat({"adversary_learning_starts": bad})
+            ProtocolSettings.from_flat({"adversary_learning_starts": bad})
     run = tiny_run(tmp_path / "run")
     evaluate_run(*eval_args(run, "tc-worst", adversary_learning_starts=5), progress=False)
     first = json.loads((run / "eval" / "tc_worst.json").read_text())

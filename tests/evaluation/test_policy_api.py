@@ -9,12 +9,12 @@ import pytest
 from test_evaluation import one_episode, pd_policy
 
 from tcmdp.cli import main as cli_main
-from tcmdp.deep.evaluation.api import ProtocolSizes, check_policy, evaluate_policy
+from tcmdp.deep.evaluation.api import ProtocolSettings, check_policy, evaluate_policy
 from tcmdp.deep.evaluation.planning import PlanningConfig
 from tcmdp.deep.evaluation.sb3 import load_sb3_policy, sb3_algorithm, sb3_policy
 from tcmdp.deep.evaluation.tc_worst import AdversaryConfig
 
-TINY = ProtocolSizes(
+TINY = ProtocolSettings(
     grid_size=2,
     episodes=1,
     n_envs=4,

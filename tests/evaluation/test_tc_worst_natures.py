@@ -8,7 +8,7 @@ from test_evaluation import pd_policy
 from test_planning import swing_up
 from test_tc_worst_stop import tiny
 
-from tcmdp.deep.evaluation.api import ProtocolSizes
+from tcmdp.deep.evaluation.api import ProtocolSettings
 from tcmdp.deep.evaluation.cli import add_arguments
 from tcmdp.deep.evaluation.horizon import HorizonConfig
 from tcmdp.deep.evaluation.natures import ZeroNature
@@ -126,15 +126,15 @@ def test_the_command_line_and_protocol_sizes_choose_the_natures():
     parser = argparse.ArgumentParser()
     add_arguments(parser)
     args = parser.parse_args(["run", "--natures", "planning, learned", "--planning-horizon", "3"])
-    sizes = ProtocolSizes(**given_options(ProtocolSizes, args))
+    sizes = ProtocolSettings(**given_options(ProtocolSettings, args))
     assert (sizes.adversary.natures, sizes.adversary.planning) == (("planning", "learned"), PlanningConfig(3, 4))
-    assert ProtocolSizes().flat()["natures"] == "learned,planning,horizon,search,zero"
+    assert ProtocolSettings().flat()["natures"] == "learned,planning,horizon,search,zero"
     with pytest.raises(ValueError, match="natures must .*got 'learned,exact'"):
-        ProtocolSizes.from_flat({"natures": "learned,exact"})
+        ProtocolSettings.from_flat({"natures": "learned,exact"})
     with pytest.raises(ValueError, match="planning_horizon must be a positive integer, got 0"):
-        ProtocolSizes.from_flat({"planning_horizon": 0})
+        ProtocolSettings.from_flat({"planning_horizon": 0})
     with pytest.raises(ValueError, match="planning_samples must be a non-negative integer, got -2"):
-        ProtocolSizes.from_flat({"planning_samples": -2})
+        ProtocolSettings.from_flat({"planning_samples": -2})
 
 
 class Starts(ZeroNature):
@@ -188,7 +188,7 @@ def test_a_bad_start_grid_is_refused(value):
     ):
         AdversaryConfig(start_grid=value)
     with pytest.raises(ValueError, match=f"adversary_start_grid must be 0 .* got {value!r}"):
-        ProtocolSizes.from_flat({"adversary_start_grid": value})
+        ProtocolSettings.from_flat({"adversary_start_grid": value})
 
 
 def test_a_start_grid_whose_seeds_reach_the_held_out_ones_is_refused_before_training(tmp_path):
@@ -204,7 +204,7 @@ def test_the_command_line_takes_a_start_grid():
     parser = argparse.ArgumentParser()
     add_arguments(parser)
     args = parser.parse_args(["run", "--adversary-start-grid", "10", "--adversary-episodes", "1"])
-    sizes = ProtocolSizes(**given_options(ProtocolSizes, args))
+    sizes = ProtocolSettings(**given_options(ProtocolSettings, args))
     assert (sizes.adversary.start_grid, sizes.adversary.eval_episodes) == (10, 1)
 
 
@@ -241,12 +241,12 @@ def test_the_default_natures_and_their_options():
     parser = argparse.ArgumentParser()
     add_arguments(parser)
     args = parser.parse_args(["run", "--horizon-replan-every", "7", "--search-rollouts", "48"])
-    sizes = ProtocolSizes(**given_options(ProtocolSizes, args))
+    sizes = ProtocolSettings(**given_options(ProtocolSettings, args))
     assert (sizes.adversary.horizon.replan_every, sizes.adversary.horizon.samples) == (7, 2)
     assert sizes.adversary.search.rollouts == 48
     with pytest.raises(ValueError, match="horizon_replan_every must be an integer >= 0, got -1"):
-        ProtocolSizes.from_flat({"horizon_replan_every": -1})
+        ProtocolSettings.from_flat({"horizon_replan_every": -1})
     with pytest.raises(ValueError, match="search_rollouts must be at least population \\(16\\), got 8"):
-        ProtocolSizes.from_flat({"search_rollouts": 8})
+        ProtocolSettings.from_flat({"search_rollouts": 8})
     with pytest.raises(ValueError, match="search_segments must be an integer >= 1, got 0"):
-        ProtocolSizes.from_flat({"search_segments": 0})
+        ProtocolSettings.from_flat({"search_segments": 0})

@@ -10,7 +10,7 @@ import torch
 
 from paper_figures import pendulum
 from tcmdp.deep.agents import TD3Config
-from tcmdp.deep.evaluation.api import Evaluation, ProtocolSizes, evaluate_run
+from tcmdp.deep.evaluation.api import Evaluation, ProtocolSettings, evaluate_run
 from tcmdp.deep.train import TrainConfig, Trainer, prepare_run_dir
 from tcmdp.deep.train.rundir import mark_done
 from tcmdp.io import atomic_write_json, atomic_write_sealed, file_sha256
@@ -187,7 +187,7 @@ def test_a_slice_of_real_runs_rebuilds_with_its_bridge_byte_for_byte(tmp_path, c
     # Three tiny trained and evaluated runs as a sweep leaves them (one of a radius ablation), the answer with the
     # exact bridge on a small grid, then the rebuild from the archive alone into another folder: every file the
     # same bytes.
-    sweep, sizes = tmp_path / "sweep", ProtocolSizes.from_flat(TINY_SIZES)
+    sweep, sizes = tmp_path / "sweep", ProtocolSettings.from_flat(TINY_SIZES)
     tasks = {}
     torch.set_num_threads(1)
     ablation = "Pendulum-v1/TC-RARL/radius=0.5/seed-0"

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from tcmdp import Ball
-from tcmdp.deep.evaluation.api import ProtocolSizes
+from tcmdp.deep.evaluation.api import ProtocolSettings
 from tcmdp.deep.evaluation.cli import add_arguments as evaluate_arguments
 from tcmdp.deep.evaluation.tc_worst import AdversaryConfig
 from tcmdp.deep.train.cli import add_arguments as train_arguments
@@ -56,7 +56,7 @@ def test_the_papers_radius_in_raw_units_is_given_with_its_units():
     )
     assert cfg.ball() == Ball(0.001, units="raw")
     argv = ["run", "--adversary-radius", "0.001", "--adversary-units", "raw"]
-    sizes = ProtocolSizes(**given_options(ProtocolSizes, parse(evaluate_arguments, argv)))
+    sizes = ProtocolSettings(**given_options(ProtocolSettings, parse(evaluate_arguments, argv)))
     assert (sizes.adversary.radius, sizes.adversary.units) == (0.001, "raw")
     assert AdversaryConfig().units == "normalized"
     with pytest.raises(ValueError, match="units must be one of"):
@@ -126,7 +126,7 @@ def test_the_pendulum_deviations_table_is_the_presets():
     # The archive's natures, pinned in the preset; the default has since gained the natures that plan to the end.
     assert (
         ev["natures"] == "learned,planning,zero"
-        and ProtocolSizes().flat()["natures"] == "learned,planning,horizon,search,zero"
+        and ProtocolSettings().flat()["natures"] == "learned,planning,horizon,search,zero"
     )
     points = ev["adversary_start_grid"] ** 2
     assert rows["TC evaluation episodes"].startswith(f"{points * ev['adversary_episodes']}: the static grid's first")

@@ -20,7 +20,7 @@ import pytest
 import torch
 
 from tcmdp.cli import main as cli_main
-from tcmdp.deep.evaluation.api import Evaluation, ProtocolSizes, evaluate_run
+from tcmdp.deep.evaluation.api import Evaluation, ProtocolSettings, evaluate_run
 from tcmdp.deep.sweep.archive import archive_runs, archive_state
 from tcmdp.deep.sweep.spec import spec_from_toml
 from tcmdp.deep.sweep.tasks import read_record
@@ -89,7 +89,7 @@ def one_by_one(spec_path: Path, out: Path) -> None:
         run_dir = out / run.key
         cfg = TrainConfig(**run.config)
         Trainer(cfg, prepare_run_dir(run_dir, cfg), progress=False).run()
-        evaluate_run(Evaluation(run_dir=run_dir), ProtocolSizes.from_flat(spec.evaluation()), progress=False)
+        evaluate_run(Evaluation(run_dir=run_dir), ProtocolSettings.from_flat(spec.evaluation()), progress=False)
 
 
 def test_sweep_matches_runs_done_one_by_one_then_restarts_idle_and_reports_a_bad_config(tmp_path, local_ray, capsys):

@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from tcmdp.deep.agents import TD3Config
-from tcmdp.deep.evaluation.api import ProtocolSizes
+from tcmdp.deep.evaluation.api import ProtocolSettings
 from tcmdp.deep.sweep import PRESETS, Grid, SweepSpec, spec_from_toml
 from tcmdp.deep.sweep.engine import build_tasks
 from tcmdp.deep.sweep.grid_reports import report_dir
@@ -72,7 +72,7 @@ radius = [0.001, 0.1]
         "radius": 0.1,
         "td3": {"learning_starts": 100},
     }
-    assert spec.evaluation()["grid_size"] == 3 and spec.evaluation()["episodes"] == 5  # ProtocolSizes default
+    assert spec.evaluation()["grid_size"] == 3 and spec.evaluation()["episodes"] == 5  # ProtocolSettings default
     assert (spec.evaluation()["natures"], spec.evaluation()["planning_horizon"]) == ("planning", 5)
     TrainConfig(**ablation[1].config)  # a valid config
     # Static grid: 3^2 = 9 points in chunks of n_envs (default 50): one chunk, so no shard tasks.
@@ -289,11 +289,11 @@ ARCHIVE = Path(__file__).resolve().parents[2] / "paper_figures" / "results" / "p
 
 @pytest.mark.skipif(not (ARCHIVE / "runs").is_dir(), reason="no committed archive of the pendulum study")
 def test_the_pendulum_presets_eval_table_builds_the_adversary_its_archive_recorded():
-    # The flat [eval] keys (adversary_steps, natures, planning_horizon, ...) nest into ProtocolSizes.adversary; the
+    # The flat [eval] keys (adversary_steps, natures, planning_horizon, ...) nest into ProtocolSettings.adversary; the
     # adversary they build is the one whose settings each archived TC worst case recorded, so none is recomputed.
     assert json.loads((ARCHIVE / "sweep.json").read_text())["spec"] == "pendulum"
     built = json.loads(
-        json.dumps(dataclasses.asdict(ProtocolSizes.from_flat(PRESETS["pendulum"].evaluation()).adversary))
+        json.dumps(dataclasses.asdict(ProtocolSettings.from_flat(PRESETS["pendulum"].evaluation()).adversary))
     )
     files = sorted((ARCHIVE / "runs").rglob("tc_worst.json"))
     for path in files:
