@@ -10,7 +10,7 @@ import argparse
 from collections.abc import Sequence
 from pathlib import Path
 
-from tcmdp.bridge.tables import DEFAULTS, run_bridge
+from tcmdp.bridge.tables import DEFAULTS, add_grid_arguments, run_bridge
 
 
 def _radii(text: str) -> list[float]:
@@ -27,11 +27,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m paper_figures.bridge", description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+", type=Path, help="Pendulum-v1 run directories (vanilla or oracle agents)")
     parser.add_argument("--out", type=Path, required=True)
-    parser.add_argument("--n-theta", type=int, default=DEFAULTS["n_theta"])
-    parser.add_argument("--n-thdot", type=int, default=DEFAULTS["n_thdot"])
-    parser.add_argument("--n-torque", type=int, default=DEFAULTS["n_torque"])
-    n_psi, tol = DEFAULTS["n_psi"], DEFAULTS["tol"]
-    parser.add_argument("--n-psi", type=int, default=n_psi, help=f"psi grid points per dimension (default {n_psi})")
+    add_grid_arguments(parser)
+    tol = DEFAULTS["tol"]
     parser.add_argument("--tol", type=float, default=tol, help=f"solver tolerance on the values (default {tol:g})")
     parser.add_argument(
         "--radii", type=_radii, default=None, help="comma-separated normalised radii (default: all the grid resolves)"

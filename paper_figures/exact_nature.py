@@ -14,6 +14,7 @@ from pathlib import Path
 from tcmdp import Ball
 from tcmdp.ball import DEFAULT_RADIUS, DEFAULT_UNITS, UNITS
 from tcmdp.bridge.exact_nature import HORIZON, check_resolved, evaluate_runs
+from tcmdp.bridge.tables import add_grid_arguments
 from tcmdp.theory import PendulumConfig, make_pendulum
 
 
@@ -25,10 +26,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--units", choices=UNITS, default=DEFAULT_UNITS, help=f"units of L (default {DEFAULT_UNITS})")
     parser.add_argument("--episodes", type=int, default=10, help="episodes per nature (default 10, the protocol's)")
     parser.add_argument("--seed", type=int, default=0, help="the protocol's seed (episodes seed + 10000 + e)")
-    parser.add_argument("--n-theta", type=int, default=25)
-    parser.add_argument("--n-thdot", type=int, default=25)
-    parser.add_argument("--n-torque", type=int, default=9)
-    parser.add_argument("--n-psi", type=int, default=11, help="psi grid points per dimension (must resolve L)")
+    add_grid_arguments(parser)  # the psi grid must resolve L
     parser.add_argument(
         "--discounted", action="store_true", help="play the discounted solution rather than the 200-step one"
     )

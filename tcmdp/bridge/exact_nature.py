@@ -53,7 +53,7 @@ import numpy as np
 
 from tcmdp import Ball
 from tcmdp.bridge.policy import agent_tabular_policy, to_gym_return
-from tcmdp.bridge.tables import agent_id, read_kept, run_about, run_cache_path
+from tcmdp.bridge.tables import latest_agent_id, read_kept, run_about, run_cache_path
 from tcmdp.deep.envs import make_env
 from tcmdp.deep.evaluation.natures import ZeroNature, nature_episodes
 from tcmdp.deep.evaluation.tc_worst import EVAL_SEED_OFFSET
@@ -301,6 +301,50 @@ def exact_episodes(
     return out
 
 
+def exact_rollouts(
+    nature: ExactNature,
+    policy: Callable[[np.ndarray], np.ndarray],
+    variant: str,
+    episodes: int,
+    seed: int = 0,
+) -> dict[str, np.ndarray]:
+    """A frozen agent's Pendulum-v1 returns against the exact nature and with psi held still, from grid psi_0.
+
+    As :func:`exact_episodes`, but each episode's psi_0 is a point of the model's psi grid drawn uniformly (seeded
+    by ``seed``), the model's own start rule, and the reset seeds are ``seed + e``: what compares an agent's
+    returns in the gym env with its exact values on the model.
+
+    Parameters
+    ----------
+    nature : ExactNature
+        The exact nature against the agent's tabular policy.
+    policy : callable
+        The frozen agent, ``obs (n, obs_dim) -> actions (n, 1)``.
+    variant : str
+        Its observation variant.
+    episodes : int
+        Episodes per nature.
+    seed : int
+        Seeds the psi_0 draws and the episodes.
+
+    Returns
+    -------
+    dict
+        ``{"exact": returns, "zero": returns}``, each of shape ``(episodes,)``, the same episodes for both.
+    """
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
+    starts = nature.mdp.points[np.random.default_rng(seed).integers(nature.mdp.G, size=episodes)]
+    env = make_env("Pendulum-v1", nature="tc", variant=variant, ball=nature.ball)
+    try:
+        return {
+            who.name: nature_episodes(env, policy, who, seed, episodes, starts)
+            for who in (nature, ZeroNature(nature.mdp.space.d))
+        }
+    finally:
+        env.close()
+
+
 def run_result(
     run_dir: Path, mdp: ParametricMDP, ball: Ball, episodes: int, seed: int, horizon: int | None, tol: float
 ) -> dict[str, Any]:
@@ -328,12 +372,12 @@ def evaluate_runs(
 ) -> list[dict[str, Any]]:
     """:func:`run_result` for each run directory, one JSON per run in ``out/agents/`` written atomically as soon as
     it is done; a run whose JSON is there with the same ``settings``, name and agent
-    (:func:`~tcmdp.bridge.tables.agent_id`) is read, not redone."""
+    (:func:`~tcmdp.bridge.tables.latest_agent_id`) is read, not redone."""
     check_resolved(mdp, ball)
     abouts = [run_about(Path(run), mdp) for run in run_dirs]  # refuse bad input before any solve
     results = []
     for run, about in zip(run_dirs, abouts):
-        name, agent = portable_path(run, Path.cwd()), agent_id(Path(run))
+        name, agent = portable_path(run, Path.cwd()), latest_agent_id(Path(run))
         kept = read_kept(out, name, agent, settings)
         if kept is not None:
             results.append(kept)

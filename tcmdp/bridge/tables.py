@@ -24,6 +24,7 @@ folder has not.
 
 from __future__ import annotations
 
+import argparse
 import hashlib
 from collections.abc import Sequence
 from pathlib import Path
@@ -36,6 +37,7 @@ from tcmdp import Ball
 from tcmdp.bridge.policy import deep_tabular_policy, to_gym_return
 from tcmdp.io import atomic_write_json, portable_path, read_json
 from tcmdp.markdown import write_table
+from tcmdp.options import field_docs
 from tcmdp.plotting import save_figure
 from tcmdp.theory import (
     TC,
@@ -201,8 +203,8 @@ def _run_rows(mdp, run_dir: str, references, tol: float, root: str) -> list[dict
 
 def run_cache_path(out: Path, name: str, agent: str) -> Path:
     """Where the results of the run named ``name`` (its :func:`~tcmdp.io.portable_path`) for the agent ``agent``
-    (:func:`agent_id`) are kept under ``out``: ``out/agents/<hash of both>.json``. Named, not located, so that the
-    kept results of an archive moved to another folder or machine are still found; the agent is in the hash so
+    (:func:`latest_agent_id`) are kept under ``out``: ``out/agents/<hash of both>.json``. Named, not located, so
+    that the kept results of an archive moved to another folder or machine are still found; the agent is in the hash so
     that two runs outside the naming folder with the same last parts of their paths keep a file each."""
     return out / "agents" / (hashlib.sha1(f"{name}\0{agent}".encode()).hexdigest()[:16] + ".json")
 
@@ -216,14 +218,13 @@ def read_kept(out: Path, name: str, agent: str, settings: dict[str, Any]) -> dic
     return kept if (kept.get("settings"), kept.get("run"), kept.get("agent")) == (settings, name, agent) else None
 
 
-def agent_id(run_dir: Path) -> str:
+def latest_agent_id(run_dir: Path) -> str:
     """The id ``FILE:SHA256[:16]`` of a run's latest agent (:func:`tcmdp.deep.train.checkpoint.agent_id`, as
     ``tcmdp evaluate`` records it): the same for the run and for its archived copy (cut to the actor), another
     for an agent trained again."""
-    from tcmdp.deep.train.checkpoint import agent_file
-    from tcmdp.deep.train.checkpoint import agent_id as file_agent_id
+    from tcmdp.deep.train.checkpoint import agent_file, agent_id
 
-    return file_agent_id(agent_file(run_dir, None))
+    return agent_id(agent_file(run_dir, None))
 
 
 def runs_rows(
@@ -259,7 +260,7 @@ def runs_rows(
         atomic_write_json(run_cache_path(out, name, agent), kept)
 
     for run in run_dirs:
-        keys[str(run)] = name, agent = portable_path(run, root), agent_id(Path(run))
+        keys[str(run)] = name, agent = portable_path(run, root), latest_agent_id(Path(run))
         kept = read_kept(out, name, agent, settings)
         if kept is None:
             todo.append(str(run))
@@ -390,8 +391,27 @@ def write_bridge(rows: list[dict[str, Any]], out: Path, settings: dict[str, Any]
     return [*written, out / "bridge.json", *save_figure(plot_bridge(rows), out / "bridge")]
 
 
+# The discretised pendulum of the bridge and of the exact nature: 11 psi points a dimension resolve L = 0.1.
+GRID = PendulumConfig(n_theta=25, n_thdot=25, n_torque=9, n_psi=11)
+GRID_FIELDS = ("n_theta", "n_thdot", "n_torque", "n_psi")
 # The bridge's grid, tolerance, radii (None: every radius the grid resolves) and Ray workers by default.
-DEFAULTS = {"n_theta": 25, "n_thdot": 25, "n_torque": 9, "n_psi": 11, "tol": 1e-3, "radii": None, "workers": 1}
+DEFAULTS = {**{k: getattr(GRID, k) for k in GRID_FIELDS}, "tol": 1e-3, "radii": None, "workers": 1}
+
+
+def add_grid_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options ``--n-theta``, ``--n-thdot``, ``--n-torque`` and ``--n-psi`` of the scripts that solve on the
+    bridge's discretised pendulum, defaulting to :data:`GRID`, each with its :class:`PendulumConfig` field's help.
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The script's parser.
+    """
+    docs = field_docs(PendulumConfig)
+    for name in GRID_FIELDS:
+        default = getattr(GRID, name)
+        help_text = docs.get(name, "").split("\n\n")[0].replace("%", "%%") + f" (default {default})"
+        parser.add_argument(f"--{name.replace('_', '-')}", type=int, default=default, help=help_text)
 
 
 def run_bridge(

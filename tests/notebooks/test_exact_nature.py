@@ -13,9 +13,9 @@ from paper_figures import exact_nature as exact_nature_cli
 from tcmdp import Ball, neighbours
 from tcmdp.bridge import exact_nature
 from tcmdp.bridge import tables as bridge
-from tcmdp.bridge.exact_nature import ExactNature, exact_episodes, exact_values
+from tcmdp.bridge.exact_nature import ExactNature, exact_episodes, exact_rollouts, exact_values
 from tcmdp.deep.envs import make_env
-from tcmdp.deep.evaluation.natures import nature_episodes
+from tcmdp.deep.evaluation.natures import ZeroNature, nature_episodes
 from tcmdp.theory import PendulumConfig, make_pendulum, tabular_policy, worst_case_oracle
 
 SMALL = PendulumConfig(n_theta=11, n_thdot=11, n_torque=5, n_psi=5)
@@ -158,6 +158,20 @@ def test_it_lowers_a_fixed_controllers_return_against_nature_zero(mdp, pi):
     assert result["objective"] == "undiscounted 200-step return"
 
 
+def test_rollouts_start_on_the_grid_and_the_exact_nature_lowers_the_return(mdp, pi):
+    nature = ExactNature(mdp, Ball(STEP), pi)
+    played = exact_rollouts(nature, swing_up, "vanilla", 4, seed=0)
+    assert {k: v.shape for k, v in played.items()} == {"exact": (4,), "zero": (4,)}
+    # The same grid psi_0 and reset seeds as nature_episodes with those starts: the zero nature's returns agree.
+    starts = mdp.points[np.random.default_rng(0).integers(mdp.G, size=4)]
+    env = make_env("Pendulum-v1", nature="tc", ball=Ball(STEP))
+    np.testing.assert_array_equal(played["zero"], nature_episodes(env, swing_up, ZeroNature(2), 0, 4, starts))
+    # Measured over seeds 0-19 (4 episodes each): 545 to 1254 below nature zero; 300 leaves a margin for every seed.
+    assert played["exact"].mean() < played["zero"].mean() - 300
+    with pytest.raises(ValueError, match="episodes must be a positive integer, got 0"):
+        exact_rollouts(nature, swing_up, "vanilla", 0)
+
+
 def test_a_radius_the_grid_cannot_resolve_is_refused(mdp, pi):
     with pytest.raises(ValueError, match=r"radius 0\.3 normalized .* cannot resolve it; 11 points per dimension"):
         ExactNature(mdp, Ball(0.3), pi)
@@ -196,7 +210,7 @@ def test_evaluate_runs_keeps_one_json_per_run_and_skips_what_is_done(tmp_path, m
 
     def played(run_dir, *args):
         calls.append(run_dir)
-        return {"agent": bridge.agent_id(run_dir), "exact": {"mean": -1.0}}
+        return {"agent": bridge.latest_agent_id(run_dir), "exact": {"mean": -1.0}}
 
     monkeypatch.setattr(exact_nature, "run_result", played)
     out, ball = tmp_path / "out", Ball(STEP)
@@ -205,7 +219,8 @@ def test_evaluate_runs_keeps_one_json_per_run_and_skips_what_is_done(tmp_path, m
         return exact_nature.evaluate_runs([run], mdp, ball, 2, out, settings)
 
     first = evaluate(episodes=2)
-    kept = json.loads(bridge.run_cache_path(out, portable_path(run, Path.cwd()), bridge.agent_id(run)).read_text())
+    path = bridge.run_cache_path(out, portable_path(run, Path.cwd()), bridge.latest_agent_id(run))
+    kept = json.loads(path.read_text())
     assert kept == first[0] and kept["method"] == "TD3" and kept["settings"] == {"episodes": 2}
     assert evaluate(episodes=2) == first and len(calls) == 1  # done with the same settings: read back
     evaluate(episodes=3)

@@ -111,14 +111,14 @@ def test_one_agents_exact_bridge_solves_again_to_the_committed_rows():
 def test_the_kept_bridge_rows_are_the_committed_bridges_for_the_archived_agents():
     # An archive extended later reads these instead of solving every agent again: each must be its run's, for
     # the agent archived there, with the bridge's settings and the very rows of bridge.json.
-    from tcmdp.bridge.tables import agent_id, run_cache_path
+    from tcmdp.bridge.tables import latest_agent_id, run_cache_path
 
     bridge = json.loads((RESULTS / "bridge" / "bridge.json").read_text())
     names = sorted({r["agent"] for r in bridge["rows"]})
     kept = sorted((RESULTS / "bridge" / "agents").glob("*.json"))
     assert len(kept) == len(names)
     for name in names:
-        record = json.loads(run_cache_path(RESULTS / "bridge", name, agent_id(RESULTS / name)).read_text())
+        record = json.loads(run_cache_path(RESULTS / "bridge", name, latest_agent_id(RESULTS / name)).read_text())
         assert record["run"] == name, name
         assert record["settings"] == bridge["settings"], name
         assert record["rows"] == [r for r in bridge["rows"] if r["agent"] == name], name
