@@ -157,8 +157,25 @@ def load_run(path: str | Path, warnings: list[str] | None = None) -> EvaluatedRu
             continue
         if warnings is not None:
             warnings.append(f"{root}/eval/{filename} {reason}: excluded; run 'tcmdp evaluate {root}' again")
+    if run.evals:
+        _check_identity(root, config_path)
     _read_metrics(run, warnings if warnings is not None else [])
     return run
+
+
+def _check_identity(root: Path, config_path: Path) -> None:
+    """``ValueError`` when the run's latest agent file records another method, family or env than its config
+    (a config edited by hand): its results would be reported as a method the agent was never trained as."""
+    latest = _latest_agent(root)
+    if latest is None:
+        return
+    from tcmdp.deep.train.checkpoint import check_identity, read_identity
+
+    try:
+        identity = read_identity(root / "agents" / latest)
+    except (ValueError, OSError):  # not a checksummed torch file (a report test's stand-in): nothing recorded
+        return
+    check_identity(identity, TrainConfig.from_json(config_path, device="cpu"), root / "agents" / latest, config_path)
 
 
 def _number(value: object) -> float | None:

@@ -19,6 +19,12 @@ tensors and plain values (dicts, lists, numbers, strings) only. What tcmdp write
 states as tensors and plain ints); a file that needs more is refused (:class:`UnsafeFile`), whatever its checksum,
 which proves the file whole, not who wrote it. Each checkpoint also records its run's ``run_id``: a checkpoint
 of another run (a leftover in a reused directory) is never resumed.
+
+Each agent file (and the actor file cut from it) records what it is an agent of, its ``identity``: the method,
+its family and the env (:func:`agent_identity`). Loading it for a run whose ``config.json`` says otherwise (a
+config edited by hand) is refused naming the key and both values: results would be filed under a method the
+weights were never trained as. An agent file written before files carried it is trusted to be what the config
+says, without a warning: the archived runs' files are such files, and their results name them by checksum.
 """
 
 from __future__ import annotations
@@ -43,6 +49,8 @@ PREVIOUS = "checkpoint.prev.pt"
 AGENTS = "agents"
 _AGENT_FILE = re.compile(r"agent-(\d{9})\.pt")
 ACTOR_ONLY = "tcmdp actor-only agent file"
+IDENTITY = "identity"
+IDENTITY_KEYS = ("method", "family", "env")
 
 
 class UnsafeFile(ValueError):
@@ -142,8 +150,66 @@ def write_actor_file(source: str | os.PathLike, dest: str | os.PathLike) -> str:
         raise ValueError(f"{source} is an actor file already (cut from {state['source_sha256'][:16]})")
     digest = file_sha256(data)
     actor = {"format": ACTOR_ONLY, "actor": state["core"]["actor"], "source_sha256": digest}
+    if IDENTITY in state:
+        actor[IDENTITY] = state[IDENTITY]
     atomic_write_sealed(dest, lambda f: torch.save(actor, f))
     return digest
+
+
+def agent_identity(cfg: TrainConfig) -> dict[str, str]:
+    """What an agent file of a run of ``cfg`` records it is an agent of (under the key ``"identity"``).
+
+    Parameters
+    ----------
+    cfg
+        The run's config.
+
+    Returns
+    -------
+    dict
+        ``method`` (``"TD3"``), ``family`` (``"td3"``, the agent's class of networks) and ``env`` (``"Hopper-v5"``).
+    """
+    return {"method": cfg.method, "family": cfg.spec.family, "env": cfg.env}
+
+
+def check_identity(saved: object, cfg: TrainConfig, path: Path, config_path: Path) -> None:
+    """``ValueError`` naming the file, the key and both values when the ``identity`` an agent file records
+    (``saved``, read from ``path``) disagrees with the run's config ``cfg`` (read from ``config_path``).
+
+    Parameters
+    ----------
+    saved
+        The file's ``identity`` entry; ``None`` (a file written before agent files recorded one) passes: the file
+        is taken to be what the config says.
+    cfg
+        The run's config.
+    path
+        The agent file, for the message.
+    config_path
+        The config file, for the message.
+    """
+    if saved is None:
+        return
+    if not isinstance(saved, dict):
+        raise ValueError(f"{path}: its identity is a {type(saved).__name__}, not a table of {list(IDENTITY_KEYS)}")
+    for key, want in agent_identity(cfg).items():
+        if saved.get(key) != want:
+            raise ValueError(
+                f"{path}: {key} {saved.get(key)!r} in the agent file, {want!r} in {config_path}: the config"
+                f" disagrees with what the agent was trained as; restore {config_path.name}"
+            )
+
+
+def read_identity(path: str | os.PathLike) -> dict[str, Any] | None:
+    """The ``identity`` an agent or actor file records (``None`` for a file written before files recorded one).
+
+    Raises
+    ------
+    CorruptFile, UnsafeFile
+        As :func:`read_sealed`.
+    """
+    state = read_sealed(Path(path), "cpu")
+    return state.get(IDENTITY) if isinstance(state, dict) else None
 
 
 def agent_digest(path: str | os.PathLike) -> str:
@@ -316,6 +382,9 @@ def load_agent_file(run_dir: str | os.PathLike, path: Path, device: str = "cpu")
     An actor file (:func:`write_actor_file`) gives an agent whose actor has the saved weights and whose other
     networks are freshly initialised: it acts as the trained agent, and is not one to train on.
 
+    A file whose identity (:func:`agent_identity`) disagrees with the run's ``config.json`` is refused
+    (:func:`check_identity`) before any network is built.
+
     Returns
     -------
     agent : Agent
@@ -330,14 +399,14 @@ def load_agent_file(run_dir: str | os.PathLike, path: Path, device: str = "cpu")
     spec, ball = cfg.spec, cfg.ball()
     data = Path(path).read_bytes()
     state = read_sealed(Path(path), device, data, remedy=f"train {run_dir} again")
+    what = f"{path}: not an agent file of this run ({cfg.method} on {cfg.env})"
+    if not isinstance(state, dict):
+        raise ValueError(f"{what}: it holds a {type(state).__name__}, not an agent's state; train {run_dir} again")
+    check_identity(state.get(IDENTITY), cfg, Path(path), run_dir / "config.json")
     env = cfg.make_env(own_time_limit=False)
     agent = make_agent(
         spec, EnvInfo.from_env(env, ball), cfg.td3, torch.device(device), np.random.default_rng(cfg.seed)
     )
-    what = f"{path}: not an agent file of this run ({cfg.method} on {cfg.env})"
-    if not isinstance(state, dict):
-        env.close()
-        raise ValueError(f"{what}: it holds a {type(state).__name__}, not an agent's state; train {run_dir} again")
     try:
         if state.get("format") == ACTOR_ONLY:
             agent.core.load_state_dict({"actor": state["actor"]})

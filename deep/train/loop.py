@@ -40,7 +40,13 @@ import numpy as np
 import torch
 
 from tcmdp.deep.agents import Agent, EnvInfo, ReplayBuffer, make_agent
-from tcmdp.deep.train.checkpoint import last_good_checkpoint, read_checkpoint, write_checkpoint
+from tcmdp.deep.train.checkpoint import (
+    IDENTITY,
+    agent_identity,
+    last_good_checkpoint,
+    read_checkpoint,
+    write_checkpoint,
+)
 from tcmdp.deep.train.config import TrainConfig
 from tcmdp.deep.train.metrics import MetricsWindow, append_row, metrics_path, truncate_rows
 from tcmdp.deep.train.rundir import check_fresh, run_id, write_config
@@ -310,7 +316,8 @@ class Trainer:
             "step": self.step,
             "updates": self.updates,
             "episodes": self.episodes,
-            "agent": self.agent.state_dict(),
+            # The agent file is this entry alone: it says what it is an agent of, so a config edited later is caught.
+            "agent": {**self.agent.state_dict(), IDENTITY: agent_identity(self.cfg)},
             "buffer": self.buffer.state_dict(),
             "numpy_rng": self.rng.bit_generator.state,
             "torch_rng": torch.get_rng_state(),
