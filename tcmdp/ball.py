@@ -149,6 +149,29 @@ class Ball:
             )
         return self.advance(space, p, bb)
 
+    def check_constrains(self, space: ParamSpace, env: str, name: str = "radius", remedy: str = "") -> None:
+        """``ValueError`` when one step of this ball crosses every dimension of Psi whole: nature then reaches
+        any psi from any other, and the time constraint is void.
+
+        Parameters
+        ----------
+        space
+            Psi.
+        env
+            Its env's name, for the message.
+        name
+            What the radius is called where it was given (``"radius"``, ``"adversary_radius"``).
+        remedy
+            What else to do, appended to the message's advice (``" (or a RARL method ...)"``).
+        """
+        one_step = self.radius * self.scale(space) / space.width  # the fraction of each range one step moves
+        if (one_step > 1).all():
+            widest = float((space.width / self.scale(space)).max())
+            raise ValueError(
+                f"{name} {self.radius:g} {self.units} lets nature cross all of {env}'s Psi in one step: the time"
+                f" constraint is void; give at most {widest:g} {self.units}{remedy}"
+            )
+
     def advance(self, space: ParamSpace, psi: np.ndarray, b: np.ndarray) -> np.ndarray:
         """:meth:`step` without its checks, for a caller that has made them (a simulating nature moving many
         futures at once): ``clip(psi + b * scale, low, high)`` on arrays of shape ``(d,)`` or ``(n, d)``."""

@@ -47,6 +47,7 @@ from tcmdp.ball import DEFAULT_RADIUS, DEFAULT_UNITS
 from tcmdp.deep.envs import ENV_NAMES, VARIANTS, make_env
 from tcmdp.deep.evaluation.protocol import PROTOCOLS, positive
 from tcmdp.deep.evaluation.tc_worst import AdversaryConfig, evaluate_tc_worst
+from tcmdp.env_registry import param_space
 from tcmdp.io import RunLock, atomic_write_json, file_sha256
 from tcmdp.options import Nest, flatten, nest, unflatten
 
@@ -143,6 +144,13 @@ class ProtocolSettings:
         return flatten(self)
 
 
+def check_sizes_for(sizes: ProtocolSettings, env_name: str) -> None:
+    """``ValueError`` when ``sizes`` do not fit the env ``env_name``: an adversary's radius that crosses the env's
+    Psi in one step voids the time constraint the TC worst case measures (as training's radius does)."""
+    ball = Ball(sizes.adversary.radius, units=sizes.adversary.units)
+    ball.check_constrains(param_space(env_name), env_name, "adversary_radius")
+
+
 def protocols_of(name: str | tuple[str, ...] | list[str]) -> tuple[str, ...]:
     """``"all"``, one protocol name or a sequence of them, as a tuple of protocol names."""
     names = PROTOCOLS if name == "all" else (name,) if isinstance(name, str) else tuple(name)
@@ -222,6 +230,7 @@ def evaluate_policy(
         raise ValueError(f"variant must be one of {list(VARIANTS)}, got {variant!r}")
     names = protocols_of(protocols)
     sizes = ProtocolSettings() if sizes is None else sizes
+    check_sizes_for(sizes, env_name)
     check_policy(policy, env_name, variant)
     out = Path(out)
     results: dict[str, dict] = {}
@@ -329,6 +338,7 @@ def evaluate_run(
     policy, env_name, variant, out, agent_id = (
         _saved_policy(evaluation) if evaluation.policy else _run_policy(evaluation, say)
     )
+    check_sizes_for(sizes, env_name)
     results: dict[str, dict] = {}
     chunk = evaluation.static_chunk
     # One evaluator per results folder at a time (training may go on beside it: it never writes eval/). A static

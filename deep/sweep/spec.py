@@ -52,7 +52,7 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 from tcmdp.deep.agents import TD3Config
-from tcmdp.deep.evaluation.api import ProtocolSettings
+from tcmdp.deep.evaluation.api import ProtocolSettings, check_sizes_for
 from tcmdp.deep.evaluation.protocol import PROTOCOLS
 from tcmdp.deep.methods import resolve_method
 from tcmdp.deep.train import TrainConfig
@@ -345,6 +345,13 @@ class SweepSpec:
                     f"grid {grid.name!r}: report {grid.report!r} must name an earlier grid with its own report, "
                     f"one of {own}"
                 )
+        if not problems:
+            sizes = ProtocolSettings.from_flat(self.eval)
+            for env in dict.fromkeys(e for g in self.grids for e in g.envs):
+                try:  # the adversary's radius against each env's Psi
+                    check_sizes_for(sizes, env)
+                except ValueError as exc:
+                    problems.append(f"eval: {exc}")
         if problems:
             raise SpecError(problems)
 

@@ -85,14 +85,9 @@ class TrainConfig:
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < MAX_SEED:
             raise ValueError(f"seed must be an integer in [0, 2**63), got {self.seed!r}")
         ball = self.ball()  # validates the radius and its units
-        space = param_space(self.env)
-        one_step = ball.radius * ball.scale(space) / space.width  # the fraction of each range one step moves
-        if method.nature == "tc" and (one_step > 1).all():
-            widest = float((space.width / ball.scale(space)).max())
-            raise ValueError(
-                f"radius {self.radius!r} {self.radius_units} lets nature cross all of {self.env}'s Psi in one step: "
-                f"the time constraint is void; give at most {widest:g} {self.radius_units} (or a RARL method for an"
-                " unconstrained nature)"
+        if method.nature == "tc":
+            ball.check_constrains(
+                param_space(self.env), self.env, remedy=" (or a RARL method for an unconstrained nature)"
             )
 
     def check_learns(self) -> None:

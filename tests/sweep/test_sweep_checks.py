@@ -83,6 +83,7 @@ BAD = [
     (GOOD + "[eval]\nn_envs = 0\n", ["eval: n_envs must be a positive integer, got 0"]),
     (GOOD + "[eval]\nn_envs = [10, 20]\n", ["eval: n_envs = [10, 20]: must be int, got list"]),
     (GOOD + "[eval]\nfixed_radius = nan\n", ["eval: fixed_radius = nan: must be finite"]),
+    (GOOD + "[eval]\nadversary_radius = 2.0\n", ["eval: adversary_radius 2 normalized lets nature cross all"]),
     (GOOD + '[eval]\nprotocols = ["static", "stat"]\n', ["eval.protocols must be a list of"]),
     ("td3 = 5\n" + GOOD.replace("steps = 300\n[td3]\nlearning_starts = 100\n", ""), ["td3 must be a table ([td3])"]),
     ("eval = 5\n" + GOOD, ["eval must be a table ([eval]), got 5"]),
