@@ -121,9 +121,11 @@ def _interrupt_after() -> Iterator[None]:
 
 
 def describe_os_error(exc: OSError) -> str:
-    """``PATH: REASON`` of a file-system error, on one line (a rename names its target)."""
+    """``PATH: REASON`` of a file-system error, on one line (a rename names its target; a full disk says so)."""
+    from tcmdp.io import no_room
+
     path = exc.filename2 if exc.filename2 is not None else exc.filename
-    reason = exc.strerror or str(exc)
+    reason = no_room(exc) or exc.strerror or str(exc)
     return f"{os.fsdecode(path)}: {reason}" if path is not None else reason
 
 

@@ -195,6 +195,35 @@ def read_json(path: str | os.PathLike, remedy: str = "restore it or remove it") 
         raise ValueError(f"{path}: not valid JSON, truncated or edited ({where}); {remedy}") from None
 
 
+# What a write's errno means when the disk had no room for it (EFBIG is also what a full disk looks like under a
+# file-size limit, and what a file at its file system's largest size gets).
+NO_ROOM = {
+    errno.ENOSPC: "the disk is full",
+    errno.EDQUOT: "the disk quota is used up",
+    errno.EFBIG: "the disk is full or the file reached the largest size allowed",
+}
+
+
+def no_room(exc: OSError) -> str | None:
+    """What ``exc``, an error of a write, says when the disk had no room left for it, with what to do; ``None``
+    for any other error.
+
+    Parameters
+    ----------
+    exc
+        The write's error.
+
+    Returns
+    -------
+    str or None
+        E.g. ``"the disk is full (No space left on device); free space there, then run the same command again"``.
+    """
+    meaning = NO_ROOM.get(exc.errno)
+    if meaning is None:
+        return None
+    return f"{meaning} ({exc.strerror or exc}); free space there, then run the same command again"
+
+
 def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], None]) -> Path:
     """Call ``write(f)`` on a temporary binary file, then rename it onto ``path``.
 
@@ -321,8 +350,12 @@ class RunLock:
         except BaseException:
             os.close(fd)
             raise
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()} {self.what}\n".encode(), 0)
+        try:
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{os.getpid()} {self.what}\n".encode(), 0)
+        except OSError as exc:  # a full disk: name the lock file, as every other failed write names its file
+            os.close(fd)
+            raise type(exc)(exc.errno, exc.strerror or str(exc), str(self.path / self.FILE)) from None
         self._fd = fd
         for folder in (self.path, *(self.path / name for name in self.scratch)):
             remove_stale_temporaries(folder, self.spare)

@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from tcmdp.io import atomic_write_json, when_unlocked
+from tcmdp.io import atomic_write_json, no_room, when_unlocked
 
 # How long a retried task waits for the lock of its run directory (a training) or of its eval/ (an evaluation):
 # the attempt it replaces may still hold it, a worker of a lost node dying, or (on NFS) a dead client's lock that
@@ -97,8 +97,9 @@ def mark_problem(out: str | Path, token: str) -> str | None:
 def begin(out: Path, task_id: str, token: str | None = None) -> dict[str, Any]:
     """Start an attempt: bump the task's record (:func:`where` it runs, attempt number, start time), proving this
     worker can write ``out``. Raises :class:`OutNotWritable` (which says ``--out`` must be on a shared filesystem)
-    otherwise, and, with the ``token`` of the driver's invocation, :class:`OutNotShared` before writing anything
-    if this worker does not see its :func:`share_mark` (its ``out`` is another disk's)."""
+    otherwise, but an ``OSError`` naming the file and saying the disk is full when that is why; and, with the
+    ``token`` of the driver's invocation, :class:`OutNotShared` before writing anything if this worker does not
+    see its :func:`share_mark` (its ``out`` is another disk's)."""
     problem = None if token is None else mark_problem(out, token)
     if problem is not None:
         raise OutNotShared(
@@ -116,6 +117,9 @@ def begin(out: Path, task_id: str, token: str | None = None) -> dict[str, Any]:
     try:
         atomic_write_json(record_path(out, task_id), record)
     except OSError as exc:
+        full = no_room(exc)
+        if full is not None:  # the disk filled up: --out is shared (this worker wrote there before), not lost
+            raise OSError(exc.errno, f"worker on host {host}: {full}", exc.filename) from exc
         raise OutNotWritable(
             f"worker on host {host} cannot write --out {out}: {exc.strerror or exc}; "
             "--out must be a directory on a filesystem every worker sees"

@@ -134,6 +134,10 @@ def test_a_hand_edited_config_is_refused_on_resume(run, tmp_path, capsys):
     assert "td3.learning_rate=0.01 (checkpoint: 0.0003)" in err
 
 
+FULL = (
+    "the disk is full or the file reached the largest size allowed (File too large); free space there, then run the"
+    " same command again"
+)
 FULL_DISK = """
 import resource, signal, sys
 from pathlib import Path
@@ -160,7 +164,7 @@ def test_a_full_disk_during_training_leaves_the_last_checkpoint_loadable(tmp_pat
     here = str(Path(__file__).parent)
     proc = subprocess.run([sys.executable, "-c", FULL_DISK, str(out), here], capture_output=True, text=True)
     assert proc.returncode == 1, proc.stderr
-    assert proc.stdout.strip() == f"{out / 'agents' / 'agent-000000200.pt'}: File too large"
+    assert proc.stdout.strip() == f"{out / 'agents' / 'agent-000000200.pt'}: {FULL}"
     verify_sealed(out / "checkpoint.pt")
     assert torch.load(out / "checkpoint.pt", weights_only=True)["step"] == 100
     assert sorted(p.name for p in out.iterdir() if p.name.endswith(".tmp")) == []

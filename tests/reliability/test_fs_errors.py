@@ -3,6 +3,7 @@
 import errno
 import os
 import resource
+import socket
 import subprocess
 import sys
 import tempfile
@@ -12,6 +13,10 @@ import pytest
 from tcmdp.cli import main
 
 SCHEDULES = ["schedules", "--schedules", "linear", "--horizon", "200"]
+FULL = (
+    "the disk is full or the file reached the largest size allowed (File too large); free space there, then run the"
+    " same command again"
+)
 THEORY = ["theory", "solve", "--model", "river_swim", "--n-psi", "3", "--radii", "0.1"]
 
 
@@ -74,7 +79,7 @@ sys.exit(main(sys.argv[1:]))
     out = tmp_path / "out"
     proc = subprocess.run([sys.executable, "-c", limit, *SCHEDULES, "--out", str(out)], capture_output=True, text=True)
     assert proc.returncode == 1, proc.stderr
-    assert proc.stderr == f"tcmdp schedules: error: {out / 'schedules.csv'}: File too large\n"
+    assert proc.stderr == f"tcmdp schedules: error: {out / 'schedules.csv'}: {FULL}\n"
     assert list(out.iterdir()) == []  # neither a truncated schedules.csv nor a temporary file
 
 
@@ -107,3 +112,72 @@ def test_evaluate_output_path_that_is_a_file(capsys, evaluated_run, tmp_path):
 def test_report_output_path_that_is_a_file(capsys, evaluated_run, a_file):
     err = one_line_error(capsys, ["report", str(evaluated_run), "--bootstrap", "20", "--out", str(a_file)])
     assert err == f"tcmdp report: error: {a_file}: is a file, not a directory"
+
+
+def _at_size_limit(limit: int, argv: list[str]) -> subprocess.CompletedProcess:
+    """``tcmdp ARGV`` in a subprocess where no file may grow past ``limit`` bytes (0: a disk with no room left)."""
+    code = f"""
+import resource, signal, sys
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+resource.setrlimit(resource.RLIMIT_FSIZE, ({limit}, {resource.getrlimit(resource.RLIMIT_FSIZE)[1]}))
+from tcmdp.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+    return subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True)
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    sys.path.insert(0, os.path.dirname(__file__))
+    from tiny_runs import tiny_config, trained
+
+    out = tmp_path_factory.mktemp("full") / "run"
+    trained(out, tiny_config(), until=150)
+    return out
+
+
+def test_a_disk_with_no_room_at_all_names_the_file_and_says_it_is_full(run):
+    before = sorted((p.name, p.stat().st_size) for p in run.iterdir() if p.name != ".lock")
+    proc = _at_size_limit(0, ["train", "--resume", str(run), "--no-progress"])
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr
+    assert proc.stderr == f"tcmdp train: error: {run / '.lock'}: {FULL}\n"
+    assert sorted((p.name, p.stat().st_size) for p in run.iterdir() if p.name != ".lock") == before
+
+
+def test_a_lock_that_cannot_record_its_holder_names_its_file(tmp_path, monkeypatch):
+    """The lock's record of its holder is the first write of every command (evaluate's included): on a full disk
+    it named no file."""
+    from tcmdp.io import RunLock
+
+    def full(fd, data, offset):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "pwrite", full)
+    with pytest.raises(OSError) as exc:
+        RunLock(tmp_path / "eval", "tcmdp evaluate").acquire()
+    assert exc.value.filename == str(tmp_path / "eval" / ".lock") and exc.value.errno == errno.ENOSPC
+
+
+def test_a_disk_full_without_a_file_name_still_says_it_is_full():
+    from tcmdp.cli import describe_os_error
+
+    assert describe_os_error(OSError(errno.ENOSPC, "No space left on device")) == (
+        "the disk is full (No space left on device); free space there, then run the same command again"
+    )
+
+
+def test_a_sweep_task_on_a_full_disk_says_so_not_that_out_is_unshared(tmp_path, monkeypatch):
+    """Once the disk fills during a sweep, every task fails to write its record: the hint that --out is not shared
+    would send the user after the wrong problem."""
+    from tcmdp.deep.sweep import tasks
+
+    def full(path, obj):
+        raise OSError(errno.ENOSPC, "No space left on device", str(path))
+
+    monkeypatch.setattr(tasks, "atomic_write_json", full)
+    with pytest.raises(OSError) as exc:
+        tasks.begin(tmp_path, "static:Pendulum-v1/TD3/seed-0")
+    message = str(exc.value)
+    assert "every worker sees" not in message and "shared" not in message
+    assert f"worker on host {socket.gethostname()}: the disk is full (No space left on device)" in message
+    assert exc.value.filename == str(tasks.record_path(tmp_path, "static:Pendulum-v1/TD3/seed-0"))
