@@ -94,6 +94,8 @@ def _run(spec, out: Path, options: Options, command: SweepCommand, write_reports
     from tcmdp.deep.sweep.grid_reports import report_dirs
 
     sweep = Sweep(spec, out, options)
+    for why in sweep.replaced.values():
+        print(f"tcmdp sweep: warning: {why}: evaluating it again", file=sys.stderr)
     todo = [t for t in sweep.tasks if t.state != "done"]
     if not todo:
         # Every grid's report, not the first's alone: a wave cut to other grids writes report-GRID/ only.

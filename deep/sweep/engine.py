@@ -221,6 +221,41 @@ def output_exists(task: Task, out: Path) -> bool:
     return (run_dir / "eval" / RESULT_FILE[task.kind]).is_file()
 
 
+def result_replaced(task: Task, out: Path) -> str | None:
+    """Why the result file of the finished protocol ``task`` is no longer the one the task computed (a ``tcmdp
+    evaluate`` of the run at other sizes, or of another agent, wrote it since), naming each setting that differs;
+    ``None`` when it is, or when the task's record predates recording the result's settings.
+
+    Parameters
+    ----------
+    task
+        A ``static``, ``fixed`` or ``tc-worst`` task.
+    out
+        The sweep's ``--out``.
+
+    Returns
+    -------
+    str or None
+        E.g. ``"runs/K/eval/static.json holds a result under other settings than this sweep's (grid_size 3, the
+        sweep's 2)"``.
+    """
+    computed = tasks.read_record(out, task.id).get("settings")
+    path = out / "runs" / task.run.key / "eval" / RESULT_FILE[task.kind]
+    try:
+        held = read_json(path).get("settings")
+    except (OSError, ValueError, AttributeError):
+        held = None  # unreadable or not a result: the protocol's own reader names it when it runs again
+    if not isinstance(computed, dict) or held == computed:
+        return None
+    held = held if isinstance(held, dict) else {}
+    diffs = ", ".join(
+        f"{k} {held.get(k)!r}, the sweep's {computed.get(k)!r}"
+        for k in sorted(held.keys() | computed.keys())
+        if held.get(k) != computed.get(k)
+    )
+    return f"{path} holds a result under other settings than this sweep's ({diffs})"
+
+
 def depends_on(task: Task, by_id: dict[str, Task]) -> list[Task]:
     """The tasks that must be done before ``task`` starts."""
     if task.kind == "train":
@@ -247,6 +282,8 @@ class Sweep:
         self.halted: str | None = None
         # The saved states of the spec's tasks this invocation leaves out (other waves, --seeds/--grids), kept.
         self.other_tasks: dict[str, dict[str, Any]] = {}
+        # {task id: why} of the finished protocols whose result file was replaced since (result_replaced): redone.
+        self.replaced: dict[str, str] = {}
         # perf_counter() at the start of the invocation under way (see invocation()), None between invocations.
         self._open_invocation: float | None = None
         self._restore()
@@ -273,6 +310,12 @@ class Sweep:
                     task.state, task.finished_before = "done", True
                     task.attempts, task.wall_s = old.get("attempts", 1), old.get("wall_s")
                     task.take_record(old)
+        for task in self.tasks:
+            why = result_replaced(task, self.out) if task.kind in RESULT_FILE and task.state == "done" else None
+            if why is not None:  # its shards too, so that the grid is spread over the workers again
+                self.replaced[task.id] = why
+                for redo in [task, *(t for t in depends_on(task, self.by_id) if t.kind == "static-chunk")]:
+                    redo.state, redo.finished_before = "pending", False
 
     @contextlib.contextmanager
     def invocation(self, command: str | None) -> Iterator[None]:

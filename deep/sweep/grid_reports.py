@@ -65,6 +65,9 @@ def _why_not_current(sweep: Sweep, run: SweepRun) -> str:
     changed = config_changes(sweep.out / "runs" / run.key, train.run.config)
     if changed:
         return "trained under settings the spec no longer has (" + ", ".join(changed) + ")"
+    replaced = [sweep.replaced[i] for i in (f"{p}:{run.key}" for p in sweep.spec.protocols) if i in sweep.replaced]
+    if replaced:
+        return "; ".join(replaced)
     return "not recorded in sweep.json as evaluated under the spec's current settings ([eval] changed since?)"
 
 

@@ -192,9 +192,10 @@ def evaluate(
     # A retry waits for the eval/ lock as a retried training waits for its run's; evaluate_run takes the lock
     # before any work, so a refused call has done none.
     wait = RETRY_LOCK_WAIT_S if record["attempt"] > 1 else 0.0
-    result = when_unlocked(lambda: evaluate_run(evaluation, ProtocolSettings.from_flat(sizes), progress=False), wait)[
-        protocol
-    ]
+    settings = ProtocolSettings.from_flat(sizes)
+    result = when_unlocked(lambda: evaluate_run(evaluation, settings, progress=False), wait)[protocol]
+    if "settings" in result:  # what the result file holds, so that a later sweep sees it replaced
+        record["settings"] = result["settings"]
     end(out_dir, task_id, record)
     keys = ("worst", "average", "mean", "std", "chunk")
     return {k: result[k] for k in keys if k in result}

@@ -9,11 +9,13 @@ import json
 import pytest
 
 from tcmdp.cli import main as cli_main
-from tcmdp.deep.sweep.engine import Options, Sweep
-from tcmdp.deep.sweep.grid_reports import write_reports
+from tcmdp.deep.sweep.engine import RESULT_FILE, Options, Sweep
+from tcmdp.deep.sweep.grid_reports import current_runs, write_reports
 from tcmdp.deep.sweep.presets import load_spec
+from tcmdp.deep.sweep.tasks import record_path
 from tcmdp.deep.train import TrainConfig
 from tcmdp.deep.train.rundir import DONE
+from tcmdp.io import atomic_write_json
 from tests.fake_runs import make_run
 
 pytest.importorskip("ray")
@@ -115,3 +117,58 @@ def test_a_swept_field_is_a_row_of_its_own_not_a_seed(tmp_path, capsys):
     assert cells == {
         f"{m} learning_starts={n}": {"Pendulum-v1": 2} for m in ("TD3", "M2TD3", "TC-RARL") for n in (100, 150)
     }
+
+
+def _record_results(out, sweep) -> None:
+    """Each protocol task's record as the sweep's worker leaves it: the settings of the result it computed."""
+    for task in sweep.tasks:
+        if task.kind in RESULT_FILE:
+            held = json.loads((out / "runs" / task.run.key / "eval" / RESULT_FILE[task.kind]).read_text())
+            atomic_write_json(record_path(out, task.id), {"task": task.id, "settings": held["settings"]})
+
+
+def _evaluated_again(out, key, grid_size) -> None:
+    """``tcmdp evaluate`` of one run at another grid size, as it rewrites ``eval/static.json``."""
+    path = out / "runs" / key / "eval" / "static.json"
+    result = json.loads(path.read_text())
+    result["settings"]["grid_size"] = grid_size
+    path.write_text(json.dumps(result))
+
+
+KEY = "Pendulum-v1/TC-RARL/seed-0"
+
+
+def test_a_result_replaced_by_another_evaluation_is_redone_by_the_sweep(tmp_path):
+    spec = _spec(tmp_path)
+    out = _finished_sweep(tmp_path, spec)
+    _record_results(out, Sweep(load_spec(str(spec)), out, Options()))
+    _evaluated_again(out, KEY, 2)
+    sweep = Sweep(load_spec(str(spec)), out, Options())
+    todo = [t.id for t in sweep.tasks if t.state != "done"]
+    assert todo == [t.id for t in sweep.tasks if t.run.key == KEY and t.kind in ("static", "static-chunk")]
+    assert sweep.replaced == {
+        f"static:{KEY}": f"{out / 'runs' / KEY / 'eval' / 'static.json'} holds a result under other settings than"
+        " this sweep's (grid_size 2, the sweep's 3)"
+    }
+
+
+def test_the_report_leaves_a_replaced_result_out_naming_the_setting(tmp_path):
+    """--report-only reads the sweep as this does (no task run): the replaced result is not the spec's."""
+    spec = _spec(tmp_path)
+    out = _finished_sweep(tmp_path, spec)
+    _record_results(out, Sweep(load_spec(str(spec)), out, Options()))
+    _evaluated_again(out, KEY, 2)
+    current, stale = current_runs(Sweep(load_spec(str(spec)), out, Options()))
+    assert KEY not in current and len(current) == 5
+    assert stale == {
+        KEY: f"{out / 'runs' / KEY / 'eval' / 'static.json'} holds a result under other settings than"
+        " this sweep's (grid_size 2, the sweep's 3)"
+    }
+
+
+def test_a_result_whose_record_predates_its_settings_is_taken_as_finished(tmp_path):
+    spec = _spec(tmp_path)
+    out = _finished_sweep(tmp_path, spec)
+    _evaluated_again(out, KEY, 2)  # no record of what the sweep computed: nothing to compare with
+    sweep = Sweep(load_spec(str(spec)), out, Options())
+    assert all(t.state == "done" for t in sweep.tasks) and sweep.replaced == {}
