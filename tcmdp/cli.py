@@ -62,17 +62,21 @@ def _top_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    top = _top_parser()
-    if not argv or argv[0].startswith("-"):
-        top.parse_args(argv or ["--help"])
-        return 0
-    top.parse_args(argv[:1])
-    name = argv[0]
+    name = argv[0] if argv and not argv[0].startswith("-") else ""
+    # From the first line: importing this module takes milliseconds (``import tcmdp`` imports nothing more), so
+    # a Ctrl-C from here on is one line, however early.
     try:
+        top = _top_parser()
+        if not name:
+            top.parse_args(argv or ["--help"])
+            return 0
+        top.parse_args(argv[:1])
         return _run(top, name, argv)
     except KeyboardInterrupt:
         # Every file tcmdp writes is written atomically, so an interrupt loses at most the work in flight.
-        top.exit(130, f"tcmdp {name}: interrupted; what was written is kept: {RESUME.get(name, RESUME[''])}\n")
+        command = f"tcmdp {name}" if name else "tcmdp"
+        sys.stderr.write(f"{command}: interrupted; what was written is kept: {RESUME.get(name, RESUME[''])}\n")
+        raise SystemExit(130) from None
 
 
 # How to go on after an interrupt, by subcommand.

@@ -40,3 +40,30 @@ def test_ctrl_c_in_the_first_seconds_of_train_is_one_line(tmp_path, after):
     assert proc.returncode == 130, out + err  # never run on to the end as if not interrupted
     assert "Traceback" not in err and "KeyboardInterrupt" not in err
     assert "interrupted" in out + err
+
+
+def test_the_command_line_imports_nothing_heavy_before_it_takes_ctrl_c():
+    # The entry point's imports are all that runs before main() can catch an interrupt: they must stay milliseconds
+    # (numpy alone was tenths of a second, whose Ctrl-C was Python's traceback).
+    code = "import sys, tcmdp.cli; print(sorted(m for m in ('numpy', 'torch', 'tcmdp.ball') if m in sys.modules))"
+    assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True).stdout == "[]\n"
+
+
+@pytest.mark.parametrize("after", [0.25, 0.4])
+def test_ctrl_c_while_the_command_line_starts_is_one_line(tmp_path, after):
+    # Tenths of a second in: the interpreter has started and tcmdp's entry point is importing or parsing.
+    argv = [sys.executable, "-m", "tcmdp", "schedules", "--out", str(tmp_path / "s")]
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(after)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, out + err
+    assert "Traceback" not in err and err.startswith("tcmdp schedules: interrupted; what was written is kept")
+
+
+def test_the_package_names_import_on_first_use():
+    import tcmdp
+
+    assert tcmdp.Ball(0.1).radius == 0.1 and set(tcmdp.__all__) <= set(dir(tcmdp))
+    with pytest.raises(AttributeError, match="module 'tcmdp' has no attribute 'Bal'"):
+        tcmdp.Bal  # noqa: B018
