@@ -3,6 +3,7 @@ while the subcommand's modules import, while it parses, while it works."""
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -67,3 +68,55 @@ def test_the_package_names_import_on_first_use():
     assert tcmdp.Ball(0.1).radius == 0.1 and set(tcmdp.__all__) <= set(dir(tcmdp))
     with pytest.raises(AttributeError, match="module 'tcmdp' has no attribute 'Bal'"):
         tcmdp.Bal  # noqa: B018
+
+
+SWEEP = """
+envs = ["Pendulum-v1"]
+methods = ["TD3"]
+seeds = [0]
+steps = 100000
+checkpoint_every = 200
+log_every = 100
+[td3]
+learning_starts = 150
+batch_size = 32
+hidden = 16
+[eval]
+protocols = ["static"]
+grid_size = 2
+episodes = 1
+n_envs = 2
+"""
+
+
+@pytest.mark.slow
+def test_ctrl_c_to_a_sweeps_process_group_is_one_line_and_ends_its_workers(tmp_path):
+    """The terminal's Ctrl-C reaches the driver and the Ray processes it started (one process group); the sweep
+    ends with one line and 130, no worker's traceback, and leaves nothing of the group running."""
+    pytest.importorskip("ray")
+    from tcmdp.io import verify_sealed
+
+    (tmp_path / "s.toml").write_text(SWEEP)
+    out = tmp_path / "out"
+    argv = [sys.executable, "-m", "tcmdp", "sweep", str(tmp_path / "s.toml"), "--out", str(out), "--workers", "1"]
+    pipes = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE, "text": True}
+    proc = subprocess.Popen([*argv, "--no-progress"], start_new_session=True, **pipes)
+    checkpoint = out / "runs" / "Pendulum-v1" / "TD3" / "seed-0" / "checkpoint.pt"
+    deadline = time.monotonic() + 120
+    while not checkpoint.is_file() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.2)  # Ray's start takes seconds; the training's first checkpoint says its worker runs
+    os.killpg(proc.pid, signal.SIGINT)
+    out_text, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, out_text + err
+    assert "Traceback" not in out_text + err and "KeyboardInterrupt" not in out_text + err
+    assert err == "tcmdp sweep: interrupted; what was written is kept: run the same command again to go on from it\n"
+    verify_sealed(checkpoint)
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:  # Ray's processes end shortly after the driver
+        try:
+            os.killpg(proc.pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.2)
+    else:
+        pytest.fail("processes of the sweep's group still run 30 s after it ended")
