@@ -20,12 +20,14 @@ inside the loop.
 from __future__ import annotations
 
 import copy
+import math
 from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 
 from tcmdp.deep.agents.nets import Actor, TwinCritic
+from tcmdp.memory import require_memory
 
 
 @dataclass
@@ -81,6 +83,19 @@ class TD3Config:
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        # An infinite step size or noise trains nothing but NaN; a negative std or clip is no noise at all.
+        for name in ("learning_rate", "hatomega_lr"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"{name} must be finite, got {getattr(self, name)!r}")
+        if not self.tau <= 1:
+            raise ValueError(f"tau must be in (0, 1] (the target's share of the online weights), got {self.tau!r}")
+        scales = ("policy_noise", "exploration_noise", "noise_clip", "omega_std_rate", "min_omega_std_rate")
+        for name in (*scales, "omega_noise_rate", "noise_clip_omega_rate", "hatomega_distance"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        if not 0 <= self.minimum_prob < 1:
+            raise ValueError(f"minimum_prob must be in [0, 1) (a selection probability), got {self.minimum_prob!r}")
         if self.batch_size is not None and not self.batch_size > 0:
             raise ValueError(f"batch_size must be > 0, got {self.batch_size!r}")
         if not 0 <= self.gamma < 1:
@@ -89,6 +104,20 @@ class TD3Config:
             raise ValueError(f"learning_starts must be an integer, got {self.learning_starts!r}")
         if self.learning_starts < 0:
             raise ValueError(f"learning_starts must be >= 0, got {self.learning_starts!r}")
+
+    def require_memory(self, inputs: int = 0) -> None:
+        """``ValueError`` naming ``hidden`` when the networks it makes would not fit in the memory available
+        (:func:`tcmdp.memory.require_memory`): the weights, targets, gradients and Adam's two moments of the actor
+        and both critics, in float32. Checked before anything is written or allocated, not by the allocator's
+        traceback.
+
+        Parameters
+        ----------
+        inputs
+            The widest network input (observation, action and condition); 0 counts the hidden layers alone.
+        """
+        h = self.hidden
+        require_memory(4 * 16 * (h * h + h * (inputs + 1)), f"hidden={h}", "lower hidden")
 
 
 class _AdamState:
@@ -203,6 +232,7 @@ class TD3Core:
         cond_dim: int = 0,
     ) -> None:
         self.cfg = cfg
+        cfg.require_memory(obs_dim + act_dim + cond_dim)
         self.low, self.high = low.to(device), high.to(device)
         self.actor = Actor(obs_dim, act_dim, low, high, cfg.hidden).to(device)
         self.critic = TwinCritic(obs_dim + act_dim + cond_dim, cfg.hidden).to(device)

@@ -223,7 +223,9 @@ class Grid:
         # Every combination of the swept values, as the trainer will build it (the seed aside: checked above).
         for config, _ in self.configs(seeds=self.seeds[:1]):
             try:
-                TrainConfig(**config).check_learns()
+                cfg = TrainConfig(**config)
+                cfg.check_learns()
+                cfg.td3.require_memory()
             except ValueError as exc:
                 line = f"{where}: {exc}"
                 if line not in problems:

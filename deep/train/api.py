@@ -103,6 +103,7 @@ def train_run(
         resume = mode == "resume" or (mode == "auto" and (out / CHECKPOINT).is_file() and same_run(out, cfg, overwrite))
         if mode == "fresh" or (mode == "auto" and overwrite and not resume):
             cfg.check_learns()
+            cfg.td3.require_memory()
             prepare_run_dir(out, cfg, overwrite=overwrite)
         elif not resume:  # a run killed before its first checkpoint starts over; one with results is refused
             restart_unfinished(out, cfg)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -75,7 +76,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
     TrainConfig
     """
     given = given_options(TrainConfig, args, exclude=("method",))
-    method = resolve_method(args.method or TrainConfig.method, args.variant).name
+    method = resolve_method(TrainConfig.method if args.method is None else args.method, args.variant).name
     return TrainConfig(method=method, td3=TD3Config(**given_options(TD3Config, args)), **given)
 
 
@@ -130,8 +131,9 @@ def main(args: argparse.Namespace) -> int:
     command = TrainCommand(**given_options(TrainCommand, args))
     if command.overwrite and args.resume is not None:
         raise ValueError("--overwrite replaces a run and --resume continues it: give one of them")
-    if command.threads < 1:
-        raise ValueError(f"--threads must be >= 1, got {command.threads}")
+    cores = os.cpu_count() or 1
+    if not 1 <= command.threads <= cores:  # more threads than cores only fight each other (or fail to start)
+        raise ValueError(f"--threads must be in [1, {cores}] (this machine's cores), got {command.threads}")
     torch.set_num_threads(command.threads)
     print(json.dumps(asdict(cfg), indent=2))
     # One writer per run directory: a second 'tcmdp train' on it stops at the lock, before it deletes or appends

@@ -1,0 +1,50 @@
+"""Bad values of the command lines' options are refused in one line naming the option (or its field) and the
+value, before anything is written, where they used to be taken (an infinite step size, a negative noise, a
+probability of 2, an empty method read as the default) or to end in a library's traceback (a hidden size beyond
+the memory, more threads than can start)."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+from tcmdp.cli import main
+from tcmdp.deep.agents import TD3Config
+
+
+def refused(argv, capsys, code=2) -> str:
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    err = capsys.readouterr().err
+    assert exc.value.code == code and "Traceback" not in err and err.count("\n") == 1, err
+    return err
+
+
+TRAIN = {
+    "--learning-rate inf": "learning_rate must be finite, got inf",
+    "--tau 2": "tau must be in (0, 1] (the target's share of the online weights), got 2.0",
+    "--policy-noise -1": "policy_noise must be finite and >= 0, got -1.0",
+    "--policy-noise nan": "policy_noise must be finite and >= 0, got nan",
+    "--exploration-noise inf": "exploration_noise must be finite and >= 0, got inf",
+    "--noise-clip -1": "noise_clip must be finite and >= 0, got -1.0",
+    "--omega-std-rate -0.5": "omega_std_rate must be finite and >= 0, got -0.5",
+    "--minimum-prob 2": "minimum_prob must be in [0, 1) (a selection probability), got 2.0",
+    "--minimum-prob nan": "minimum_prob must be in [0, 1) (a selection probability), got nan",
+    "--hidden 100000000": "hidden=100000000 needs about",
+    "--method=": "method must be one of ['TD3',",
+    "--threads 100000": f"--threads must be in [1, {os.cpu_count()}] (this machine's cores), got 100000",
+}
+
+
+@pytest.mark.parametrize("option", list(TRAIN))
+def test_train_refuses_a_bad_value_naming_it(tmp_path, capsys, option):
+    argv = ["train", "--env", "Pendulum-v1", "--steps", "300", "--learning-starts", "100", *option.split(" ")]
+    err = refused([*argv, "--out", str(tmp_path / "run"), "--no-progress"], capsys)
+    assert err.startswith("tcmdp train: error: ") and TRAIN[option] in err
+    assert not (tmp_path / "run" / "config.json").exists()
+
+
+def test_the_edges_of_the_ranges_are_taken():
+    cfg = TD3Config(tau=1.0, policy_noise=0.0, exploration_noise=0.0, noise_clip=0.0, minimum_prob=0.0)
+    assert cfg.tau == 1.0 and cfg.minimum_prob == 0.0
