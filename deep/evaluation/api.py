@@ -145,10 +145,18 @@ class ProtocolSettings:
 
 
 def check_sizes_for(sizes: ProtocolSettings, env_name: str) -> None:
-    """``ValueError`` when ``sizes`` do not fit the env ``env_name``: an adversary's radius that crosses the env's
-    Psi in one step voids the time constraint the TC worst case measures (as training's radius does)."""
-    ball = Ball(sizes.adversary.radius, units=sizes.adversary.units)
-    ball.check_constrains(param_space(env_name), env_name, "adversary_radius")
+    """``ValueError`` when ``sizes`` do not fit the env ``env_name``: a radius of the adversary or of the fixed
+    schedules that crosses the env's Psi in one step voids the time constraint the protocols measure (as
+    training's radius does), and a start grid of more points than the memory holds is refused before the
+    adversary trains for hours."""
+    space, adversary = param_space(env_name), sizes.adversary
+    Ball(adversary.radius, units=adversary.units).check_constrains(space, env_name, "adversary_radius")
+    Ball(sizes.fixed_radius, units=sizes.fixed_units).check_constrains(space, env_name, "fixed_radius")
+    if adversary.start_grid:
+        try:
+            space.grid(adversary.start_grid)
+        except ValueError as exc:
+            raise ValueError(f"adversary_start_grid {adversary.start_grid}: {exc}") from None
 
 
 def protocols_of(name: str | tuple[str, ...] | list[str]) -> tuple[str, ...]:
@@ -331,8 +339,10 @@ def evaluate_run(
         ``{protocol: result}`` as :func:`evaluate_policy` returns it; a static shard gives ``{"chunk": path}``.
     """
     from tcmdp.deep.evaluation.static import CHUNK_FILES, evaluate_static_chunk
+    from tcmdp.deep.train.config import check_device
 
     say = log or (lambda line: None)
+    check_device(evaluation.device)  # before the run's config is read, which would be blamed for it
     protocols = protocols_of(evaluation.protocol)
     sizes = ProtocolSettings() if sizes is None else sizes
     policy, env_name, variant, out, agent_id = (

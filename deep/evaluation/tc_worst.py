@@ -43,6 +43,7 @@ and would change this protocol's numbers (its RNG draws and update schedule diff
 from __future__ import annotations
 
 import dataclasses
+import math
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -241,8 +242,9 @@ class AdversaryConfig:
             if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
         check_start_grid(self.start_grid, "start_grid")
-        if isinstance(self.tolerance, bool) or not isinstance(self.tolerance, (int, float)) or not self.tolerance >= 0:
-            raise ValueError(f"tolerance must be a number >= 0, got {self.tolerance!r}")
+        tolerance = self.tolerance
+        if isinstance(tolerance, bool) or not isinstance(tolerance, (int, float)) or not 0 <= tolerance < math.inf:
+            raise ValueError(f"tolerance must be finite and >= 0, got {tolerance!r}")
         Ball(self.radius, units=self.units)
         if self.td3.batch_size is None:
             self.td3 = dataclasses.replace(self.td3, batch_size=256)

@@ -84,6 +84,8 @@ def agent_file(run_dir: str | os.PathLike, step: int | None = None) -> Path:
         An existing ``agents/agent-STEP.pt``; ``ValueError`` naming the run directory when there is none.
     """
     if step is not None:
+        if isinstance(step, bool) or not isinstance(step, int) or step < 0:
+            raise ValueError(f"step must be a training step (an integer >= 0), got {step!r}")
         path = agent_path(run_dir, step)
         if not path.is_file():
             raise ValueError(f"run_dir {str(run_dir)!r} has no agent file {path.name!r} (step={step})")

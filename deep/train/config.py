@@ -22,6 +22,26 @@ from tcmdp.io import read_json
 RUN_ID = "run_id"
 
 
+def check_device(device: object, name: str = "device") -> None:
+    """``ValueError`` naming ``name`` unless ``device`` is ``cpu``, or ``cuda[:N]`` with a CUDA device present.
+
+    Parameters
+    ----------
+    device
+        The device asked for.
+    name
+        The option or field it was given as, for the message.
+    """
+    try:
+        kind = torch.device(device).type
+    except (RuntimeError, TypeError) as exc:
+        raise ValueError(f"{name} must be 'cpu' or 'cuda[:N]', got {device!r}") from exc
+    if kind not in ("cpu", "cuda"):
+        raise ValueError(f"{name} must be 'cpu' or 'cuda[:N]', got {device!r}")
+    if kind == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"{name} {device!r} was asked for, but this torch build sees no CUDA device")
+
+
 @dataclass
 class TrainConfig:
     """One training run; every field is validated on construction (``ValueError`` naming the field and value).
@@ -74,14 +94,7 @@ class TrainConfig:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
         if self.metrics not in METRIC_FORMATS:
             raise ValueError(f"metrics must be one of {list(METRIC_FORMATS)}, got {self.metrics!r}")
-        try:
-            device = torch.device(self.device)
-        except (RuntimeError, TypeError) as exc:
-            raise ValueError(f"device must be 'cpu' or 'cuda[:N]', got {self.device!r}") from exc
-        if device.type not in ("cpu", "cuda"):
-            raise ValueError(f"device must be 'cpu' or 'cuda[:N]', got {self.device!r}")
-        if device.type == "cuda" and not torch.cuda.is_available():
-            raise ValueError(f"device {self.device!r} was asked for, but this torch build sees no CUDA device")
+        check_device(self.device)
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < MAX_SEED:
             raise ValueError(f"seed must be an integer in [0, 2**63), got {self.seed!r}")
         ball = self.ball()  # validates the radius and its units

@@ -8,9 +8,11 @@ from __future__ import annotations
 import os
 
 import pytest
+from tiny_runs import tiny_config, trained
 
 from tcmdp.cli import main
 from tcmdp.deep.agents import TD3Config
+from tcmdp.deep.train.checkpoint import agent_file
 
 
 def refused(argv, capsys, code=2) -> str:
@@ -48,3 +50,32 @@ def test_train_refuses_a_bad_value_naming_it(tmp_path, capsys, option):
 def test_the_edges_of_the_ranges_are_taken():
     cfg = TD3Config(tau=1.0, policy_noise=0.0, exploration_noise=0.0, noise_clip=0.0, minimum_prob=0.0)
     assert cfg.tau == 1.0 and cfg.minimum_prob == 0.0
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bad-values") / "run"
+    trained(out, tiny_config(), until=150)
+    return out
+
+
+EVALUATE = {
+    "--adversary-tolerance inf": "adversary_tolerance must be finite and >= 0, got inf",
+    "--fixed-radius 1.5": "fixed_radius 1.5 normalized lets nature cross all of Pendulum-v1's Psi in one step",
+    "--adversary-start-grid 100000": "adversary_start_grid 100000: a 100000x100000 grid of 2-D psi needs about",
+    "--step -1": "step must be a training step (an integer >= 0), got -1",
+    # It was blamed on the run's config.json, which says nothing of the device evaluate runs on.
+    "--device gpu": "error: device must be 'cpu' or 'cuda[:N]', got 'gpu'",
+}
+
+
+@pytest.mark.parametrize("option", list(EVALUATE))
+def test_evaluate_refuses_a_bad_value_naming_it(run, capsys, option):
+    err = refused(["evaluate", str(run), "--protocol", "static", "--grid-size", "2", *option.split(" ")], capsys)
+    assert err.startswith("tcmdp evaluate: error: ") and EVALUATE[option] in err
+    assert "config.json" not in err and not (run / "eval" / "static.json").exists()
+
+
+def test_step_zero_is_a_step_like_any_other(run):
+    with pytest.raises(ValueError, match=r"has no agent file 'agent-000000000\.pt' \(step=0\)"):
+        agent_file(run, 0)
