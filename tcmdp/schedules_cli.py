@@ -15,6 +15,7 @@ import numpy as np
 from tcmdp.ball import DEFAULT_RADIUS, Ball
 from tcmdp.env_registry import PARAM_SPACES, param_space
 from tcmdp.io import atomic_write_csv
+from tcmdp.memory import require_memory
 from tcmdp.plotting import pyplot, save_figure
 from tcmdp.schedules import SCHEDULES, make_schedule
 from tcmdp.space import ParamSpace
@@ -37,8 +38,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     if args.horizon < 2:
         raise ValueError(f"--horizon must be >= 2, got {args.horizon}")
+    if args.seed < 0:
+        raise ValueError(f"--seed must be >= 0, got {args.seed}")
     space = param_space(args.env)
     ball = Ball(args.radius)
+    ball.check_constrains(space, args.env, "--radius")
+    # Each step of each schedule is a CSV row held in memory until the file is written (a few hundred bytes).
+    steps = args.horizon * len(args.schedules)
+    require_memory(512.0 * steps, f"--horizon {args.horizon} of {len(args.schedules)} schedules", "lower --horizon")
     rows, paths = [], {}
     print(f"{'schedule':<12} {'max |du| per step':>18} {'documented bound':>17}")
     for name in args.schedules:

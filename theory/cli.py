@@ -76,9 +76,9 @@ class SolveCommand:
         for name, least in (("n_theta", 2), ("n_thdot", 2), ("n_torque", 2), ("n_psi", 1)):
             if getattr(self.pendulum, name) < least:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= {least}, got {getattr(self.pendulum, name)!r}")
-        bad = [L for L in self.radii if not L >= 0]
+        bad = [L for L in self.radii if not (math.isfinite(L) and L >= 0)]
         if bad:
-            raise ValueError(f"--radii must be >= 0, got {bad[0]!r}")
+            raise ValueError(f"--radii must be finite and >= 0, got {bad[0]!r}")
         _l1_budget(self.l1_budget)
 
     def record(self) -> dict[str, Any]:

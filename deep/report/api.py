@@ -45,6 +45,7 @@ from tcmdp.deep.report.tables import (
     to_markdown,
 )
 from tcmdp.io import atomic_write_json, atomic_write_text
+from tcmdp.memory import require_memory
 
 
 @dataclass(frozen=True)
@@ -56,6 +57,12 @@ class ReportOptions:
     """Bootstrap resamples for the IQM intervals (stated in the IQM tables' captions)."""
     figures: bool = True
     """Draw the figures (--no-figures: tables and summary only)."""
+
+    def __post_init__(self) -> None:
+        if isinstance(self.bootstrap, bool) or not isinstance(self.bootstrap, int) or self.bootstrap < 1:
+            raise ValueError(f"bootstrap must be a positive integer (resamples), got {self.bootstrap!r}")
+        # Every resample's statistic is kept for the percentiles: 8 bytes each, per table cell.
+        require_memory(8.0 * self.bootstrap, f"bootstrap={self.bootstrap}", "lower --bootstrap")
 
 
 def build_report(

@@ -21,7 +21,9 @@ import dataclasses
 import hashlib
 import json
 import logging
+import math
 import os
+import re
 import socket
 import time
 from collections.abc import Iterable, Iterator
@@ -159,8 +161,11 @@ class Options:
             raise ValueError(f"gpus_per_run {self.gpus_per_run} needs device cuda, got device {self.device!r}")
         if self.max_retries < 0:
             raise ValueError(f"max_retries must be >= 0, got {self.max_retries}")
-        if not self.connect_timeout > 0:
-            raise ValueError(f"connect_timeout must be > 0 seconds, got {self.connect_timeout}")
+        if not (math.isfinite(self.connect_timeout) and self.connect_timeout > 0):
+            raise ValueError(f"connect_timeout must be a finite number of seconds > 0, got {self.connect_timeout}")
+        # Its syntax only: the driver's machine may have no GPU that the workers' have.
+        if not isinstance(self.device, str) or not re.fullmatch(r"cpu|cuda(:\d+)?", self.device):
+            raise ValueError(f"device must be 'cpu' or 'cuda[:N]', got {self.device!r}")
 
 
 def fingerprint(*parts: Any) -> str:

@@ -426,7 +426,8 @@ class SweepSpec:
                 if any(s in wanted for s in g.seeds)
             ]
         if not kept:
-            raise ValueError(f"--seeds {seeds!r} --grids {grids!r} leave no run of spec {self.name!r}")
+            given = " ".join(f"--{k} {v!r}" for k, v in (("seeds", seeds), ("grids", grids)) if v is not None)
+            raise ValueError(f"{given} leave no run of spec {self.name!r}")
         names = {g.name for g in kept}  # a grid whose report's grid is cut reports alone
         kept = [g if g.report in names or g.report is None else dataclasses.replace(g, report=None) for g in kept]
         return dataclasses.replace(self, grids=tuple(kept), naming=self.naming or self.grids)

@@ -79,3 +79,26 @@ def test_evaluate_refuses_a_bad_value_naming_it(run, capsys, option):
 def test_step_zero_is_a_step_like_any_other(run):
     with pytest.raises(ValueError, match=r"has no agent file 'agent-000000000\.pt' \(step=0\)"):
         agent_file(run, 0)
+
+
+OTHERS = {
+    "report --bootstrap 0": ("RUN --out OUT", "bootstrap must be a positive integer (resamples), got 0"),
+    "report --bootstrap -1": ("RUN --out OUT", "bootstrap must be a positive integer (resamples), got -1"),
+    "report --bootstrap 100000000000000": ("RUN --out OUT", "bootstrap=100000000000000 needs about"),
+    "schedules --seed -1": ("--out OUT", "--seed must be >= 0, got -1"),
+    "schedules --horizon 1000000000000": ("--out OUT", "--horizon 1000000000000 of 7 schedules needs about"),
+    "schedules --radius 1e300": ("--out OUT", "--radius 1e+300 normalized lets nature cross all of Pendulum-v1's"),
+    "theory solve --model river_swim --radii inf": ("--out OUT", "--radii must be finite and >= 0, got inf"),
+    "sweep demo --connect-timeout inf": ("--out OUT", "connect_timeout must be a finite number of seconds > 0"),
+    "sweep demo --device gpu": ("--out OUT", "device must be 'cpu' or 'cuda[:N]', got 'gpu'"),
+    "sweep demo --seeds 99": ("--out OUT", "error: --seeds '99' leave no run of spec 'demo'"),
+}
+
+
+@pytest.mark.parametrize("command", list(OTHERS))
+def test_other_commands_refuse_a_bad_value_naming_it(run, tmp_path, capsys, command):
+    rest, message = OTHERS[command]
+    where = {"RUN": str(run), "OUT": str(tmp_path / "out")}
+    err = refused([*command.split(" "), *(where.get(a, a) for a in rest.split(" "))], capsys)
+    assert err.startswith(f"tcmdp {command.split(' ')[0]}: error: ") and message in err
+    assert not (tmp_path / "out").exists()

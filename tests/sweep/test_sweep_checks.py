@@ -213,7 +213,7 @@ def test_an_unreachable_address_is_one_line_in_seconds(tmp_path, capsys):
         "tcmdp sweep: error: --address 127.0.0.1:1: no Ray cluster there (Connection refused); check the address, "
         "or start the cluster there with 'ray start --head'"
     ]
-    with pytest.raises(ValueError, match="connect_timeout must be > 0 seconds, got 0"):
+    with pytest.raises(ValueError, match="connect_timeout must be a finite number of seconds > 0, got 0"):
         Options(connect_timeout=0)
 
 

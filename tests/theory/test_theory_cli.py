@@ -136,7 +136,7 @@ def test_theory_solve_refuses_s_timing_at_the_default_size_with_an_estimate(caps
 
 @pytest.mark.parametrize(
     "flag, value, message",
-    [("--l1-budget", "wide", "--l1-budget must be a number"), ("--radii", "-1", "--radii must be >= 0")],
+    [("--l1-budget", "wide", "--l1-budget must be a number"), ("--radii", "-1", "--radii must be finite and >= 0")],
 )
 def test_theory_solve_option_errors_come_before_any_model_is_built(monkeypatch, capsys, flag, value, message):
     import tcmdp.theory.cli as cli
