@@ -310,6 +310,24 @@ def flatten(settings: Any) -> dict[str, Any]:
     return out
 
 
+def path_arg(text: str) -> Path:
+    """The ``type`` of every path option: ``Path(text)``, but an empty text is refused, where ``Path("")`` would be
+    the working directory (``--out ''`` wrote there).
+
+    Parameters
+    ----------
+    text
+        The option's value.
+
+    Returns
+    -------
+    Path
+    """
+    if not text:
+        raise argparse.ArgumentTypeError("an empty path names no file or directory")
+    return Path(text)
+
+
 def add_options(
     parser: argparse.ArgumentParser | argparse._ArgumentGroup,
     cls: type,
@@ -363,7 +381,7 @@ def add_options(
             action = argparse.BooleanOptionalAction if f.default else "store_true"
             kwargs |= {"action": action, "default": f.default is True}
         else:
-            kwargs |= {"type": kind, "default": None} | ({"nargs": "+"} if many else {})
+            kwargs |= {"type": path_arg if kind is Path else kind, "default": None} | ({"nargs": "+"} if many else {})
         kwargs |= given
         kwargs["help"] = _shown(kwargs["help"])
         if f.default is not dataclasses.MISSING and f.default is not None and f.default is not False:

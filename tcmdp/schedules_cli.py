@@ -16,6 +16,7 @@ from tcmdp.ball import DEFAULT_RADIUS, Ball
 from tcmdp.env_registry import PARAM_SPACES, param_space
 from tcmdp.io import atomic_write_csv
 from tcmdp.memory import require_memory
+from tcmdp.options import path_arg
 from tcmdp.plotting import pyplot, save_figure
 from tcmdp.schedules import SCHEDULES, make_schedule
 from tcmdp.space import ParamSpace
@@ -32,7 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--horizon", type=int, default=1000, help="episode length T (default 1000)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", type=Path, default=Path("runs/schedules"), help="output directory")
+    parser.add_argument("--out", type=path_arg, default=Path("runs/schedules"), help="output directory")
 
 
 def main(args: argparse.Namespace) -> int:

@@ -15,12 +15,11 @@ from __future__ import annotations
 
 import argparse
 from dataclasses import dataclass
-from pathlib import Path
 
 from tcmdp.ball import UNITS
 from tcmdp.deep.evaluation.api import Evaluation, ProtocolSettings, evaluate_run
 from tcmdp.deep.evaluation.protocol import PROTOCOLS
-from tcmdp.options import add_options, field_docs, given_options, plain
+from tcmdp.options import add_options, field_docs, given_options, path_arg, plain
 
 
 @dataclass(frozen=True)
@@ -59,7 +58,7 @@ _GROUPS = {
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the ``tcmdp evaluate`` options: one per field of ``Evaluation`` and of ``ProtocolSettings``."""
-    parser.add_argument("run_dir", type=Path, nargs="?", help=plain(field_docs(Evaluation)["run_dir"]))
+    parser.add_argument("run_dir", type=path_arg, nargs="?", help=plain(field_docs(Evaluation)["run_dir"]))
     add_options(
         parser, Evaluation, exclude=("run_dir", "static_chunk"), extra={"protocol": {"choices": (*PROTOCOLS, "all")}}
     )

@@ -7,17 +7,16 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 from tcmdp.deep.report.api import ReportOptions, build_report
-from tcmdp.options import add_options, given_options
+from tcmdp.options import add_options, given_options, path_arg
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the ``tcmdp report`` options: the run directories and ``--out``, then one per field of
     :class:`~tcmdp.deep.report.api.ReportOptions` (:mod:`tcmdp.options`)."""
-    parser.add_argument("runs", nargs="+", type=Path, help="run directories (each with config.json and eval/)")
-    parser.add_argument("--out", type=Path, required=True, help="output directory")
+    parser.add_argument("runs", nargs="+", type=path_arg, help="run directories (each with config.json and eval/)")
+    parser.add_argument("--out", type=path_arg, required=True, help="output directory")
     add_options(parser, ReportOptions)
 
 

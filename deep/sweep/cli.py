@@ -23,7 +23,7 @@ from pathlib import Path
 from tcmdp.deep.sweep.engine import STATE_FILE, Options, Sweep, check_out_writable, start_ray
 from tcmdp.deep.sweep.presets import PRESETS, load_spec
 from tcmdp.io import RunLock, RunLocked
-from tcmdp.options import add_options, given_options
+from tcmdp.options import add_options, given_options, path_arg
 
 
 @dataclass(frozen=True)
@@ -51,7 +51,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the ``tcmdp sweep`` options: the spec and ``--out``, then one per field of ``Options`` and
     ``SweepCommand`` (:mod:`tcmdp.options`)."""
     parser.add_argument("spec", help=f"a preset ({', '.join(PRESETS)}) or a TOML spec file")
-    parser.add_argument("--out", type=Path, help="sweep directory (shared by every worker); required unless --estimate")
+    parser.add_argument(
+        "--out", type=path_arg, help="sweep directory (shared by every worker); required unless --estimate"
+    )
     add_options(parser, Options)
     add_options(parser, SweepCommand)
 

@@ -102,3 +102,23 @@ def test_other_commands_refuse_a_bad_value_naming_it(run, tmp_path, capsys, comm
     err = refused([*command.split(" "), *(where.get(a, a) for a in rest.split(" "))], capsys)
     assert err.startswith(f"tcmdp {command.split(' ')[0]}: error: ") and message in err
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["schedules", "--out", ""],
+        ["report", "RUN", "--out", ""],
+        ["evaluate", ""],
+        ["train", "--env", "Pendulum-v1", "--out", ""],
+        ["theory", "solve", "--out", ""],
+    ],
+)
+def test_an_empty_path_is_refused_not_read_as_the_working_directory(run, tmp_path, capsys, monkeypatch, argv):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exc:
+        main([str(run) if a == "RUN" else a for a in argv])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and "Traceback" not in err
+    assert err.splitlines()[-1].endswith(": an empty path names no file or directory")
+    assert list(tmp_path.iterdir()) == []
