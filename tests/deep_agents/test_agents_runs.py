@@ -211,7 +211,7 @@ def test_resume_mismatch_message(tmp_path, capsys):
         (["--device", "tpu"], "device must be 'cpu' or 'cuda[:N]', got 'tpu'"),
         (["--device", "cudax"], "device must be 'cpu' or 'cuda[:N]', got 'cudax'"),
         (["--seed", "-1"], "seed must be an integer in [0, 2**63), got -1"),
-        (["--threads", "0"], "--threads must be >= 1, got 0"),
+        (["--threads", "0"], "(this machine's cores), got 0"),
     ],
 )
 def test_bad_input_is_a_clean_cli_error(tmp_path, capsys, argv, message):
