@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The GPU check, in at most 8 minutes on one GPU:
-#   1. the tests that take --device (tests/deep_agents/test_device.py) on the device;
+#   1. the tests that take --device (tests/deep/agents/test_device.py) on the device;
 #   2. TD3 and TC-M2TD3 training on Hopper-v5, the device against the CPU in the same process
 #      (benchmarks/bench_td3.py --devices cpu DEVICE), one torch thread;
 #   3. the batched jax solve at 100,000 models against the loop over solve on 1,000 of them
@@ -39,7 +39,7 @@ devices=(cpu)
 [ "$DEVICE" = cpu ] || devices+=("$DEVICE")
 
 echo "== device_check: tests on $DEVICE"
-"$PYTHON" -m pytest -q -p no:cacheprovider tests/deep_agents/test_device.py --device "$DEVICE" \
+"$PYTHON" -m pytest -q -p no:cacheprovider tests/deep/agents/test_device.py --device "$DEVICE" \
     --junitxml "$OUT/device_tests.xml" 2>&1 | tee "$OUT/device_tests.log"
 echo "== device_check: training speed, ${devices[*]}"
 (cd benchmarks && "$PYTHON" bench_td3.py --devices "${devices[@]}" --methods TD3 TC-M2TD3 "${td3[@]}" \

@@ -19,7 +19,7 @@ Choices, and why:
 - **World friction governs every floor contact.** MuJoCo combines two geoms' friction by taking the larger
   one unless their ``geom_priority`` differs, in which case the higher-priority geom's friction (and condim)
   is used. We give the floor a priority above every other geom and write psi into its sliding friction, so
-  each contact with the floor has sliding friction exactly psi (``tests/deep_envs`` reads it back from
+  each contact with the floor has sliding friction exactly psi (``tests/deep/envs`` reads it back from
   ``data.contact``). In these models the floor and the bodies share solref/solimp/margin, and the floor's
   condim (3) is already the larger one, so the priority changes nothing but the friction rule. Consequence:
   the nominal world friction (e.g. Hopper's 1.0) is the contact friction, whereas the stock Hopper's foot

@@ -17,7 +17,7 @@ from tcmdp.deep.train.cli import config_from_args
 from tcmdp.env_registry import PARAM_SPACES
 from tcmdp.options import given_options
 
-PROTOCOL = Path(__file__).resolve().parents[2] / "docs" / "protocol.md"
+PROTOCOL = Path(__file__).resolve().parents[3] / "docs" / "protocol.md"
 
 
 def parse(add, argv):

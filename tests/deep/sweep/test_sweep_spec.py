@@ -284,7 +284,7 @@ report = "main"
         SweepSpec("x", grids)
 
 
-ARCHIVE = Path(__file__).resolve().parents[2] / "paper_figures" / "results" / "pendulum"
+ARCHIVE = Path(__file__).resolve().parents[3] / "paper_figures" / "results" / "pendulum"
 
 
 @pytest.mark.skipif(not (ARCHIVE / "runs").is_dir(), reason="no committed archive of the pendulum study")

@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from agents_helpers import tiny_config, train
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -15,6 +14,7 @@ from tcmdp.deep.agents.nets import TwinCritic
 from tcmdp.deep.agents.tc_step import TorchStep
 from tcmdp.deep.agents.td3 import FusedAdam, PublicAdam, make_adam
 from tcmdp.deep.train import Trainer, prepare_run_dir
+from tests.agents_helpers import tiny_config, train
 
 
 def test_twin_critic_is_two_independent_mlps():

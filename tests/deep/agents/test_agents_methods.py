@@ -6,12 +6,12 @@ import json
 
 import numpy as np
 import pytest
-from agents_helpers import tiny_config, train
 
 from tcmdp import Ball
 from tcmdp.deep.agents import METHODS, resolve_method
 from tcmdp.deep.envs import make_env
 from tcmdp.deep.train import TrainConfig, load_agent
+from tests.agents_helpers import tiny_config, train
 
 
 def test_twelve_methods_listed_once_with_their_game():

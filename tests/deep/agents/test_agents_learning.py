@@ -10,9 +10,9 @@ import dataclasses
 import numpy as np
 import pytest
 import torch
-from agents_helpers import LEARNED, tiny_config, train_until_learned
 
 from tcmdp.deep.train import Trainer, prepare_run_dir
+from tests.agents_helpers import LEARNED, tiny_config, train_until_learned
 
 pytestmark = pytest.mark.slow
 

@@ -13,11 +13,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from agents_helpers import tiny_config, train
 
 from tcmdp.cli import main as cli_main
 from tcmdp.deep.train import NonFiniteLoss, Trainer, load_agent, prepare_run_dir
 from tcmdp.io import CorruptFile, verify_sealed
+from tests.agents_helpers import tiny_config, train
 
 
 def scribble(path, offset=2000, size=50_000):
@@ -142,7 +142,7 @@ FULL_DISK = """
 import resource, signal, sys
 from pathlib import Path
 sys.path.insert(0, sys.argv[2])
-from agents_helpers import tiny_config, train
+from tests.agents_helpers import tiny_config, train
 from tcmdp.cli import describe_os_error
 
 def fill_disk(trainer, row):  # after the step-100 checkpoint, no file may grow past 64 KB (a full disk)
@@ -161,7 +161,7 @@ except OSError as exc:
 @pytest.mark.slow
 def test_a_full_disk_during_training_leaves_the_last_checkpoint_loadable(tmp_path):
     out = tmp_path / "run"
-    here = str(Path(__file__).parent)
+    here = str(Path(__file__).resolve().parents[3])  # the repository: tests.agents_helpers imports from it
     proc = subprocess.run([sys.executable, "-c", FULL_DISK, str(out), here], capture_output=True, text=True)
     assert proc.returncode == 1, proc.stderr
     assert proc.stdout.strip() == f"{out / 'agents' / 'agent-000000200.pt'}: {FULL}"

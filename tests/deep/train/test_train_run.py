@@ -6,12 +6,12 @@ import json
 
 import pytest
 import torch
-from agents_helpers import tiny_config
 
 from tcmdp.cli import main as cli_main
 from tcmdp.deep.train import train_run
 from tcmdp.deep.train.rundir import is_done
 from tcmdp.io import RunLock, RunLocked
+from tests.agents_helpers import tiny_config
 
 
 def stop_at(step: int):

@@ -12,11 +12,11 @@ import warnings
 
 import pytest
 import torch
-from agents_helpers import tiny_config, train
 
 from tcmdp.cli import main as cli_main
 from tcmdp.deep.train import NonFiniteLoss, Trainer, prepare_run_dir
 from tcmdp.deep.train.checkpoint import write_checkpoint
+from tests.agents_helpers import tiny_config, train
 
 
 def _params(trainer) -> list[torch.Tensor]:

@@ -14,7 +14,7 @@ import pytest
 from tcmdp.deep.sweep.estimate import estimate, load_rates
 from tcmdp.deep.sweep.spec import Grid, SweepSpec
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 pytestmark = pytest.mark.slow
 
 
