@@ -499,7 +499,24 @@ def robust_theorem2_check(
 
 
 def lipschitz_rows(models: dict[str, ParametricMDP], radii: list[float]) -> list[dict[str, Any]]:
-    """``L_P(L)``, ``L_r(L)`` (exact on each model's grid) and Theorem 2's ``L'`` for each model and L."""
+    """``L_P(L)``, ``L_r(L)`` (exact on each model's grid) and Theorem 2's ``L'`` for each model and L.
+
+    ``L' = gamma / (1 - gamma)^2 * L_P + L_r / (1 - gamma)`` (:func:`lipschitz_prime`) from the constants of
+    :func:`lipschitz_constants`, beside the range ``1 / (1 - gamma)`` of ``J`` for rewards in [0, 1].
+
+    Parameters
+    ----------
+    models : dict of str to ParametricMDP
+        The models, by name.
+    radii : list of float
+        Nature's one-step reaches ``L`` (one ``Ball(L)`` each).
+
+    Returns
+    -------
+    list of dict
+        One row per model and radius: ``"model"``, ``"gamma"``, ``"L"``, ``"L_P"``, ``"L_r"``, ``"L'"`` and
+        ``"J range"`` (``1 / (1 - gamma)``).
+    """
     rows = []
     for name, mdp in models.items():
         for L in radii:
@@ -519,8 +536,27 @@ def lipschitz_rows(models: dict[str, ParametricMDP], radii: list[float]) -> list
 
 
 def theorem2_summary(label: str, check: Any, horizon_value: float) -> dict[str, Any]:
-    """One row: does the bound hold, its tightness ``max_t drift/bound``, the ratio at ``t = 1``, and the first
-    gap where the bound exceeds the range of J (``1/(1-gamma)``: beyond it the bound says nothing)."""
+    """One row: does the bound hold, its tightness, the ratio at the first and last gaps, and where it is vacuous.
+
+    The tightness is ``max_t drift / bound`` with ``bound = L' t``; the bound is vacuous from the first gap where
+    it reaches the range of J (``1/(1-gamma)``: beyond it the bound says nothing).
+
+    Parameters
+    ----------
+    label : str
+        The sequence's name, the row's ``"sequence"``.
+    check : Theorem2Check or RobustTheorem2Check
+        Theorem 2's check of one sequence (or of the robust objective).
+    horizon_value : float
+        The range of ``J``, ``1 / (1 - gamma)`` for rewards in [0, 1].
+
+    Returns
+    -------
+    dict
+        ``"sequence"``, ``"L'"``, ``"holds"``, ``"max ratio"`` (the tightness), ``"ratio t=1"``, ``"ratio last t"``
+        (``drift / bound``, 0 where the bound is 0), ``"max drift"`` and ``"vacuous from t"`` (the first gap with
+        ``L' t >= horizon_value``, ``None`` if there is none).
+    """
     vacuous = np.nonzero(check.bound >= horizon_value)[0]
     ratio = np.divide(check.drift, check.bound, out=np.zeros_like(check.drift), where=check.bound > 0)
     return {
@@ -535,10 +571,30 @@ def theorem2_summary(label: str, check: Any, horizon_value: float) -> dict[str, 
     }
 
 
-def extremal_sequence(gamma: float, L_P: float, L_r: float, horizon: int):
-    """A two-state sequence built to push Theorem 2's bound: from the start state (reward ``1 - t L_r``) the
-    chance of falling for ever into a zero-reward absorbing state grows by ``L_P / 2`` per step, so each step
-    moves that kernel row by exactly ``L_P`` in L1 and the reward by exactly ``L_r``."""
+def extremal_sequence(gamma: float, L_P: float, L_r: float, horizon: int) -> MDPSequence:
+    """A two-state sequence built to push Theorem 2's bound.
+
+    From the start state (reward ``r_t = 1 - t L_r``) the chance of falling for ever into a zero-reward absorbing
+    state grows by ``L_P / 2`` per step, ``P_t(1 | 0) = t L_P / 2``, so each step moves that kernel row by exactly
+    ``L_P`` in L1 and the reward by exactly ``L_r`` (until the chance reaches 1 and the reward 0, where they are
+    clipped). One action; the start distribution is the start state.
+
+    Parameters
+    ----------
+    gamma : float
+        Discount factor.
+    L_P : float
+        Kernel constant: the L1 change of the start state's kernel row per step.
+    L_r : float
+        Reward constant: the change of the start state's reward per step.
+    horizon : int
+        ``T``: the sequence has ``T + 1`` MDPs.
+
+    Returns
+    -------
+    MDPSequence
+        Kernels ``(T + 1, 2, 1, 2)`` and rewards ``(T + 1, 2, 1)``, with ``L_P`` and ``L_r`` recorded.
+    """
     t = np.arange(horizon + 1)
     fall = np.minimum(1.0, t * L_P / 2)
     kernels = np.zeros((horizon + 1, 2, 1, 2))

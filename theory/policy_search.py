@@ -235,10 +235,34 @@ def _stacked_occupancy(problem: StackedWorstCase, nature: np.ndarray, d0: np.nda
 def information_rows(
     mdp: ParametricMDP, radii: list[float], start_psi: str = "mean", tol: float = 1e-8, max_policies: int = 4096
 ) -> list[dict[str, Any]]:
-    """Exact worst-case values under the optimal TC adversary of the best oracle (Theorem 1's fixed point), the
-    best stacked and the best vanilla deterministic policies (brute force when small, else the heuristic of
-    ``tcmdp.theory.policy_search``), with the psi-rect and static optima for reference, at each L. ``start_psi``:
-    how psi_0 is drawn (``"mean"``: uniform on the grid, deep's reset; ``"worst"``: nature's choice)."""
+    """The best oracle, stacked and vanilla policies' exact worst case against the optimal TC adversary, per L.
+
+    Exact worst-case values under the optimal TC adversary of the best oracle (Theorem 1's fixed point), the best
+    stacked (:func:`best_stacked_policy`) and the best vanilla (:func:`best_vanilla_policy`) deterministic
+    policies (brute force when small, else the heuristic of this module, without guarantee), with the psi-rect
+    and static optima for reference. Values are start values ``J = agg_g sum_s mu(s) v[g, s]``
+    (:func:`tcmdp.theory.worst_case.start_value`); the psi-rect value does not depend on psi_0.
+
+    Parameters
+    ----------
+    mdp : ParametricMDP
+        The model.
+    radii : list of float
+        Nature's one-step reaches ``L`` (one ``Ball(L)`` each).
+    start_psi : str
+        How psi_0 is drawn: ``"mean"`` (uniform on the grid, deep's reset) or ``"worst"`` (nature's choice).
+    tol : float
+        Guaranteed sup-norm error of each solve and evaluation.
+    max_policies : int
+        Largest number of policies the searches try by brute force.
+
+    Returns
+    -------
+    list of dict
+        One row per radius: ``"L"``, ``"oracle"``, ``"stacked"``, ``"vanilla"``, ``"psi-rect"``, ``"static"``,
+        ``"oracle - vanilla"`` (the oracle's advantage) and ``"stacked search"``, ``"vanilla search"`` (how
+        each was found: ``"brute force"`` or ``"heuristic"``).
+    """
     psi_rect = start_value(mdp, solve(PsiRect(mdp), tol=tol).v)
     static = start_value(mdp, solve(PerPsi(mdp), tol=tol).v, start_psi)
     rows = []
