@@ -65,6 +65,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     name = argv[0] if argv and not argv[0].startswith("-") else ""
     # From the first line: importing this module takes milliseconds (``import tcmdp`` imports nothing more), so
     # a Ctrl-C from here on is one line, however early.
+    _SAID.clear()
     try:
         top = _top_parser()
         if not name:
@@ -73,10 +74,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         top.parse_args(argv[:1])
         return _run(top, name, argv)
     except KeyboardInterrupt:
-        # Every file tcmdp writes is written atomically, so an interrupt loses at most the work in flight.
+        _say_interrupted(name)
+        raise SystemExit(130) from None
+
+
+_SAID = threading.Event()  # the interrupt's line is written once, by whichever path gets there first
+GRACE_S = 20.0  # after a Ctrl-C, how long the command may take to end before it is ended
+
+
+def _say_interrupted(name: str) -> None:
+    # Every file tcmdp writes is written atomically, so an interrupt loses at most the work in flight.
+    if not _SAID.is_set():
+        _SAID.set()
         command = f"tcmdp {name}" if name else "tcmdp"
         sys.stderr.write(f"{command}: interrupted; what was written is kept: {RESUME.get(name, RESUME[''])}\n")
-        raise SystemExit(130) from None
+        sys.stderr.flush()
 
 
 # How to go on after an interrupt, by subcommand.
@@ -99,7 +111,8 @@ def _run(top: argparse.ArgumentParser, name: str, argv: list[str]) -> int:
     args = parser.parse_args(argv[1:])
     args.command_line = shlex.join(["tcmdp", *argv])  # what a run's records say produced them
     try:
-        return int(module.main(args) or 0)
+        with _interrupt_ends(name):
+            return int(module.main(args) or 0)
     except ValueError as exc:
         parser.exit(2, f"tcmdp {name}: error: {exc}\n")
     except OSError as exc:
@@ -120,6 +133,41 @@ def _interrupt_after() -> Iterator[None]:
         yield
     finally:
         signal.signal(signal.SIGINT, previous)
+    if caught:
+        raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def _interrupt_ends(name: str) -> Iterator[None]:
+    """A Ctrl-C while the subcommand runs ends it with one line and status 130, even where a library swallows the
+    KeyboardInterrupt: a command that returns after one is interrupted all the same, and one still running
+    :data:`GRACE_S` seconds later (a loop that caught it) is ended then. Handlers the subcommand sets itself (the
+    trainer's, which checkpoints first) take precedence while they are set."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+    timers: list[threading.Timer] = []
+
+    def end_now() -> None:
+        _say_interrupted(name)
+        os._exit(130)
+
+    def on_sigint(signum: int, frame: object) -> None:
+        caught.append(signum)
+        if not timers:
+            timers.append(threading.Timer(GRACE_S, end_now))
+            timers[0].daemon = True
+            timers[0].start()
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGINT, on_sigint)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        for timer in timers:  # the command ended by itself: the usual way out says the line
+            timer.cancel()
     if caught:
         raise KeyboardInterrupt
 

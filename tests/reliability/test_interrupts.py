@@ -120,3 +120,15 @@ def test_ctrl_c_to_a_sweeps_process_group_is_one_line_and_ends_its_workers(tmp_p
         time.sleep(0.2)
     else:
         pytest.fail("processes of the sweep's group still run 30 s after it ended")
+
+
+def test_a_ctrl_c_a_library_swallowed_still_ends_the_command():
+    # A library's bare except around an import swallows the KeyboardInterrupt; the command returns normally.
+    from tcmdp import cli
+
+    with pytest.raises(KeyboardInterrupt), cli._interrupt_ends("schedules"):
+        try:
+            signal.raise_signal(signal.SIGINT)
+        except KeyboardInterrupt:
+            pass
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handler is put back
