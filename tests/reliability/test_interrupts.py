@@ -126,9 +126,10 @@ def test_a_ctrl_c_a_library_swallowed_still_ends_the_command():
     # A library's bare except around an import swallows the KeyboardInterrupt; the command returns normally.
     from tcmdp import cli
 
+    before = signal.getsignal(signal.SIGINT)  # an xdist worker ignores SIGINT; a plain pytest raises it
     with pytest.raises(KeyboardInterrupt), cli._interrupt_ends("schedules"):
         try:
             signal.raise_signal(signal.SIGINT)
         except KeyboardInterrupt:
             pass
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handler is put back
+    assert signal.getsignal(signal.SIGINT) == before  # the handler is put back
