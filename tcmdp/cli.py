@@ -102,7 +102,7 @@ def _run(top: argparse.ArgumentParser, name: str, argv: list[str]) -> int:
     """The subcommand ``name`` on ``argv``: its module imported, its options parsed, its errors one line (a missing
     extra through ``top``, the ``tcmdp`` parser)."""
     try:
-        with _interrupt_after():
+        with _remembered_sigint(name, defer=True):
             module = importlib.import_module(SUBCOMMANDS[name][0])
     except MissingExtraError as exc:
         top.exit(1, f"tcmdp {name}: error: {exc}\n")
@@ -111,7 +111,7 @@ def _run(top: argparse.ArgumentParser, name: str, argv: list[str]) -> int:
     args = parser.parse_args(argv[1:])
     args.command_line = shlex.join(["tcmdp", *argv])  # what a run's records say produced them
     try:
-        with _interrupt_ends(name):
+        with _remembered_sigint(name, defer=False):
             return int(module.main(args) or 0)
     except ValueError as exc:
         parser.exit(2, f"tcmdp {name}: error: {exc}\n")
@@ -120,29 +120,16 @@ def _run(top: argparse.ArgumentParser, name: str, argv: list[str]) -> int:
 
 
 @contextlib.contextmanager
-def _interrupt_after() -> Iterator[None]:
-    """Hold a SIGINT back until the enclosed block ends, then raise it: some libraries import optional modules
-    under a bare ``except``, which swallows a KeyboardInterrupt raised inside them (the command then ran on as if
-    never interrupted). Outside the main thread, where no handler can be set, the block runs as it is."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    caught: list[int] = []
-    previous = signal.signal(signal.SIGINT, lambda signum, _: caught.append(signum))
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
-    if caught:
-        raise KeyboardInterrupt
+def _remembered_sigint(name: str, defer: bool) -> Iterator[None]:
+    """A Ctrl-C inside the block ends the command with one line and status 130, even where a library swallows the
+    KeyboardInterrupt (some import optional modules under a bare ``except``; the command then ran on as if never
+    interrupted): the SIGINT is remembered and raised again when the block ends.
 
-
-@contextlib.contextmanager
-def _interrupt_ends(name: str) -> Iterator[None]:
-    """A Ctrl-C while the subcommand runs ends it with one line and status 130, even where a library swallows the
-    KeyboardInterrupt: a command that returns after one is interrupted all the same, and one still running
-    :data:`GRACE_S` seconds later (a loop that caught it) is ended then. Handlers the subcommand sets itself (the
-    trainer's, which checkpoints first) take precedence while they are set."""
+    With ``defer`` (the subcommand's import) it is only remembered, raised at the block's end. Without (the
+    subcommand itself) it is raised at once, and a block still running :data:`GRACE_S` seconds later (a loop that
+    caught it) is ended then. Handlers the subcommand sets itself (the trainer's, which checkpoints first) take
+    precedence while they are set. Outside the main thread, where no handler can be set, the block runs as it is.
+    """
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -155,6 +142,8 @@ def _interrupt_ends(name: str) -> Iterator[None]:
 
     def on_sigint(signum: int, frame: object) -> None:
         caught.append(signum)
+        if defer:
+            return
         if not timers:
             timers.append(threading.Timer(GRACE_S, end_now))
             timers[0].daemon = True

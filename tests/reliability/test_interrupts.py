@@ -127,7 +127,7 @@ def test_a_ctrl_c_a_library_swallowed_still_ends_the_command():
     from tcmdp import cli
 
     before = signal.getsignal(signal.SIGINT)  # an xdist worker ignores SIGINT; a plain pytest raises it
-    with pytest.raises(KeyboardInterrupt), cli._interrupt_ends("schedules"):
+    with pytest.raises(KeyboardInterrupt), cli._remembered_sigint("schedules", defer=False):
         try:
             signal.raise_signal(signal.SIGINT)
         except KeyboardInterrupt:
